@@ -1,0 +1,11 @@
+"""quadsim: a MuJoCo flight testbed for fault-tolerant quadrotor control.
+
+The true plant is the MJCF model in ``assets/draganfly_xpro``; controllers are designed on the
+analytic hover linearisation of Souanef, Whidborne & Boubakir (2023), Eq. (8); faults edit the
+MuJoCo model while it flies.
+"""
+
+from quadsim.errors import ConfigError, ModelError, QuadsimError, SpecError
+
+__all__ = ["ConfigError", "ModelError", "QuadsimError", "SpecError"]
+__version__ = "0.1.0"

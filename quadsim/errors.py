@@ -1,0 +1,24 @@
+"""Exceptions for bad user input.
+
+Every error a user can cause (a malformed model file, fault spec, scenario or flag) is a
+:class:`QuadsimError`. The CLI turns one into a one-line message and exit status 2; library
+callers catch it like any exception. A diverged flight is *not* an error: it is a result.
+"""
+
+from __future__ import annotations
+
+
+class QuadsimError(Exception):
+    """Base class of every user-facing error; its message is one line naming the problem."""
+
+
+class ModelError(QuadsimError):
+    """The MJCF model is missing, malformed, or not a four-rotor site-actuated vehicle."""
+
+
+class SpecError(QuadsimError):
+    """A fault spec, scenario file or campaign spec is malformed."""
+
+
+class ConfigError(QuadsimError):
+    """A setting (controller name, duration, rate, ...) has an invalid value."""

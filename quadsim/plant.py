@@ -1,0 +1,129 @@
+"""The true plant: a thin object over MuJoCo's MjModel/MjData.
+
+It takes rotor commands u [V^2] (rotor order 1-4), steps the physics, and returns the state in
+the paper's frame (:mod:`quadsim.frames`). Physics runs at the model's timestep (default
+1 kHz) with MuJoCo's RK4 integrator, set in the asset: the vehicle has no joint damping or
+contacts in flight, so an explicit fourth-order scheme is both exact enough (it matches the
+analytic model to ~1e-9 m over 5 s, see ``quadsim compare``) and cheaper than implicit ones.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from quadsim.errors import ConfigError
+from quadsim.frames import mujoco_to_paper, paper_to_mujoco
+from quadsim.vehicle import Vehicle
+
+INTEGRATORS = {
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+
+# Warnings that mean the simulation can no longer be trusted.
+_INSTABILITY_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+
+
+class Plant:
+    """MuJoCo plant of one vehicle.
+
+    Args:
+        vehicle: the loaded vehicle; its ``model`` is stepped (and edited by faults).
+        timestep: physics step [s]; default the model's (0.001 for the X-pro).
+        integrator: "rk4", "euler", "implicit" or "implicitfast"; default the model's.
+    """
+
+    def __init__(self, vehicle: Vehicle, timestep: float | None = None, integrator: str | None = None):
+        self.vehicle = vehicle
+        self.model = vehicle.model
+        if timestep is not None:
+            if not np.isfinite(timestep) or timestep <= 0:
+                raise ConfigError(f"physics timestep must be a positive number of seconds, got {timestep}")
+            self.model.opt.timestep = timestep
+        if integrator is not None:
+            if integrator not in INTEGRATORS:
+                raise ConfigError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
+            self.model.opt.integrator = INTEGRATORS[integrator]
+        self.data = mujoco.MjData(self.model)
+        q, v = vehicle.qpos_adr, vehicle.qvel_adr
+        # Views into MjData (no copies): qpos/qvel of the free joint and the rotor controls.
+        self._qpos = self.data.qpos[q : q + 7]
+        self._qvel = self.data.qvel[v : v + 6]
+        self._acts = vehicle.actuator_ids
+        self._contiguous_acts = bool(np.all(np.diff(self._acts) == 1))
+        self._ctrl = self.data.ctrl[self._acts[0] : self._acts[-1] + 1] if self._contiguous_acts else None
+        self._x = np.zeros(12)
+        self._warnings_at_reset = np.zeros(len(_INSTABILITY_WARNINGS), dtype=int)
+
+    @property
+    def dt(self) -> float:
+        """Physics timestep [s]."""
+        return float(self.model.opt.timestep)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def reset(self, x0: np.ndarray | None = None, keyframe: str | None = "hover") -> np.ndarray:
+        """Reset the simulation.
+
+        Args:
+            x0: paper-frame initial state (12,); if given it overrides the keyframe's pose.
+            keyframe: name of a keyframe to start from (its qpos and ctrl), or None for qpos0.
+
+        Returns:
+            The paper-frame state after the reset.
+        """
+        mujoco.mj_resetData(self.model, self.data)
+        if keyframe is not None:
+            key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, keyframe)
+            if key >= 0:
+                mujoco.mj_resetDataKeyframe(self.model, self.data, key)
+        if x0 is not None:
+            qpos, qvel = paper_to_mujoco(x0)
+            self._qpos[:] = qpos
+            self._qvel[:] = qvel
+        mujoco.mj_forward(self.model, self.data)
+        self._warnings_at_reset = self._warning_counts()
+        return self.state()
+
+    def set_command(self, u: np.ndarray) -> None:
+        """Write rotor commands u (4,) [V^2]; MuJoCo clamps them to the ctrlrange when stepping."""
+        if self._ctrl is not None:
+            self._ctrl[:] = u
+        else:
+            self.data.ctrl[self._acts] = u
+
+    def command(self) -> np.ndarray:
+        """The rotor commands as MuJoCo applies them: clipped to the ctrlrange [V^2]."""
+        rng = self.model.actuator_ctrlrange[self._acts]
+        return np.clip(self.data.ctrl[self._acts], rng[:, 0], rng[:, 1])
+
+    def step(self, u: np.ndarray | None = None, n: int = 1) -> None:
+        """Optionally set commands u [V^2], then advance the physics by n timesteps."""
+        if u is not None:
+            self.set_command(u)
+        mujoco.mj_step(self.model, self.data, n)
+
+    def state(self, out: np.ndarray | None = None) -> np.ndarray:
+        """Paper-frame state x (12,), see :func:`quadsim.frames.mujoco_to_paper`."""
+        return mujoco_to_paper(self._qpos, self._qvel, self._x if out is None else out)
+
+    def _warning_counts(self) -> np.ndarray:
+        return np.array([self.data.warning[w].number for w in _INSTABILITY_WARNINGS], dtype=int)
+
+    def unstable(self) -> bool:
+        """True if MuJoCo raised an instability warning (bad qacc/qpos/qvel/ctrl) since reset."""
+        return bool(np.any(self._warning_counts() > self._warnings_at_reset))
+
+    def in_contact(self) -> bool:
+        """True if any geom of the vehicle touches something (e.g. it hit the floor)."""
+        return self.data.ncon > 0
