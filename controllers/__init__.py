@@ -1,0 +1,11 @@
+"""Controllers designed on the analytic hover linearisation (never on MuJoCo).
+
+Registered names: ``lqr``, ``l1``, ``mrac``, ``mm-l1``, ``mm-mrac``. Build one with
+``controllers.make(name, design)`` where ``design = controllers.make_design(analytic_model, dt)``.
+"""
+
+from controllers import l1, lqr, mm_l1, mm_mrac, mrac  # noqa: F401  (registration)
+from controllers.base import Controller, make, register, registered
+from controllers.design import Design, make_design
+
+__all__ = ["Controller", "Design", "make", "make_design", "register", "registered"]

@@ -1,0 +1,103 @@
+"""Controller design on the analytic hover linearisation (Section 2.2 of the paper).
+
+From the analytic model's A, B (Eq. 8) this computes once, at design time:
+
+- the baseline gain K_l (Eq. 10) by LQR (python-control ``lqr``) so that A_m = A + B K_l is
+  Hurwitz. Weights (the paper gives no K_l): Q = diag(1 x6 for velocities and rates,
+  10 x6 for positions and angles), R = 1e-3 I (u in V^2). Poles of A_m: -2.2 +- 2.2j (twice),
+  -2.6 +- 1.6j, -3.2 (twice), -3.3, -10.5, -14.3 (twice) for the X-pro;
+- the reference prefilter K_g = -(C A_m^-1 B)^-1 with C selecting [X, Y, Z, psi];
+- the Lyapunov solution P of A_m^T P + P A_m = -Q_lyap (``control.lyap(A_m.T, Q_lyap)``);
+- B_u, an orthonormal basis of the null space of B^T (12 x 8), for the unmatched terms;
+- the zero-order-hold discretisation of A_m at the control period, for the state predictors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import scipy.linalg
+
+from quadsim.analytic import AnalyticModel, output_matrix
+from quadsim.errors import ConfigError
+
+#: LQR weights of the baseline (documented above and in the README).
+LQR_Q = np.diag([1.0] * 6 + [10.0] * 6)
+LQR_R = 1e-3 * np.eye(4)
+
+
+@dataclass(frozen=True)
+class Design:
+    """Everything a controller needs, computed from the analytic model.
+
+    Attributes (shapes; units: state as the paper's x, inputs in V^2):
+        a, b: (12, 12), (12, 4) hover linearisation, Eq. (8).
+        c: (4, 12) output matrix selecting [X, Y, Z, psi].
+        u_eq: (4,) hover trim [V^2].
+        u_min, u_max: (4,) command limits [V^2] as the controller knows them.
+        k_l: (4, 12) baseline gain, u_p = u + K_l x (Eq. 10).
+        a_m: (12, 12) desired dynamics A + B K_l (Hurwitz).
+        k_g: (4, 4) prefilter -(C A_m^-1 B)^-1.
+        p: (12, 12) Lyapunov solution for A_m and q_lyap.
+        b_u: (12, 8) orthonormal basis of null(B^T).
+        phi, gam: (12, 12) ZOH discretisation of A_m over dt: x+ = phi x + gam v.
+        dt: control period [s].
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    u_eq: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    k_l: np.ndarray
+    a_m: np.ndarray
+    k_g: np.ndarray
+    p: np.ndarray
+    b_u: np.ndarray
+    phi: np.ndarray
+    gam: np.ndarray
+    dt: float
+
+
+def make_design(
+    model: AnalyticModel,
+    dt: float = 1e-3,
+    lqr_q: np.ndarray | None = None,
+    lqr_r: np.ndarray | None = None,
+    q_lyap: np.ndarray | None = None,
+) -> Design:
+    """Design the baseline and reference model on the analytic linearisation.
+
+    Args:
+        model: analytic model of the nominal vehicle.
+        dt: control period [s].
+        lqr_q, lqr_r: LQR weights; default :data:`LQR_Q`, :data:`LQR_R`.
+        q_lyap: Q of the Lyapunov equation for P; default identity.
+    """
+    if not np.isfinite(dt) or dt <= 0:
+        raise ConfigError(f"control period must be positive, got {dt}")
+    a, b = model.linearise()
+    c = output_matrix()
+    gain, _, _ = control.lqr(a, b, LQR_Q if lqr_q is None else lqr_q, LQR_R if lqr_r is None else lqr_r)
+    k_l = -np.asarray(gain)
+    a_m = a + b @ k_l
+    if np.max(np.linalg.eigvals(a_m).real) >= 0:
+        raise ConfigError("A_m = A + B K_l is not Hurwitz; check the LQR weights")
+    k_g = -np.linalg.inv(c @ np.linalg.solve(a_m, b))
+    q = np.eye(12) if q_lyap is None else q_lyap
+    p = np.asarray(control.lyap(a_m.T, q))
+    p = 0.5 * (p + p.T)
+    b_u = scipy.linalg.null_space(b.T)
+    # ZOH discretisation of xdot = A_m x + v via the augmented matrix exponential.
+    aug = np.zeros((24, 24))
+    aug[:12, :12] = a_m * dt
+    aug[:12, 12:] = np.eye(12) * dt
+    e = scipy.linalg.expm(aug)
+    lo, hi = model.params.ctrl_range[:, 0].copy(), model.params.ctrl_range[:, 1].copy()
+    return Design(
+        a=a, b=b, c=c, u_eq=model.trim(), u_min=lo, u_max=hi, k_l=k_l, a_m=a_m, k_g=k_g,
+        p=p, b_u=b_u, phi=e[:12, :12], gam=e[:12, 12:], dt=float(dt),
+    )

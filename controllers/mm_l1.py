@@ -1,0 +1,26 @@
+"""Multiple-model L1 adaptive controller of Section 4, Eqs. (22)-(27), with Section 5's model
+set: nominal plus rotor i inverted (i = 1..4), the same A_m, B, K and Gamma for every model."""
+
+from __future__ import annotations
+
+from controllers.adaptive import AdaptiveController, SwitchingRule
+from controllers.base import register
+from controllers.design import Design
+from controllers.estimator import AdaptationBounds
+from controllers.l1 import PAPER_GAMMA, PAPER_K
+from controllers.models import ModelHypothesis, paper_set
+
+#: Bounds of the multiple-model predictors: the paper's, but with sigma in [-5, 5] so that the
+#: nominal predictor cannot explain an inverted rotor with a large disturbance estimate.
+MM_BOUNDS = AdaptationBounds(omega=(0.25, 1.25), theta=25.0, sigma=5.0, sigma_u=30.0)
+
+
+@register("mm-l1")
+def make_mm_l1(design: Design, models: list[ModelHypothesis] | None = None, gamma: float = PAPER_GAMMA,
+               k_filter: float = PAPER_K, unmatched: str = "none", bounds: AdaptationBounds | None = None,
+               switching: SwitchingRule | None = None) -> AdaptiveController:
+    ctrl = AdaptiveController(design, models or paper_set(), law="l1", gamma=gamma,
+                              bounds=bounds or MM_BOUNDS, k_filter=k_filter, unmatched=unmatched,
+                              switching=switching)
+    ctrl.name = "mm-l1"
+    return ctrl

@@ -1,0 +1,22 @@
+"""Multiple-model indirect MRAC (the paper's M-MRAC baseline, its ref. [48]): the model set and
+switching rule of mm-l1, certainty-equivalence control, Gamma = 50."""
+
+from __future__ import annotations
+
+from controllers.adaptive import AdaptiveController, SwitchingRule
+from controllers.base import register
+from controllers.design import Design
+from controllers.estimator import AdaptationBounds
+from controllers.mm_l1 import MM_BOUNDS
+from controllers.models import ModelHypothesis, paper_set
+from controllers.mrac import PAPER_GAMMA_MRAC
+
+
+@register("mm-mrac")
+def make_mm_mrac(design: Design, models: list[ModelHypothesis] | None = None, gamma: float = PAPER_GAMMA_MRAC,
+                 unmatched: str = "none", bounds: AdaptationBounds | None = None,
+                 switching: SwitchingRule | None = None) -> AdaptiveController:
+    ctrl = AdaptiveController(design, models or paper_set(), law="ce", gamma=gamma,
+                              bounds=bounds or MM_BOUNDS, unmatched=unmatched, switching=switching)
+    ctrl.name = "mm-mrac"
+    return ctrl

@@ -1,0 +1,20 @@
+"""Single-model indirect MRAC (Gamma = 50, as the paper's comparison), same identifier as L1,
+control by certainty equivalence; estimates bounded by the same projection boxes."""
+
+from __future__ import annotations
+
+from controllers.adaptive import AdaptiveController
+from controllers.base import register
+from controllers.design import Design
+from controllers.estimator import AdaptationBounds
+from controllers.models import nominal
+
+PAPER_GAMMA_MRAC = 50.0
+
+
+@register("mrac")
+def make_mrac(design: Design, gamma: float = PAPER_GAMMA_MRAC, unmatched: str = "none",
+              bounds: AdaptationBounds | None = None) -> AdaptiveController:
+    ctrl = AdaptiveController(design, [nominal()], law="ce", gamma=gamma, bounds=bounds, unmatched=unmatched)
+    ctrl.name = "mrac"
+    return ctrl

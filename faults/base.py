@@ -1,0 +1,153 @@
+"""The fault interface and the registry of fault kinds.
+
+A fault has a start time, an optional end time and an optional ramp (gradual onset over
+``ramp`` seconds). While active it contributes an edit of the MuJoCo model at its current
+``level`` in [0, 1] (0 = no effect, 1 = full effect). The :class:`~faults.schedule.FaultSchedule`
+composes the edits of all active faults on a pristine copy of the model fields, so several
+faults on one rotor multiply, and reverting (a fault ending) restores the model bit-exactly.
+
+Faults know only the MuJoCo model and data they edit; never the controller.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from quadsim.errors import SpecError
+
+
+@dataclass
+class ModelEdit:
+    """The model fields faults may change, as working copies the schedule writes back.
+
+    Attributes:
+        gear: (4, 6) actuator gears of rotors 1-4, MuJoCo site frame (FLU): [0 0 k_f 0 0 +-k_tau].
+        com_shift_flu: (3,) added to the vehicle body's ipos [m], body FLU.
+        mass_factor: multiplies the vehicle body's mass and inertia.
+    """
+
+    gear: np.ndarray
+    com_shift_flu: np.ndarray
+    mass_factor: float = 1.0
+
+
+@dataclass(frozen=True)
+class Key:
+    """A key of a fault spec: its check and default (None = required)."""
+
+    check: Callable[[float], bool]
+    meaning: str
+    default: float | None = None
+
+
+def _rotor(value: float) -> bool:
+    return float(value).is_integer() and 1 <= value <= 4
+
+
+ROTOR = Key(_rotor, "a rotor number 1-4")
+
+
+class Fault(ABC):
+    """Base of all fault kinds.
+
+    Args:
+        start: onset time [s] (>= 0).
+        end: time the fault clears [s] (> start), or None for permanent.
+        ramp: duration of a linear onset [s] (0 = abrupt); kinds may not support it.
+        **values: the kind's keys (see ``keys``).
+    """
+
+    kind: ClassVar[str] = ""
+    keys: ClassVar[dict[str, Key]] = {}
+    supports_ramp: ClassVar[bool] = True
+
+    def __init__(self, start: float, end: float | None = None, ramp: float = 0.0, **values: float):
+        if not math.isfinite(start) or start < 0:
+            raise SpecError(f"{self.kind}: start time must be a finite number >= 0, got {start}")
+        if end is not None and (not math.isfinite(end) or end <= start):
+            raise SpecError(f"{self.kind}: end time {end} must be after start time {start}")
+        if not math.isfinite(ramp) or ramp < 0:
+            raise SpecError(f"{self.kind}: ramp must be a finite number of seconds >= 0, got {ramp}")
+        if ramp and not self.supports_ramp:
+            raise SpecError(f"{self.kind}: does not support a ramp")
+        for name in values:
+            if name not in self.keys:
+                known = ", ".join(list(self.keys) + ["ramp"]) or "none"
+                raise SpecError(f"{self.kind}: unknown key {name!r} (keys: {known})")
+        self.values: dict[str, float] = {}
+        for name, key in self.keys.items():
+            if name in values:
+                value = float(values[name])
+            elif key.default is not None:
+                value = key.default
+            else:
+                raise SpecError(f"{self.kind}: missing key {name!r} ({key.meaning})")
+            if not math.isfinite(value) or not key.check(value):
+                raise SpecError(f"{self.kind}: {name}={values.get(name, value)} is not {key.meaning}")
+            self.values[name] = value
+        self.start = float(start)
+        self.end = None if end is None else float(end)
+        self.ramp = float(ramp)
+
+    @property
+    def rotor_index(self) -> int:
+        """0-based rotor index (for kinds with a rotor key)."""
+        return int(self.values["rotor"]) - 1
+
+    def level(self, t: float) -> float:
+        """Effect level at time t [s]: 0 before start and after end, ramping to 1 over ``ramp``."""
+        if t < self.start or (self.end is not None and t >= self.end):
+            return 0.0
+        if self.ramp > 0:
+            return min(1.0, (t - self.start) / self.ramp)
+        return 1.0
+
+    def edit(self, edit: ModelEdit, level: float) -> None:  # noqa: B027 - optional hook
+        """Apply this fault's change at ``level`` to the working copy (model-editing kinds)."""
+
+    def edits_command(self) -> bool:
+        """True for kinds that act on the rotor commands instead of the model (e.g. stuck)."""
+        return False
+
+    def spec(self) -> str:
+        """This fault in the spec grammar ``KIND[:key=value,...]@START[-END]``."""
+        items = [f"{k}={_fmt(v)}" for k, v in self.values.items()]
+        if self.ramp:
+            items.append(f"ramp={_fmt(self.ramp)}")
+        keys = (":" + ",".join(items)) if items else ""
+        when = _fmt(self.start) + (f"-{_fmt(self.end)}" if self.end is not None else "")
+        return f"{self.kind}{keys}@{when}"
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.spec()}>"
+
+
+def _fmt(v: float) -> str:
+    return str(int(v)) if float(v).is_integer() else repr(float(v))
+
+
+_REGISTRY: dict[str, type[Fault]] = {}
+
+
+def register(cls: type[Fault]) -> type[Fault]:
+    """Class decorator adding a fault kind under ``cls.kind``; a duplicate kind raises."""
+    if not cls.kind or cls.kind in _REGISTRY:
+        raise ValueError(f"fault kind {cls.kind!r} is empty or already registered")
+    _REGISTRY[cls.kind] = cls
+    return cls
+
+
+def kinds() -> tuple[str, ...]:
+    return tuple(_REGISTRY)
+
+
+def fault_class(kind: str) -> type[Fault]:
+    if kind not in _REGISTRY:
+        raise SpecError(f"unknown fault kind {kind!r}; kinds: {', '.join(_REGISTRY)}")
+    return _REGISTRY[kind]

@@ -1,0 +1,117 @@
+"""The timed fault schedule: applies faults to the MuJoCo model inside the simulation loop.
+
+At construction it keeps pristine copies of every model field a fault may touch (the rotors'
+gears, the vehicle body's ipos, mass and inertia). Whenever a fault's level changes (onset,
+ramp, end), it rebuilds those fields from the pristine copies and the edits of all active
+faults, in schedule order, and calls ``mj_setConst`` if the body changed. Faults on one rotor
+therefore compose by multiplication, and with no fault active the fields are the pristine
+values again, bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import mujoco
+import numpy as np
+
+from faults.base import Fault, ModelEdit
+from quadsim.errors import SpecError
+from quadsim.vehicle import Vehicle
+
+
+class FaultSchedule:
+    """Faults of one flight, applied at their times to ``vehicle.model``.
+
+    Args:
+        faults: the faults, in the order their edits compose.
+        vehicle: the vehicle whose model is edited.
+    """
+
+    def __init__(self, faults: Iterable[Fault], vehicle: Vehicle):
+        self.faults = list(faults)
+        self.vehicle = vehicle
+        model = vehicle.model
+        n_rotors = len(vehicle.actuator_ids)
+        for f in self.faults:
+            if "rotor" in f.values and f.rotor_index >= n_rotors:
+                raise SpecError(f"fault {f.spec()!r}: the vehicle has {n_rotors} rotors")
+        self._model = model
+        self._acts = vehicle.actuator_ids
+        self._body = vehicle.body_id
+        self._gear0 = model.actuator_gear[self._acts].copy()
+        self._ipos0 = model.body_ipos[self._body].copy()
+        self._mass0 = float(model.body_mass[self._body])
+        self._inertia0 = model.body_inertia[self._body].copy()
+        self._levels = np.zeros(len(self.faults))
+        self._body_edited = False
+        self._scratch = mujoco.MjData(model)
+        self._stuck: dict[int, float] = {}
+        self._command_faults = [f for f in self.faults if f.edits_command()]
+        self._next_change = self._first_change_time()
+
+    def _first_change_time(self) -> float:
+        return min((f.start for f in self.faults), default=np.inf)
+
+    @property
+    def first_onset(self) -> float | None:
+        """Start time of the earliest fault [s], or None without faults."""
+        return None if not self.faults else min(f.start for f in self.faults)
+
+    def reset(self) -> None:
+        """Restore the pristine model and forget stuck values."""
+        self._levels[:] = 0.0
+        self._stuck.clear()
+        self._write(ModelEdit(self._gear0.copy(), np.zeros(3)))
+        self._next_change = self._first_change_time()
+
+    def update(self, t: float) -> bool:
+        """Bring the model up to date for time t [s]; True if it changed."""
+        if t < self._next_change:
+            return False
+        levels = np.array([f.level(t) for f in self.faults])
+        # Next time anything can change: a pending start or end, or every step while ramping.
+        pending = [f.start for f in self.faults if f.start > t]
+        pending += [f.end for f in self.faults if f.end is not None and f.end > t]
+        ramping = any(0.0 < lv < 1.0 for lv in levels)
+        self._next_change = t if ramping else min(pending, default=np.inf)
+        if np.array_equal(levels, self._levels):
+            return False
+        self._levels = levels
+        edit = ModelEdit(self._gear0.copy(), np.zeros(3))
+        for f, lv in zip(self.faults, levels):
+            if lv > 0.0:
+                f.edit(edit, lv)
+        self._write(edit)
+        return True
+
+    def _write(self, edit: ModelEdit) -> None:
+        m = self._model
+        m.actuator_gear[self._acts] = edit.gear
+        body_edited = bool(np.any(edit.com_shift_flu != 0.0) or edit.mass_factor != 1.0)
+        if body_edited or self._body_edited:
+            m.body_ipos[self._body] = self._ipos0 + edit.com_shift_flu
+            m.body_mass[self._body] = self._mass0 * edit.mass_factor
+            m.body_inertia[self._body] = self._inertia0 * edit.mass_factor
+            # Derived constants (subtree masses and CoMs, ...) follow only after mj_setConst.
+            # A scratch MjData keeps the flight's own data untouched.
+            mujoco.mj_setConst(m, self._scratch)
+            self._body_edited = body_edited
+
+    def apply_command(self, t: float, u: np.ndarray) -> np.ndarray:
+        """Rotor commands (4,) [V^2] as the faulty actuators receive them (stuck rotors frozen)."""
+        if not self._command_faults:
+            return u
+        for f in self._command_faults:
+            i = f.rotor_index
+            if f.level(t) > 0.0:
+                if i not in self._stuck:
+                    self._stuck[i] = float(u[i])
+                u[i] = self._stuck[i]
+            else:
+                self._stuck.pop(i, None)
+        return u
+
+    def active(self, t: float) -> list[Fault]:
+        """Faults with a nonzero level at time t."""
+        return [f for f in self.faults if f.level(t) > 0.0]

@@ -1,0 +1,76 @@
+"""Parsing the fault spec grammar ``KIND[:key=value,...]@START[-END]`` (design.md).
+
+Rotors are numbered 1-4 as in the paper; times in seconds; every kind but ``stuck`` also takes
+``ramp=SECONDS`` for a gradual onset. Examples::
+
+    loe:rotor=1,factor=0.5@13          50 % loss of rotor 1 at 13 s (paper case a)
+    invert:rotor=1,factor=0.5@13       50 % loss with inversion (paper case b)
+    com:dx=0.05,dy=-0.02@10-20         CoM 5 cm forward, 2 cm left, from 10 s to 20 s
+    kf:rotor=3,factor=-0.3,ramp=2@8    rotor 3's thrust coefficient goes to -0.3 k_f over 2 s
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from faults.base import Fault, fault_class
+from quadsim.errors import SpecError
+
+
+def _number(text: str, what: str, spec: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise SpecError(f"fault {spec!r}: {what} {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise SpecError(f"fault {spec!r}: {what} must be finite, got {text!r}")
+    return value
+
+
+def parse_fault(spec: str) -> Fault:
+    """Parse one fault spec; SpecError naming the problem if it is malformed."""
+    text = spec.strip()
+    if "@" not in text:
+        raise SpecError(f"fault {spec!r}: missing '@START' (grammar KIND[:key=value,...]@START[-END])")
+    head, when = text.rsplit("@", 1)
+    kind, _, keytext = head.partition(":")
+    cls = fault_class(kind.strip())
+    values: dict[str, float] = {}
+    if keytext.strip():
+        for item in keytext.split(","):
+            name, eq, value = item.partition("=")
+            name = name.strip()
+            if not eq or not name:
+                raise SpecError(f"fault {spec!r}: {item.strip()!r} is not key=value")
+            if name in values:
+                raise SpecError(f"fault {spec!r}: key {name!r} given twice")
+            values[name] = _number(value.strip(), f"key {name}", spec)
+    start_text, dash, end_text = when.strip().partition("-")
+    start = _number(start_text, "start time", spec)
+    end = _number(end_text, "end time", spec) if dash else None
+    ramp = values.pop("ramp", 0.0)
+    try:
+        return cls(start=start, end=end, ramp=ramp, **values)
+    except SpecError as exc:
+        raise SpecError(f"fault {spec!r}: {exc}") from None
+
+
+def fault_from_table(table: Mapping[str, object]) -> Fault:
+    """A fault from a scenario-TOML table: ``{kind = "loe", rotor = 1, factor = 0.5, start = 13}``."""
+    data = dict(table)
+    kind = data.pop("kind", None)
+    if not isinstance(kind, str):
+        raise SpecError(f"fault table {dict(table)} needs a string 'kind'")
+    cls = fault_class(kind)
+    try:
+        start = float(data.pop("start"))  # type: ignore[arg-type]
+    except KeyError:
+        raise SpecError(f"fault table for {kind!r} needs 'start'") from None
+    end = data.pop("end", None)
+    ramp = float(data.pop("ramp", 0.0))  # type: ignore[arg-type]
+    try:
+        values = {k: float(v) for k, v in data.items()}  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise SpecError(f"fault table for {kind!r}: values must be numbers") from None
+    return cls(start=start, end=None if end is None else float(end), ramp=ramp, **values)  # type: ignore[arg-type]

@@ -1,0 +1,135 @@
+"""A flight's settings: the same keys in a scenario TOML file and as CLI flags.
+
+Example ``scenario.toml`` (every key optional; a CLI flag overrides the file)::
+
+    controller = "mm-l1"
+    faults = ["invert:rotor=1,factor=0.5@13"]   # or [[fault]] tables: kind, start, end, ramp, keys
+    duration = 30.0          # [s]
+    climb = 1.0              # altitude change [m] (up), the paper's Section 5 manoeuvre
+    rotor_direction = "bidirectional"
+    seed = 0
+    control_rate = 1000.0    # [Hz]
+    sensor_noise = 0.0       # std of white noise added to the measured state (paper units)
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from faults import Fault, fault_from_table, parse_fault
+from quadsim.errors import ConfigError, SpecError
+from quadsim.vehicle import ROTOR_DIRECTIONS
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Settings of one rollout (all times in seconds, distances in metres).
+
+    Attributes:
+        controller: registry name (lqr, l1, mrac, mm-l1, mm-mrac).
+        faults: fault specs in the grammar of :mod:`faults.spec`.
+        duration: flight time [s].
+        climb: altitude gain of the reference [m]; X, Y and psi are held.
+        climb_start: when the climb starts [s].
+        climb_time: duration of the smooth (quintic) climb [s].
+        rotor_direction: "bidirectional" or "unidirectional".
+        model: MJCF file, or None for the Draganfly X-pro.
+        seed: seed of the rollout's random generator (sensor noise).
+        control_rate: controller rate [Hz]; the physics runs at the model's timestep and the
+            control period must be a whole number of physics steps.
+        sensor_noise: standard deviation of Gaussian noise on the measured state.
+        unmatched: realisation of the unmatched term in L1 laws ("none" or "dc").
+    """
+
+    controller: str = "l1"
+    faults: tuple[str, ...] = ()
+    duration: float = 30.0
+    climb: float = 1.0
+    climb_start: float = 2.0
+    climb_time: float = 3.0
+    rotor_direction: str = "bidirectional"
+    model: str | None = None
+    seed: int = 0
+    control_rate: float = 1000.0
+    sensor_noise: float = 0.0
+    unmatched: str = "none"
+    extra: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        for key in ("duration", "climb", "climb_start", "climb_time", "control_rate", "sensor_noise"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"{key} must be a finite number, got {value!r}")
+        if self.duration <= 0:
+            raise ConfigError(f"duration must be > 0 s, got {self.duration}")
+        if self.control_rate <= 0:
+            raise ConfigError(f"control_rate must be > 0 Hz, got {self.control_rate}")
+        if self.climb_time <= 0 or self.climb_start < 0:
+            raise ConfigError("climb_time must be > 0 and climb_start >= 0")
+        if self.sensor_noise < 0:
+            raise ConfigError(f"sensor_noise must be >= 0, got {self.sensor_noise}")
+        if self.rotor_direction not in ROTOR_DIRECTIONS:
+            raise ConfigError(
+                f"unknown rotor direction {self.rotor_direction!r}; choose one of {', '.join(ROTOR_DIRECTIONS)}"
+            )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
+        object.__setattr__(self, "faults", tuple(self.faults))
+
+    def parsed_faults(self) -> list[Fault]:
+        """The fault specs parsed (SpecError on the first malformed one)."""
+        return [parse_fault(s) for s in self.faults]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["faults"] = list(self.faults)
+        d.pop("extra")
+        return d
+
+    def with_overrides(self, **overrides: Any) -> Scenario:
+        """A copy with the given keys replaced (keys that are None are ignored)."""
+        return replace(self, **{k: v for k, v in overrides.items() if v is not None})
+
+
+SCENARIO_KEYS = tuple(f.name for f in fields(Scenario) if f.name != "extra")
+
+
+def scenario_from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
+    """Build a Scenario from a TOML-like dict; unknown keys are errors naming the key."""
+    data = dict(data)
+    tables = data.pop("fault", [])
+    unknown = [k for k in data if k not in SCENARIO_KEYS]
+    if unknown:
+        raise SpecError(f"{source}: unknown key {unknown[0]!r} (keys: {', '.join(SCENARIO_KEYS)})")
+    faults = list(data.pop("faults", []))
+    if not all(isinstance(s, str) for s in faults):
+        raise SpecError(f"{source}: 'faults' must be a list of fault spec strings")
+    for table in tables if isinstance(tables, list) else [tables]:
+        faults.append(fault_from_table(table).spec())
+    for s in faults:
+        parse_fault(s)
+    for key in ("duration", "climb", "climb_start", "climb_time", "control_rate", "sensor_noise"):
+        if key in data and isinstance(data[key], int) and not isinstance(data[key], bool):
+            data[key] = float(data[key])
+    try:
+        return Scenario(faults=tuple(faults), **data)
+    except TypeError as exc:
+        raise SpecError(f"{source}: {exc}") from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario TOML file (SpecError with one line if unreadable or malformed)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SpecError(f"cannot read scenario {path}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"scenario {path} is not valid TOML: {exc}") from None
+    return scenario_from_dict(data, source=str(path))
