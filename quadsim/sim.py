@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -129,7 +130,16 @@ class Rollout:
         self.controller = controllers.make(scenario.controller, self.design, **options)
         self.schedule = FaultSchedule(faults, self.vehicle)
 
-    def run(self) -> RolloutResult:
+    def run(self, on_step: Callable[[int, float, np.ndarray, np.ndarray, np.ndarray, object], None] | None = None
+            ) -> RolloutResult:
+        """Fly the scenario.
+
+        Args:
+            on_step: optional observer called after every control step as
+                ``on_step(k, t, x, r, u, controller)`` with the state x (12,) at t, the
+                reference r (4,) and the applied command u (4,); for live viewers. Arrays are
+                reused between calls: copy what you keep.
+        """
         sc = self.scenario
         plant, ctrl, schedule = self.plant, self.controller, self.schedule
         rng = np.random.default_rng(sc.seed)
@@ -179,6 +189,8 @@ class Rollout:
                 arr[k] = value
             if costs is not None:
                 costs[k] = sig_arrays["J"][k]
+            if on_step is not None:
+                on_step(k, t, x, r, us[k], ctrl)
             plant.state(out=x)
         wall = time.perf_counter() - started
         rows = last + 1

@@ -1,0 +1,63 @@
+"""The ``quadsim`` command line.
+
+Each subcommand lives in its own module exposing ``configure(parser)`` (add its arguments)
+and ``main(args) -> int`` (run it, return the exit status). User errors raise
+:class:`~quadsim.errors.QuadsimError` and become one line on stderr with exit status 2; a
+diverged flight is a result (exit 0). Heavy imports (rerun, matplotlib, dask) happen inside
+the commands that need them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from quadsim.errors import QuadsimError
+
+#: subcommand -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("quadsim.run_cmd", "fly one scenario on the MuJoCo plant"),
+    "paper": ("quadsim.paper", "reproduce Section 5 of the paper: figures, summary.json, REPORT.md"),
+    "compare": ("quadsim.compare", "analytic model vs MuJoCo plant on the same inputs"),
+    "design-check": ("quadsim.design_check", "A_m poles, Lyapunov P and the L1-norm condition (18)"),
+    "campaign": ("quadsim.campaign", "sweep controllers x faults headless into SQLite"),
+    "replay": ("quadsim.replay", "open or summarise a saved rerun recording (.rrd)"),
+    "bench": ("quadsim.bench", "speed figures as ratios to a bare plant step"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="quadsim", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        importlib.import_module(module).configure(p)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(importlib.import_module(args._module).main(args) or 0)
+    except QuadsimError as exc:
+        print(f"quadsim {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"quadsim {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
