@@ -51,6 +51,8 @@ class SwitchingRule:
     have passed since the last switch and ``J_new < hysteresis * J_active``. The paper assumes
     arbitrary switching (dwell 0, hysteresis 1); those settings chattered on the MuJoCo plant
     (paper notes), hence the defaults c1 = 0, c2 = 1, c3 = 2, dwell 1 s, hysteresis 0.5.
+    At a switch the new model's predictor restarts at the plant state, x_hat(t_k) = x(t_k), as
+    Section 4.1 states, and (by default) its estimates restart from their priors.
     """
 
     c1: float = 0.0
@@ -59,6 +61,11 @@ class SwitchingRule:
     dwell: float = 1.0
     hysteresis: float = 0.5
     reset_predictor: bool = True  # xhat(t_k) = x(t_k) for the model switched to (Section 4.1)
+    # Also restart its estimates from the priors omega = 1, theta = sigma = 0: while inactive, a
+    # model adapts to data its hypothesis does not describe, and starting the new active model
+    # from those estimates left omega_hat at a bound and the loop chattering (measured: 5 V^2
+    # per step after inverting rotor 1; with the reset, 0.002).
+    reset_estimates: bool = True
 
     def __post_init__(self) -> None:
         for key in ("c1", "c2", "c3", "dwell"):
@@ -127,9 +134,14 @@ class AdaptiveController(Controller):
         return self._active if len(self.models) > 1 else None
 
     def reset(self, x0: np.ndarray) -> None:
-        self.bank.reset(np.asarray(x0, dtype=float))
-        self._u[:] = 0.0
-        self._v[:] = 0.0
+        """Start at x0 with the command at trim: the adaptive input is -K_l x0 in model 0's
+        coordinates (so u_eq + u + K_l x0 = u_eq), and each model's v_i follows from it."""
+        d = self.design
+        x0 = np.asarray(x0, dtype=float)
+        self.bank.reset(x0)
+        base = d.u_eq + d.k_l @ x0
+        np.subtract(d.u_eq @ self._beta_inv_t, base, out=self._v)
+        self._u[:] = self._v
         self._cost_int[:] = 0.0
         self._cost[:] = 0.0
         self._active = 0
@@ -147,6 +159,8 @@ class AdaptiveController(Controller):
             self._last_switch = t
             if rule.reset_predictor:
                 self.bank.xhat[best] = x
+            if rule.reset_estimates:
+                self.bank.reset_model(best)
             # The new model's filter state is already its applied input v_best: bumpless.
 
     def compute(self, t: float, x: np.ndarray, r: np.ndarray) -> np.ndarray:

@@ -87,6 +87,13 @@ class PredictorBank:
         self.sigma_u[:] = 0.0
         self.xtilde[:] = 0.0
 
+    def reset_model(self, i: int) -> None:
+        """Restart model i's estimates from their priors (omega = 1, theta = sigma = 0)."""
+        self.omega[i] = 1.0
+        self.theta[i] = 0.0
+        self.sigma[i] = 0.0
+        self.sigma_u[i] = 0.0
+
     def error(self, x: np.ndarray) -> np.ndarray:
         """Prediction errors xtilde (M, 12) for the measured state x (12,)."""
         np.subtract(self.xhat, x, out=self.xtilde)

@@ -10,9 +10,6 @@ from controllers.estimator import AdaptationBounds
 from controllers.l1 import PAPER_GAMMA, PAPER_K
 from controllers.models import ModelHypothesis, paper_set
 
-#: Bounds of the multiple-model predictors: the paper's, but with sigma in [-5, 5] so that the
-#: nominal predictor cannot explain an inverted rotor with a large disturbance estimate.
-MM_BOUNDS = AdaptationBounds(omega=(0.25, 1.25), theta=25.0, sigma=5.0, sigma_u=30.0)
 
 
 @register("mm-l1")
@@ -20,7 +17,7 @@ def make_mm_l1(design: Design, models: list[ModelHypothesis] | None = None, gamm
                k_filter: float = PAPER_K, unmatched: str = "none", bounds: AdaptationBounds | None = None,
                switching: SwitchingRule | None = None) -> AdaptiveController:
     ctrl = AdaptiveController(design, models or paper_set(), law="l1", gamma=gamma,
-                              bounds=bounds or MM_BOUNDS, k_filter=k_filter, unmatched=unmatched,
+                              bounds=bounds, k_filter=k_filter, unmatched=unmatched,
                               switching=switching)
     ctrl.name = "mm-l1"
     return ctrl

@@ -7,7 +7,6 @@ from controllers.adaptive import AdaptiveController, SwitchingRule
 from controllers.base import register
 from controllers.design import Design
 from controllers.estimator import AdaptationBounds
-from controllers.mm_l1 import MM_BOUNDS
 from controllers.models import ModelHypothesis, paper_set
 from controllers.mrac import PAPER_GAMMA_MRAC
 
@@ -17,6 +16,6 @@ def make_mm_mrac(design: Design, models: list[ModelHypothesis] | None = None, ga
                  unmatched: str = "none", bounds: AdaptationBounds | None = None,
                  switching: SwitchingRule | None = None) -> AdaptiveController:
     ctrl = AdaptiveController(design, models or paper_set(), law="ce", gamma=gamma,
-                              bounds=bounds or MM_BOUNDS, unmatched=unmatched, switching=switching)
+                              bounds=bounds, unmatched=unmatched, switching=switching)
     ctrl.name = "mm-mrac"
     return ctrl

@@ -1,0 +1,553 @@
+"""``quadsim compare``: the MuJoCo plant against the paper's analytic model on the same inputs.
+
+Two checks, both computed from the vehicle parameters read from the MJCF model:
+
+1. **Trajectories.** One seeded, exciting rotor-command sequence (collective steps, per-rotor
+   doublets and cosines around the hover trim, held constant over each physics step) is flown
+   through the MuJoCo plant (RK4 at 1 kHz, on a copy of the model) and through
+   :meth:`quadsim.analytic.AnalyticModel.rhs` (Eqs. 5-6) integrated with
+   :func:`scipy.integrate.solve_ivp` (DOP853, rtol 1e-11, atol 1e-12), one solve per hold
+   interval so the zero-order hold is exact. Both start from the same hover state. Reported:
+   the largest position [m], attitude [rad], body-velocity [m/s] and body-rate [rad/s]
+   differences over time.
+
+2. **Linearisation.** ``mujoco.mjd_transitionFD`` (central differences) of the plant at hover,
+   converted to the paper's continuous-time coordinates, against the closed-form A, B of
+   Eq. (8). mjd_transitionFD does not support the RK4 integrator, so it is evaluated on a copy of
+   the model switched to MuJoCo's semi-implicit Euler at the same timestep, whose discrete map is
+   inverted exactly (see :func:`continuous_from_euler`); as a second, independent check the RK4
+   step the plant actually flies is finite-differenced here (same tangent coordinates) and
+   converted with the matrix logarithm of the ZOH-augmented transition matrix
+   (:func:`continuous_from_zoh`). Tangent coordinates are MuJoCo's: ``dq = [dpos world (3),
+   drot body (3)]``, then ``dv = [dvel world (3), domega body (3)]``; the map to the paper state
+   is linearised exactly by central differences of :func:`quadsim.frames.mujoco_to_paper`
+   composed with ``mj_integratePos``.
+
+Every number comes from the run; nothing is tabulated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import scipy.linalg
+from scipy.integrate import solve_ivp
+
+from quadsim import frames
+from quadsim.analytic import AnalyticModel
+from quadsim.errors import ConfigError
+from quadsim.plant import Plant
+from quadsim.vehicle import Vehicle, load_vehicle
+
+#: Physics step of the compared plant [s] and its integrator (the X-pro asset's own settings).
+TIMESTEP = 0.001
+INTEGRATOR = "rk4"
+#: Tolerances of the analytic integration.
+RTOL = 1e-11
+ATOL = 1e-12
+#: Central-difference step of the linearisations (state tangent and command).
+FD_EPS = 1e-6
+#: Size of the per-rotor (differential) part of the excitation [V^2 at the X-pro's hover trim].
+DIFFERENTIAL_GAIN = 4.0
+
+
+# --------------------------------------------------------------------------------------------
+# The input sequence
+# --------------------------------------------------------------------------------------------
+
+
+def excitation(
+    trim: np.ndarray, n_steps: int, dt: float, rng: np.random.Generator, ctrl_range: np.ndarray
+) -> np.ndarray:
+    """A seeded, exciting rotor-command sequence around the hover trim.
+
+    Each rotor's command is the trim plus
+    - collective steps (the same on all four rotors) every 0.5 s, biased upward so the vehicle
+      climbs away from the floor,
+    - two doublets per rotor (+a for T, then -a for T: the rate they cause returns to zero,
+      so the attitude stays bounded),
+    - two cosines per rotor with random frequency 0.5-4 Hz and sign (a cosine, unlike a sine,
+      produces no secular drift of the attitude it excites).
+
+    Args:
+        trim: (4,) hover commands [V^2].
+        n_steps: number of hold intervals.
+        dt: hold interval [s] (the plant's timestep: zero-order hold at 1 kHz).
+        rng: the one random generator of the run.
+        ctrl_range: (4, 2) command limits [V^2]; the sequence is clipped to them.
+
+    Returns:
+        (n_steps, 4) commands [V^2], row k held over [k dt, (k + 1) dt).
+    """
+    t = np.arange(n_steps) * dt
+    duration = n_steps * dt
+    n_rotors = trim.shape[0]
+    u = np.tile(trim, (n_steps, 1))
+    scale = float(np.mean(np.abs(trim))) / 52.5  # commands scale with the vehicle's hover need
+    diff = DIFFERENTIAL_GAIN * scale
+    # Collective steps.
+    edges = np.arange(0.0, duration, 0.5)
+    levels = scale * (1.0 + rng.uniform(-1.5, 1.5, size=edges.shape))
+    u += levels[np.searchsorted(edges, t, side="right") - 1][:, None]
+    for i in range(n_rotors):
+        # Doublets.
+        for _ in range(2):
+            start = rng.uniform(0.05, 0.8) * duration
+            width = rng.uniform(0.1, 0.3)
+            amp = diff * rng.uniform(0.8, 1.5) * rng.choice([-1.0, 1.0])
+            u[(t >= start) & (t < start + width), i] += amp
+            u[(t >= start + width) & (t < start + 2 * width), i] -= amp
+        # Cosines.
+        for _ in range(2):
+            f = rng.uniform(0.5, 4.0)
+            amp = diff * rng.uniform(0.5, 1.5) * rng.choice([-1.0, 1.0])
+            u[:, i] += amp * np.cos(2 * np.pi * f * t)
+    return np.clip(u, ctrl_range[:, 0], ctrl_range[:, 1])
+
+
+# --------------------------------------------------------------------------------------------
+# Trajectories
+# --------------------------------------------------------------------------------------------
+
+
+def _compared_vehicle(vehicle: Vehicle) -> Vehicle:
+    """A copy of the vehicle whose model runs RK4 at 1 kHz (the caller's model is not touched)."""
+    return dataclasses.replace(vehicle, model=copy.copy(vehicle.model))
+
+
+def _hover_state(plant: Plant) -> np.ndarray:
+    """Reset the plant to hover: the keyframe's position (if any), level, at rest, trim command."""
+    plant.reset(keyframe="hover")
+    q, v = plant.vehicle.qpos_adr, plant.vehicle.qvel_adr
+    plant.data.qpos[q + 3 : q + 7] = [1.0, 0.0, 0.0, 0.0]
+    plant.data.qvel[v : v + 6] = 0.0
+    mujoco.mj_forward(plant.model, plant.data)
+    return plant.state().copy()
+
+
+def _rotation(x: np.ndarray) -> np.ndarray:
+    return frames.euler_to_rotation_ned(x[frames.PHI], x[frames.THETA], x[frames.PSI])
+
+
+def _attitude_difference(xa: np.ndarray, xb: np.ndarray) -> float:
+    """Geodesic angle between two attitudes [rad] (no Euler wrap-around or gimbal artefacts)."""
+    r = _rotation(xa).T @ _rotation(xb)
+    c = 0.5 * (np.trace(r) - 1.0)
+    s = 0.5 * np.linalg.norm([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    return math.atan2(s, c)
+
+
+def fly_both(vehicle: Vehicle, seed: int, duration: float) -> dict[str, Any]:
+    """Fly the seeded sequence through the plant and the analytic model.
+
+    Returns a dict of arrays: ``t`` (N+1,), ``u`` (N, 4), ``x_plant`` and ``x_analytic``
+    (N+1, 12), plus ``contact`` and ``unstable`` flags of the plant run.
+    """
+    plant = Plant(vehicle, timestep=TIMESTEP, integrator=INTEGRATOR)
+    dt = plant.dt
+    n = int(round(duration / dt))
+    if n < 1:
+        raise ConfigError(f"--duration must be at least one timestep ({dt} s), got {duration}")
+    analytic = AnalyticModel(vehicle.params)
+    rng = np.random.default_rng(seed)
+    u = excitation(analytic.trim(), n, dt, rng, vehicle.params.ctrl_range)
+
+    x0 = _hover_state(plant)
+    x_plant = np.empty((n + 1, 12))
+    x_plant[0] = x0
+    contact = False
+    for k in range(n):
+        plant.step(u[k])
+        plant.state(out=x_plant[k + 1])
+        contact = contact or plant.in_contact()
+
+    x_analytic = np.empty((n + 1, 12))
+    x_analytic[0] = x0
+    x = x0
+    for k in range(n):
+        uk = u[k]
+        sol = solve_ivp(
+            lambda _t, y, uk=uk: analytic.rhs(y, uk),
+            (0.0, dt),
+            x,
+            method="DOP853",
+            rtol=RTOL,
+            atol=ATOL,
+            first_step=dt,
+        )
+        if not sol.success:
+            raise RuntimeError(f"analytic integration failed at t = {k * dt:.3f} s: {sol.message}")
+        x = sol.y[:, -1]
+        x_analytic[k + 1] = x
+    return {
+        "t": np.arange(n + 1) * dt,
+        "u": u,
+        "x_plant": x_plant,
+        "x_analytic": x_analytic,
+        "contact": contact,
+        "unstable": plant.unstable(),
+        "dt": dt,
+    }
+
+
+def residuals(x_plant: np.ndarray, x_analytic: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-sample differences: position, body velocity, body rate (Euclidean norms) and attitude
+    (geodesic angle), each (N,)."""
+    d = x_plant - x_analytic
+    return {
+        "position": np.linalg.norm(d[:, frames.POSITION], axis=1),
+        "attitude": np.array([_attitude_difference(a, b) for a, b in zip(x_plant, x_analytic)]),
+        "velocity": np.linalg.norm(d[:, frames.VELOCITY], axis=1),
+        "rate": np.linalg.norm(d[:, frames.RATES], axis=1),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Linearisation
+# --------------------------------------------------------------------------------------------
+
+
+def tangent_to_paper_jacobian(vehicle: Vehicle, qpos0: np.ndarray, qvel0: np.ndarray, eps: float = FD_EPS):
+    """(12, 12) Jacobian of the paper state with respect to MuJoCo's tangent state at (qpos0, qvel0).
+
+    Column j perturbs MuJoCo's tangent coordinate j (``dq`` via ``mj_integratePos``, then
+    ``dv``) and differentiates :func:`quadsim.frames.mujoco_to_paper` centrally.
+    Only the free joint is perturbed (the vehicle has no other degrees of freedom).
+    """
+    m = vehicle.model
+    nv = m.nv
+    if nv != 6:
+        raise ConfigError(f"compare needs a vehicle whose only joint is the free joint (nv = 6), got nv = {nv}")
+    q, v = vehicle.qpos_adr, vehicle.qvel_adr
+
+    def paper(dx: np.ndarray) -> np.ndarray:
+        qpos = qpos0.copy()
+        mujoco.mj_integratePos(m, qpos, dx[:nv], 1.0)
+        qvel = qvel0 + dx[nv:]
+        return frames.mujoco_to_paper(qpos[q : q + 7], qvel[v : v + 6])
+
+    jac = np.zeros((12, 2 * nv))
+    for j in range(2 * nv):
+        dx = np.zeros(2 * nv)
+        dx[j] = eps
+        jac[:, j] = (paper(dx) - paper(-dx)) / (2 * eps)
+    return jac
+
+
+def continuous_from_euler(a_d: np.ndarray, b_d: np.ndarray, dt: float, nv: int):
+    """Exact continuous-time Jacobians from MuJoCo's semi-implicit Euler step at an equilibrium.
+
+    The step is ``v+ = v + dt a(q, v, u)``, ``q+ = q (+) dt v+``; linearised in tangent
+    coordinates with ``J = [[J_qq, J_qv], [J_vq, J_vv]]`` and ``J_vu`` the continuous Jacobians,
+    ``dv+ = dv + dt (J_vq dq + J_vv dv + J_vu du)`` and ``dq+ = dq + dt (J_qq dq + J_qv dv+)``.
+    Solving these for J (no truncation error, unlike ``(A_d - I) / dt``):
+
+    Returns:
+        (A (2nv, 2nv), B (2nv, nu)) of ``d/dt [dq, dv] = A [dq, dv] + B du``.
+    """
+    eye = np.eye(nv)
+    j_vq = a_d[nv:, :nv] / dt
+    j_vv = (a_d[nv:, nv:] - eye) / dt
+    j_vu = b_d[nv:] / dt
+    j_qv = (a_d[:nv, nv:] / dt) @ np.linalg.inv(eye + dt * j_vv)
+    j_qq = (a_d[:nv, :nv] - eye - dt * dt * j_qv @ j_vq) / dt
+    # The scheme has no direct input term in the position update (q+ depends on u only through
+    # v+), so J_qu is zero by construction; recovering it from b_d[:nv] = dt^2 J_qv J_vu would
+    # divide finite-difference noise by dt^2.
+    j_qu = np.zeros_like(j_vu)
+    a = np.block([[j_qq, j_qv], [j_vq, j_vv]])
+    b = np.vstack([j_qu, j_vu])
+    return a, b
+
+
+def continuous_from_zoh(a_d: np.ndarray, b_d: np.ndarray, dt: float):
+    """Continuous (A, B) whose zero-order-hold discretisation is (A_d, B_d).
+
+    ``expm([[A, B], [0, 0]] dt) = [[A_d, B_d], [0, I]]``, so one matrix logarithm of the
+    augmented transition matrix gives both A and B. Exact for a scheme that is the matrix
+    exponential; RK4's map is its fourth-order Taylor polynomial, which equals the exponential
+    when A^5 = 0 (the hover linearisation has A^4 = 0).
+    """
+    n, nu = b_d.shape
+    aug = np.zeros((n + nu, n + nu))
+    aug[:n, :n] = a_d
+    aug[:n, n:] = b_d
+    aug[n:, n:] = np.eye(nu)
+    log = scipy.linalg.logm(aug)
+    log = np.real_if_close(log, tol=1e6)
+    if np.iscomplexobj(log):
+        raise RuntimeError("matrix logarithm of the transition matrix is not real")
+    log = log / dt
+    return log[:n, :n], log[:n, n:]
+
+
+def _step_jacobian_fd(model: mujoco.MjModel, data: mujoco.MjData, eps: float = FD_EPS):
+    """Central differences of one ``mj_step`` in MuJoCo's tangent coordinates, any integrator.
+
+    Same conventions as ``mjd_transitionFD`` (perturb with ``mj_integratePos``, difference with
+    ``mj_differentiatePos``), written out because mjd_transitionFD refuses RK4.
+    """
+    nv, nu = model.nv, model.nu
+    qpos0, qvel0, ctrl0 = data.qpos.copy(), data.qvel.copy(), data.ctrl.copy()
+    time0 = data.time
+    work = mujoco.MjData(model)
+
+    def step(dx: np.ndarray, du: np.ndarray) -> np.ndarray:
+        mujoco.mj_resetData(model, work)
+        work.qpos[:] = qpos0
+        mujoco.mj_integratePos(model, work.qpos, dx[:nv], 1.0)
+        work.qvel[:] = qvel0 + dx[nv:]
+        work.ctrl[:] = ctrl0 + du
+        work.time = time0
+        mujoco.mj_step(model, work)
+        return work.qpos.copy(), work.qvel.copy()
+
+    q_ref, v_ref = step(np.zeros(2 * nv), np.zeros(nu))
+
+    def tangent(out: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        dq = np.zeros(nv)
+        mujoco.mj_differentiatePos(model, dq, 1.0, q_ref, out[0])
+        return np.concatenate([dq, out[1] - v_ref])
+
+    a_d = np.zeros((2 * nv, 2 * nv))
+    b_d = np.zeros((2 * nv, nu))
+    for j in range(2 * nv):
+        dx = np.zeros(2 * nv)
+        dx[j] = eps
+        a_d[:, j] = (tangent(step(dx, np.zeros(nu))) - tangent(step(-dx, np.zeros(nu)))) / (2 * eps)
+    for j in range(nu):
+        du = np.zeros(nu)
+        du[j] = eps
+        b_d[:, j] = (tangent(step(np.zeros(2 * nv), du)) - tangent(step(np.zeros(2 * nv), -du))) / (2 * eps)
+    return a_d, b_d
+
+
+def _relative_difference(a_fd, b_fd, a, b) -> dict[str, float]:
+    ra = float(np.max(np.abs(a_fd - a)) / np.max(np.abs(a)))
+    rb = float(np.max(np.abs(b_fd - b)) / np.max(np.abs(b)))
+    return {"A": ra, "B": rb, "max": max(ra, rb)}
+
+
+def linearisation(vehicle: Vehicle) -> dict[str, Any]:
+    """Finite-difference linearisations of the plant at hover vs the analytic A, B of Eq. (8).
+
+    Returns a dict with the paper-coordinate matrices (``A``, ``B`` analytic; ``A_fd``, ``B_fd``
+    from mjd_transitionFD; ``A_rk4``, ``B_rk4`` from the RK4 step) and their relative
+    differences.
+    """
+    analytic = AnalyticModel(vehicle.params)
+    a, b = analytic.linearise()
+    actuators = vehicle.actuator_ids
+
+    def at_hover(integrator: str) -> Plant:
+        plant = Plant(_compared_vehicle(vehicle), timestep=TIMESTEP, integrator=integrator)
+        _hover_state(plant)
+        plant.data.ctrl[:] = 0.0
+        plant.set_command(analytic.trim())
+        mujoco.mj_forward(plant.model, plant.data)
+        return plant
+
+    # mjd_transitionFD of the semi-implicit Euler step.
+    euler = at_hover("euler")
+    m, d = euler.model, euler.data
+    nv, nu = m.nv, m.nu
+    jac = tangent_to_paper_jacobian(euler.vehicle, d.qpos.copy(), d.qvel.copy())
+    jac_inv = np.linalg.inv(jac)
+    a_d = np.zeros((2 * nv + m.na, 2 * nv + m.na))
+    b_d = np.zeros((2 * nv + m.na, nu))
+    mujoco.mjd_transitionFD(m, d, FD_EPS, 1, a_d, b_d, None, None)
+    a_mj, b_mj = continuous_from_euler(a_d[: 2 * nv, : 2 * nv], b_d[: 2 * nv], euler.dt, nv)
+    a_fd = jac @ a_mj @ jac_inv
+    b_fd = (jac @ b_mj)[:, actuators]
+
+    # The RK4 step the plant flies, through the matrix logarithm.
+    rk4 = at_hover(INTEGRATOR)
+    a_d4, b_d4 = _step_jacobian_fd(rk4.model, rk4.data)
+    a_mj4, b_mj4 = continuous_from_zoh(a_d4, b_d4, rk4.dt)
+    a_rk4 = jac @ a_mj4 @ jac_inv
+    b_rk4 = (jac @ b_mj4)[:, actuators]
+
+    return {
+        "A": a,
+        "B": b,
+        "A_fd": a_fd,
+        "B_fd": b_fd,
+        "A_rk4": a_rk4,
+        "B_rk4": b_rk4,
+        "transitionFD": _relative_difference(a_fd, b_fd, a, b),
+        "rk4_step": _relative_difference(a_rk4, b_rk4, a, b),
+        # Cross-check of the conversion: the naive first-order (A_d - I)/dt of the RK4 step.
+        "rk4_first_order": _relative_difference(
+            jac @ ((a_d4 - np.eye(2 * nv)) / rk4.dt) @ jac_inv, (jac @ (b_d4 / rk4.dt))[:, actuators], a, b
+        ),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# The library function and the command
+# --------------------------------------------------------------------------------------------
+
+
+def compare(
+    vehicle: Vehicle | None = None, seed: int = 0, duration: float = 5.0, *, keep_series: bool = False
+) -> dict[str, Any]:
+    """Compare the MuJoCo plant with the analytic model (Eqs. 5-8) of the same vehicle.
+
+    Args:
+        vehicle: the vehicle (default: the Draganfly X-pro). Its model is copied, not edited.
+        seed: seed of the input sequence.
+        duration: length of the flight [s].
+        keep_series: also return the time series under ``"series"`` (numpy arrays, not JSON).
+
+    Returns:
+        A JSON-ready dict: ``max_position_difference`` [m], ``max_attitude_difference`` [rad]
+        (geodesic angle), ``max_velocity_difference`` [m/s], ``max_rate_difference`` [rad/s],
+        ``linearisation_difference`` (mjd_transitionFD vs Eq. 8, relative to the largest entry of
+        A and of B, the larger of the two), details under ``"linearisation"``, and how exciting
+        the flight was (``max_tilt`` [rad], ``max_speed`` [m/s], ``max_rate`` [rad/s], ...).
+    """
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"--duration must be a positive finite number of seconds, got {duration}")
+    vehicle = load_vehicle() if vehicle is None else vehicle
+    flown = fly_both(_compared_vehicle(vehicle), seed, float(duration))
+    res = residuals(flown["x_plant"], flown["x_analytic"])
+    lin = linearisation(vehicle)
+    xp = flown["x_plant"]
+    tilt = np.arccos(np.clip(np.cos(xp[:, frames.PHI]) * np.cos(xp[:, frames.THETA]), -1.0, 1.0))
+    u = flown["u"]
+    trim = AnalyticModel(vehicle.params).trim()
+    out: dict[str, Any] = {
+        "model": str(vehicle.source),
+        "seed": int(seed),
+        "duration": float(flown["t"][-1]),
+        "timestep": flown["dt"],
+        "integrator": INTEGRATOR,
+        "analytic_integrator": f"solve_ivp DOP853 rtol={RTOL:g} atol={ATOL:g}, one solve per hold interval",
+        "max_position_difference": float(res["position"].max()),
+        "max_attitude_difference": float(res["attitude"].max()),
+        "max_velocity_difference": float(res["velocity"].max()),
+        "max_rate_difference": float(res["rate"].max()),
+        "final_position_difference": float(res["position"][-1]),
+        "linearisation_difference": lin["transitionFD"]["max"],
+        "linearisation": {
+            "transitionFD": lin["transitionFD"],
+            "rk4_step_logm": lin["rk4_step"],
+            "rk4_step_first_order": lin["rk4_first_order"],
+            "method": (
+                "mjd_transitionFD (centred, eps 1e-6) of the semi-implicit Euler step at hover, "
+                "inverted exactly; rk4_step_logm: centred differences of the RK4 step, logm of the "
+                "ZOH-augmented transition matrix; both mapped to paper coordinates with the exact "
+                "Jacobian of mujoco_to_paper"
+            ),
+        },
+        "excitation": {
+            "max_tilt": float(tilt.max()),
+            "max_abs_yaw": float(np.abs(xp[:, frames.PSI]).max()),
+            "max_speed": float(np.linalg.norm(xp[:, frames.VELOCITY], axis=1).max()),
+            "max_rate": float(np.linalg.norm(xp[:, frames.RATES], axis=1).max()),
+            "max_displacement": float(np.linalg.norm(xp[:, frames.POSITION] - xp[0, frames.POSITION], axis=1).max()),
+            "command_deviation_max": float(np.abs(u - trim).max()),
+        },
+        "plant_contact": bool(flown["contact"]),
+        "plant_unstable": bool(flown["unstable"]),
+    }
+    if keep_series:
+        out["series"] = {"t": flown["t"], "u": u, **res}
+    return out
+
+
+def plot_residuals(result: dict[str, Any], path: str | Path) -> None:
+    """Residuals vs time (log scale) of a :func:`compare` result made with ``keep_series=True``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = result["series"]
+    t = s["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    floor = 1e-17
+    ax = axes[0]
+    ax.semilogy(t, np.maximum(s["position"], floor), label="position [m]")
+    ax.semilogy(t, np.maximum(s["attitude"], floor), label="attitude [rad]")
+    ax.set_ylabel("|MuJoCo - analytic|")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(
+        f"MuJoCo plant vs analytic model (seed {result['seed']}): max position "
+        f"{result['max_position_difference']:.2e} m, attitude {result['max_attitude_difference']:.2e} rad; "
+        f"linearisation {result['linearisation_difference']:.1e}",
+        fontsize=9,
+    )
+    ax = axes[1]
+    ax.semilogy(t, np.maximum(s["velocity"], floor), label="body velocity [m/s]")
+    ax.semilogy(t, np.maximum(s["rate"], floor), label="body rate [rad/s]")
+    ax.set_ylabel("|MuJoCo - analytic|")
+    ax.legend(loc="best", fontsize=8)
+    ax = axes[2]
+    for i in range(s["u"].shape[1]):
+        ax.plot(t[:-1], s["u"][:, i], lw=0.8, label=f"rotor {i + 1}")
+    ax.set_ylabel("command u [V$^2$]")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="best", fontsize=8, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--plot", metavar="FILE.png", help="plot the residuals vs time")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the input sequence (default 0)")
+    parser.add_argument("--duration", type=float, default=5.0, help="flight time [s] (default 5)")
+    parser.add_argument("--model", help="MJCF file of the vehicle (default the Draganfly X-pro)")
+
+
+def _print_text(r: dict[str, Any]) -> None:
+    lin = r["linearisation"]
+    ex = r["excitation"]
+    print(f"model      {r['model']}")
+    print(f"flight     {r['duration']:g} s, seed {r['seed']}, MuJoCo {r['integrator']} at {1 / r['timestep']:g} Hz "
+          f"vs {r['analytic_integrator']}")
+    print(f"excitation max tilt {math.degrees(ex['max_tilt']):.1f} deg, max rate {ex['max_rate']:.2f} rad/s, "
+          f"max speed {ex['max_speed']:.2f} m/s, commands trim +-{ex['command_deviation_max']:.2f} V^2")
+    print(f"position   max difference {r['max_position_difference']:.3e} m")
+    print(f"attitude   max difference {r['max_attitude_difference']:.3e} rad")
+    print(f"velocity   max difference {r['max_velocity_difference']:.3e} m/s")
+    print(f"rates      max difference {r['max_rate_difference']:.3e} rad/s")
+    print(f"linearisation (relative to the largest entry): mjd_transitionFD A {lin['transitionFD']['A']:.2e}, "
+          f"B {lin['transitionFD']['B']:.2e}; RK4 step + logm A {lin['rk4_step_logm']['A']:.2e}, "
+          f"B {lin['rk4_step_logm']['B']:.2e}")
+    if r["plant_contact"] or r["plant_unstable"]:
+        print("warning: the plant touched something or raised an instability warning; the comparison is void")
+
+
+def main(args: argparse.Namespace) -> int:
+    plot_path = None
+    if args.plot is not None:
+        plot_path = Path(args.plot)
+        if plot_path.suffix.lower() != ".png":
+            raise ConfigError(f"{args.plot}: expected a .png file")
+        if not plot_path.parent.exists():
+            raise ConfigError(f"{args.plot}: directory {plot_path.parent} does not exist")
+    if not math.isfinite(args.duration) or args.duration <= 0:
+        raise ConfigError(f"--duration must be a positive finite number of seconds, got {args.duration}")
+    vehicle = load_vehicle(args.model)
+    result = compare(vehicle, seed=args.seed, duration=args.duration, keep_series=plot_path is not None)
+    if plot_path is not None:
+        plot_residuals(result, plot_path)
+    result.pop("series", None)
+    if args.json:
+        json.dump(result, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        _print_text(result)
+    return 0

@@ -1,0 +1,693 @@
+"""rerun logging of a flight: live streams, saved recordings (.rrd) and the layout they open on.
+
+Three entry points, all writing the same entities:
+
+* :func:`log_rollout` logs a finished :class:`~quadsim.sim.RolloutResult` in batches with
+  ``send_columns`` (one call per entity for the whole flight, every control step);
+* :func:`save_rrd` writes such a recording to a file (via a temporary file renamed at the end,
+  so an error never leaves a half-written recording);
+* :class:`LiveStreamer` is an ``on_step`` observer for :meth:`quadsim.sim.Rollout.run` that
+  streams a decimated view (``rate_hz`` frames per simulated second) to a viewer, sending its
+  frames in small batches; a step it skips costs one float comparison.
+
+Frames. rerun shows MuJoCo's z-up world: x north, y west, z up (``world`` is logged as
+``RIGHT_HAND_Z_UP``). A paper/NED position (N, E, D) is drawn at (N, -E, -D); the vehicle's
+body frame in the 3D view is MuJoCo's FLU (x forward, y left, z up). Poses come from
+:meth:`RolloutResult.mujoco_positions` and :meth:`RolloutResult.mujoco_quaternions`; MuJoCo
+quaternions are (w, x, y, z), rerun's are (x, y, z, w) and are reordered here. The *time
+series* stay in the paper's frame: position and reference in NED [m], attitude as ZYX Euler
+roll/pitch/yaw [deg], so the plots read like the paper's figures.
+
+Entities (timeline ``time``, a duration in seconds since the start of the flight):
+
+==============================  =====================================================
+``world``                       static: view coordinates (z-up)
+``world/vehicle``               Transform3D: the body pose each control step
+``world/vehicle/geometry/NAME`` static: the vehicle's MJCF geoms (box, capsule, cylinder,
+                                sphere, ellipsoid) in the body frame, with their rgba
+``world/vehicle/thrust``        Arrows3D: one arrow per rotor from its site along the thrust
+                                it produces, length ``thrust_scale`` m/N, green when the
+                                thrust has its nominal sign, red when reversed
+``world/trajectory``            LineStrips3D: the flown path (static in a saved file,
+                                growing in a live stream)
+``world/reference``             LineStrips3D: the reference path
+``world/faults/I``              Points3D with a label at the vehicle's position when fault
+                                event I (start or end) happened, from its time on
+``events``                      TextLog: fault events, active-model switches, divergence
+``info``                        static TextDocument: the scenario and model names as JSON
+``plots/position/{X,Y,Z}``      Scalars [flown, reference], NED [m]
+``plots/position_error``        Scalars ||p - r|| [m]
+``plots/attitude``              Scalars [phi, theta, psi] [deg]
+``plots/commands``              Scalars u_1..u_4 as applied [V^2]
+``plots/thrust``                Scalars rotor thrusts along their nominal direction [N]
+``plots/active_model``          Scalars active model index (multiple-model controllers)
+``plots/costs``                 Scalars J_i of Eq. (27), one series per model
+``plots/signals/NAME``          Scalars each internal controller signal (estimates, ...)
+==============================  =====================================================
+
+Thrust arrows. The result records only the commands u. The thrust rotor i produces is u_i
+times its thrust gain, the force part of its actuator gear, which faults change. For a saved
+flight the gains are rebuilt from the scenario's fault specs with the fault plugins' own
+:meth:`faults.Fault.edit` applied to the nominal gear (from ``vehicle.params``, read when the
+vehicle was loaded), so an inverted rotor's arrow points down its axis and turns red from the
+fault's onset. A live stream reads the gear from ``vehicle.model`` as the schedule has edited
+it, so the streamer must be given the vehicle the rollout flies (``Rollout.vehicle``).
+Non-finite states (a flight lost to a NaN) are left out of the pose and arrows.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from faults import ModelEdit
+from quadsim import frames
+from quadsim.errors import ConfigError, QuadsimError
+from quadsim.vehicle import Vehicle
+
+APPLICATION_ID = "quadsim"
+TIMELINE = "time"
+#: Address of a viewer started with plain ``rerun`` on this machine.
+DEFAULT_ADDRESS = "rerun+http://127.0.0.1:9876/proxy"
+#: MuJoCo's viewers show geom groups 0-2 by default; group 3 and up (collision) are not drawn.
+VISIBLE_GEOM_GROUPS = 3
+
+_GREEN = np.array([40, 190, 70, 255], dtype=np.uint8)
+_RED = np.array([230, 40, 40, 255], dtype=np.uint8)
+_GREY = np.array([150, 150, 150, 255], dtype=np.uint8)
+_ROTOR_COLORS = [(220, 50, 50), (60, 120, 220), (60, 170, 80), (200, 140, 30)]
+#: Commands smaller than this [V^2] draw a grey arrow (no thrust to speak of).
+_ZERO_COMMAND = 1e-9
+
+
+class RecordingError(QuadsimError):
+    """A recording cannot be written, or a file is missing, truncated or not a rerun recording."""
+
+
+# --------------------------------------------------------------------------------------------
+# The vehicle as rerun sees it: geoms and rotors in the body frame (MuJoCo FLU).
+
+
+@dataclass(frozen=True)
+class Geom:
+    """One MJCF geom of the vehicle, in the vehicle body's frame (FLU).
+
+    Attributes:
+        name: the geom's name, or ``geomID`` if unnamed.
+        type: a ``mujoco.mjtGeom`` value.
+        pos: (3,) centre [m], body FLU.
+        quat: (4,) orientation (w, x, y, z), geom -> body.
+        size: (3,) MuJoCo size parameters (meaning depends on type).
+        rgba: (4,) colour in [0, 1] (the material's if the geom uses its default rgba).
+    """
+
+    name: str
+    type: int
+    pos: np.ndarray
+    quat: np.ndarray
+    size: np.ndarray
+    rgba: np.ndarray
+
+
+@dataclass(frozen=True)
+class VehicleDrawing:
+    """What the 3D view needs of a vehicle, read once from its MjModel.
+
+    Attributes:
+        geoms: visible geoms of the vehicle's subtree, body frame.
+        rotor_positions: (4, 3) rotor site positions [m], body FLU.
+        site_rot: (4, 3, 3) rotor site frame -> body FLU rotations.
+        nominal_gear: (4, 6) nominal actuator gears (force part rebuilt from ``params``; the
+            torque part is not drawn and is left zero).
+        nominal_thrust: (4, 3) nominal thrust per unit command [N/V^2], body FLU.
+        thrust_scale: arrow length per newton [m/N]: half an arm at hover thrust.
+    """
+
+    geoms: tuple[Geom, ...]
+    rotor_positions: np.ndarray
+    site_rot: np.ndarray
+    nominal_gear: np.ndarray
+    nominal_thrust: np.ndarray
+    thrust_scale: float
+
+
+def vehicle_drawing(vehicle: Vehicle) -> VehicleDrawing:
+    """Read the vehicle's geoms and rotor frames from its model (ids looked up, not assumed).
+
+    Kinematics is evaluated in a scratch MjData with the free body at the origin, unrotated,
+    so world poses are body poses; geoms of child bodies are included.
+    """
+    model = vehicle.model
+    data = mujoco.MjData(model)
+    data.qpos[vehicle.qpos_adr : vehicle.qpos_adr + 7] = [0, 0, 0, 1, 0, 0, 0]
+    mujoco.mj_kinematics(model, data)
+    body_pos = data.xpos[vehicle.body_id].copy()
+    body_rot = data.xmat[vehicle.body_id].reshape(3, 3).copy()
+
+    subtree = {vehicle.body_id}
+    for b in range(vehicle.body_id + 1, model.nbody):  # MuJoCo orders children after parents
+        if int(model.body_parentid[b]) in subtree:
+            subtree.add(b)
+    default_rgba = np.array([0.5, 0.5, 0.5, 1.0])
+    geoms = []
+    for g in range(model.ngeom):
+        if int(model.geom_bodyid[g]) not in subtree or int(model.geom_group[g]) >= VISIBLE_GEOM_GROUPS:
+            continue
+        rot = body_rot.T @ data.geom_xmat[g].reshape(3, 3)
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, rot.ravel())
+        rgba = model.geom_rgba[g].astype(float)
+        mat = int(model.geom_matid[g])
+        if mat >= 0 and np.allclose(rgba, default_rgba):
+            rgba = model.mat_rgba[mat].astype(float)
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+        geoms.append(Geom(name, int(model.geom_type[g]), body_rot.T @ (data.geom_xpos[g] - body_pos),
+                          quat, model.geom_size[g].astype(float).copy(), rgba))
+
+    sites = vehicle.site_ids
+    rotor_positions = np.array([body_rot.T @ (data.site_xpos[s] - body_pos) for s in sites])
+    site_rot = np.array([body_rot.T @ data.site_xmat[s].reshape(3, 3) for s in sites])
+    # params.wrench[0:3] is each rotor's force per unit command in body FRD at the nominal gear.
+    nominal_thrust = (frames.T_FLIP @ np.asarray(vehicle.params.wrench[0:3])).T  # (4, 3) FLU
+    nominal_gear = np.zeros((len(sites), 6))
+    nominal_gear[:, 0:3] = np.einsum("iba,ib->ia", site_rot, nominal_thrust)  # site frame
+    p = vehicle.params
+    hover_thrust = p.weight / len(sites)
+    scale = 0.5 * float(np.mean(p.arm_lengths)) / hover_thrust if hover_thrust > 0 else 0.05
+    return VehicleDrawing(tuple(geoms), rotor_positions, site_rot, nominal_gear, nominal_thrust, scale)
+
+
+def _time_column(t) -> rr.TimeColumn:
+    """The ``time`` timeline for times t [s], rounded to whole nanoseconds (rerun would
+    truncate float seconds, turning 1.025 s into 1.024999999 s)."""
+    ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
+
+
+def _xyzw(quat_wxyz: np.ndarray) -> np.ndarray:
+    """rerun order (x, y, z, w) from MuJoCo's (w, x, y, z); works on (4,) and (N, 4)."""
+    return np.roll(np.asarray(quat_wxyz, dtype=float), -1, axis=-1)
+
+
+def _rgba8(rgba: np.ndarray) -> np.ndarray:
+    return np.clip(np.round(np.asarray(rgba) * 255.0), 0, 255).astype(np.uint8)
+
+
+def log_static_scene(rec: rr.RecordingStream, drawing: VehicleDrawing) -> None:
+    """World axes, the vehicle's geoms and the thrust arrows' origins (static)."""
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    for g in drawing.geoms:
+        path = f"world/vehicle/geometry/{g.name}"
+        q = _xyzw(g.quat)
+        color = _rgba8(g.rgba)
+        if g.type == mujoco.mjtGeom.mjGEOM_BOX:
+            arch = rr.Boxes3D(half_sizes=[g.size], centers=[g.pos], quaternions=[q], colors=[color],
+                              fill_mode="solid")
+        elif g.type == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            # MuJoCo: centred, half-length size[1] along the geom z; rerun: from its translation
+            # along +z for `length`.
+            half = g.size[1]
+            axis = _quat_rotate(g.quat, np.array([0.0, 0.0, 1.0]))
+            arch = rr.Capsules3D(lengths=[2 * half], radii=[g.size[0]], translations=[g.pos - half * axis],
+                                 quaternions=[q], colors=[color], fill_mode="solid")
+        elif g.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            arch = rr.Cylinders3D(lengths=[2 * g.size[1]], radii=[g.size[0]], centers=[g.pos],
+                                  quaternions=[q], colors=[color], fill_mode="solid")
+        elif g.type in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
+            half = [g.size[0]] * 3 if g.type == mujoco.mjtGeom.mjGEOM_SPHERE else g.size
+            arch = rr.Ellipsoids3D(half_sizes=[half], centers=[g.pos], quaternions=[q], colors=[color],
+                                   fill_mode="solid")
+        else:  # meshes, planes, height fields: not drawn
+            continue
+        rec.log(path, arch, static=True)
+    rec.log("world/vehicle/thrust",
+            rr.Arrows3D.from_fields(origins=drawing.rotor_positions,
+                                    labels=[str(i + 1) for i in range(len(drawing.rotor_positions))],
+                                    show_labels=False),
+            static=True)
+
+
+def _quat_rotate(q_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    mujoco.mju_rotVecQuat(out, v, q_wxyz)
+    return out
+
+
+def _series_style(rec: rr.RecordingStream, path: str, names: Sequence[str], *, step: bool = False,
+                  colors: Sequence[Sequence[int]] | None = None) -> None:
+    rec.log(path, rr.SeriesLines(names=list(names), colors=colors,
+                                 interpolation_mode="stepafter" if step else None), static=True)
+
+
+def log_series_styles(rec: rr.RecordingStream, model_names: Sequence[str] = (),
+                      signal_sizes: dict[str, int] | None = None) -> None:
+    """Names and colours of the plotted series (static)."""
+    for axis, meaning in zip("XYZ", ("north", "east", "down")):
+        _series_style(rec, f"plots/position/{axis}", [f"{axis} ({meaning}) [m]", f"{axis} reference [m]"],
+                      colors=[(230, 120, 30), (120, 120, 120)])
+    _series_style(rec, "plots/position_error", ["||p - r|| [m]"])
+    _series_style(rec, "plots/attitude", ["phi [deg]", "theta [deg]", "psi [deg]"])
+    _series_style(rec, "plots/commands", [f"u{i + 1} [V^2]" for i in range(4)], colors=_ROTOR_COLORS)
+    _series_style(rec, "plots/thrust", [f"rotor {i + 1} thrust [N]" for i in range(4)], colors=_ROTOR_COLORS)
+    _series_style(rec, "plots/active_model", ["active model"], step=True)
+    if model_names:
+        _series_style(rec, "plots/costs", [f"J{i} {n}" for i, n in enumerate(model_names)])
+    for name, size in (signal_sizes or {}).items():
+        _series_style(rec, f"plots/signals/{name}",
+                      [name] if size == 1 else [f"{name}[{j}]" for j in range(size)])
+
+
+# --------------------------------------------------------------------------------------------
+# Columns shared by saved recordings and live batches.
+
+
+def _thrust_arrows(drawing: VehicleDrawing, u: np.ndarray, gains: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Arrow vectors (N, 4, 3) [m], colours (N, 4, 4) and signed thrusts (N, 4) [N].
+
+    Args:
+        u: (N, 4) applied commands [V^2].
+        gains: (N, 4, 3) thrust per unit command [N/V^2] in body FLU, faults included.
+    """
+    force = u[:, :, None] * gains  # (N, 4, 3) [N], body FLU
+    direction = drawing.nominal_thrust / np.maximum(
+        np.linalg.norm(drawing.nominal_thrust, axis=1, keepdims=True), 1e-300)
+    thrust = np.einsum("nij,ij->ni", force, direction)
+    colors = np.where((thrust > 0)[..., None], _GREEN, _RED)
+    colors[np.abs(u) < _ZERO_COMMAND] = _GREY
+    return force * drawing.thrust_scale, colors, thrust
+
+
+def _send_frames(rec: rr.RecordingStream, drawing: VehicleDrawing, t: np.ndarray, x: np.ndarray,
+                 ref: np.ndarray, u: np.ndarray, gains: np.ndarray, pos: np.ndarray, quat_wxyz: np.ndarray,
+                 active: np.ndarray | None, costs: np.ndarray | None, signals: dict[str, np.ndarray]) -> None:
+    """Send N frames (rows) of every time-varying entity, one ``send_columns`` call each."""
+    n = len(t)
+    if n == 0:
+        return
+    times = [_time_column(t)]
+
+    def scalars(path: str, values: np.ndarray) -> None:
+        values = np.asarray(values, dtype=float)
+        cols = rr.Scalars.columns(scalars=values.reshape(n, -1).ravel())
+        if values.ndim == 2 and values.shape[1] > 1:
+            cols = cols.partition(np.full(n, values.shape[1]))
+        rec.send_columns(path, indexes=times, columns=cols)
+
+    finite = np.all(np.isfinite(x), axis=1)
+    m = int(finite.sum())
+    if m:
+        keep = slice(None) if m == n else finite
+        pose_times = times if m == n else [_time_column(t[finite])]
+        rec.send_columns("world/vehicle", indexes=pose_times,
+                         columns=rr.Transform3D.columns(translation=pos[keep], quaternion=_xyzw(quat_wxyz[keep])))
+        vectors, colors, _ = _thrust_arrows(drawing, u[keep], gains[keep])
+        rec.send_columns("world/vehicle/thrust", indexes=pose_times,
+                         columns=rr.Arrows3D.columns(vectors=vectors.reshape(-1, 3),
+                                                     colors=colors.reshape(-1, 4)).partition(np.full(m, 4)))
+    for j, axis in enumerate("XYZ"):
+        scalars(f"plots/position/{axis}", np.column_stack([x[:, frames.X + j], ref[:, j]]))
+    scalars("plots/position_error", np.linalg.norm(x[:, frames.POSITION] - ref[:, 0:3], axis=1))
+    scalars("plots/attitude", np.degrees(x[:, frames.EULER]))
+    scalars("plots/commands", u)
+    scalars("plots/thrust", _thrust_arrows(drawing, u, gains)[2])
+    if active is not None:
+        scalars("plots/active_model", active)
+    if costs is not None:
+        scalars("plots/costs", costs)
+    for name, values in signals.items():
+        scalars(f"plots/signals/{name}", values)
+
+
+def _gains_over_time(result, drawing: VehicleDrawing) -> np.ndarray:
+    """(N, 4, 3) thrust per unit command [N/V^2], body FLU, at each step of the flight.
+
+    The fault plugins' edits are applied to the nominal gear at each distinct combination of
+    fault levels (a handful for abrupt faults; every step of a ramp).
+    """
+    n = len(result.t)
+    faults = [f for f in result.scenario.parsed_faults() if not f.edits_command()]
+    nominal = np.einsum("iab,ib->ia", drawing.site_rot, drawing.nominal_gear[:, 0:3])
+    if not faults:
+        return np.broadcast_to(nominal, (n, *nominal.shape))
+    levels = np.array([[f.level(float(t)) for f in faults] for t in result.t])
+    rows, inverse = np.unique(levels, axis=0, return_inverse=True)
+    table = np.empty((len(rows), *nominal.shape))
+    for r, row in enumerate(rows):
+        edit = ModelEdit(drawing.nominal_gear.copy(), np.zeros(3))
+        for f, lv in zip(faults, row):
+            if lv > 0.0:
+                f.edit(edit, float(lv))
+        table[r] = np.einsum("iab,ib->ia", drawing.site_rot, edit.gear[:, 0:3])
+    return table[inverse.ravel()]
+
+
+def _model_name(names: Sequence[str], i: int) -> str:
+    return names[i] if 0 <= i < len(names) else f"model {i}"
+
+
+def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream) -> None:
+    """Log a whole rollout to ``recording``, every control step, in batches (``send_columns``).
+
+    Args:
+        result: a :class:`~quadsim.sim.RolloutResult`.
+        vehicle: the vehicle flown (its geometry and nominal rotor gains are drawn).
+        recording: where to log (a file sink, a viewer connection, or memory).
+    """
+    rec = recording
+    drawing = vehicle_drawing(vehicle)
+    t = np.asarray(result.t, dtype=float)
+    x = np.asarray(result.x, dtype=float)
+    signals = {k: np.asarray(v) for k, v in result.signals.items()}
+    log_static_scene(rec, drawing)
+    log_series_styles(rec, result.model_names, {k: v.shape[1] if v.ndim == 2 else 1 for k, v in signals.items()})
+    rec.log("info", rr.TextDocument(json.dumps(_info(result), indent=2), media_type="text/plain"), static=True)
+
+    finite = np.all(np.isfinite(x), axis=1)
+    pos = np.zeros((len(t), 3))
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (len(t), 1))
+    pos[finite] = result.mujoco_positions()[finite]
+    if np.all(finite):
+        quat = result.mujoco_quaternions()
+    else:
+        quat[finite] = np.array([frames.euler_to_quat_mujoco(*e) for e in x[finite][:, frames.EULER]])
+    gains = _gains_over_time(result, drawing)
+    _send_frames(rec, drawing, t, x, np.asarray(result.ref, dtype=float), np.asarray(result.u, dtype=float),
+                 gains, pos, quat, result.active_model, result.costs, signals)
+
+    rec.log("world/trajectory", rr.LineStrips3D([pos[finite]], radii=0.01, colors=[(230, 120, 30)]), static=True)
+    ref_zup = np.asarray(result.ref, dtype=float)[:, 0:3] * np.array([1.0, -1.0, -1.0])
+    rec.log("world/reference", rr.LineStrips3D([ref_zup], radii=0.006, colors=[(120, 120, 120)]), static=True)
+
+    # Fault events: a labelled marker where the vehicle was, and a line in the event log.
+    events: list[tuple[float, str, str]] = []
+    last = np.flatnonzero(finite)
+    for i, ev in enumerate(result.fault_events):
+        k = min(int(np.searchsorted(t, ev["time"] - 1e-12)), len(t) - 1)
+        if last.size:
+            k = int(last[min(np.searchsorted(last, k), last.size - 1)])
+        label = f"fault {ev['event']}: {ev['spec']}"
+        rec.send_columns(f"world/faults/{i}", indexes=[_time_column([ev["time"]])],
+                         columns=rr.Points3D.columns(positions=[pos[k]], labels=[label], radii=[0.06],
+                                                     colors=[(230, 40, 40)]))
+        events.append((float(ev["time"]), label, "WARN"))
+    if result.active_model is not None:
+        a = np.asarray(result.active_model)
+        for k in np.flatnonzero(np.diff(a)) + 1:
+            events.append((float(t[k]), f"active model {a[k - 1]} ({_model_name(result.model_names, int(a[k - 1]))})"
+                                        f" -> {a[k]} ({_model_name(result.model_names, int(a[k]))})", "INFO"))
+    if result.diverged:
+        events.append((float(result.diverged_at), f"flight lost: {result.diverged_reason}", "ERROR"))
+    if events:
+        events.sort(key=lambda e: e[0])
+        rec.send_columns("events", indexes=[_time_column([e[0] for e in events])],
+                         columns=rr.TextLog.columns(text=[e[1] for e in events], level=[e[2] for e in events]))
+
+
+def _info(result) -> dict:
+    return {
+        "scenario": result.scenario.to_dict(),
+        "model_names": list(result.model_names),
+        "fault_events": list(result.fault_events),
+        "diverged": bool(result.diverged),
+        "diverged_at": result.diverged_at,
+        "diverged_reason": result.diverged_reason,
+        "steps": len(result.t),
+    }
+
+
+def blueprint(signal_names: Sequence[str] = (), multiple_model: bool = True) -> rrb.Blueprint:
+    """The layout a recording opens on: 3D view and events left; tracking, attitude, rotors
+    and the active model right."""
+    position = rrb.Tabs(
+        rrb.TimeSeriesView(origin="/plots/position/Z", name="Z (down) vs reference"),
+        rrb.TimeSeriesView(origin="/plots/position/X", name="X (north) vs reference"),
+        rrb.TimeSeriesView(origin="/plots/position/Y", name="Y (east) vs reference"),
+        rrb.TimeSeriesView(origin="/plots/position_error", name="position error"),
+    )
+    rotors = rrb.Tabs(
+        rrb.TimeSeriesView(origin="/plots/commands", name="rotor commands"),
+        rrb.TimeSeriesView(origin="/plots/thrust", name="rotor thrust"),
+    )
+    models = [rrb.TimeSeriesView(origin="/plots/active_model", name="active model")] if multiple_model else []
+    if multiple_model:
+        models.append(rrb.TimeSeriesView(origin="/plots/costs", name="switching costs J_i"))
+    models += [rrb.TimeSeriesView(origin=f"/plots/signals/{s}", name=s) for s in signal_names]
+    if not signal_names:
+        models.append(rrb.TimeSeriesView(origin="/plots/signals", name="controller signals"))
+    right = rrb.Vertical(
+        position,
+        rrb.TimeSeriesView(origin="/plots/attitude", name="attitude (ZYX Euler)"),
+        rotors,
+        rrb.Tabs(*models),
+    )
+    left = rrb.Vertical(
+        rrb.Spatial3DView(origin="/world", name="3D (z-up: x north, y west)"),
+        rrb.TextLogView(origin="/events", name="events"),
+        row_shares=[5, 1],
+    )
+    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]), collapse_panels=True)
+
+
+def _result_blueprint(result) -> rrb.Blueprint:
+    names = [k for k in result.signals]
+    return blueprint(names, multiple_model=result.active_model is not None)
+
+
+def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike) -> Path:
+    """Write the rollout to a rerun recording file, every control step.
+
+    The file is written beside ``path`` under a temporary name and renamed when complete; on
+    any error the temporary file is removed and nothing appears at ``path``.
+
+    Returns:
+        The path written.
+
+    Raises:
+        RecordingError: the directory does not exist or the file cannot be written.
+    """
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise RecordingError(f"cannot save recording to {path}: it is a directory")
+    if not parent.is_dir():
+        raise RecordingError(f"cannot save recording to {path}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise RecordingError(f"cannot save recording to {path}: directory {parent} is not writable")
+    # rerun creates the temporary file itself (with the usual permissions); same directory, so
+    # the final rename is atomic.
+    tmp = parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part"
+    try:
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        sc = result.scenario
+        rec.send_recording_name(f"{sc.controller} {' '.join(sc.faults) or 'no fault'}")
+        rec.save(tmp, default_blueprint=_result_blueprint(result))
+        log_rollout(result, vehicle, rec)
+        rec.flush()
+        rec.disconnect()  # closes the file sink: the footer is written
+        _check_complete(tmp, path)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _check_complete(tmp: Path, path: Path) -> None:
+    """The written file must open with its footer (rerun reports write errors asynchronously)."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            RrdReader(tmp).store()
+    except Exception as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RecordingError(f"writing recording {path} failed: {first}") from None
+
+
+# --------------------------------------------------------------------------------------------
+# Live streaming.
+
+
+def viewer_url(address: str | None) -> str:
+    """A rerun gRPC URL from ``host:port``, ``:port``, a full ``rerun+http://`` URL, or None."""
+    if address is None or not str(address).strip():
+        return DEFAULT_ADDRESS
+    address = str(address).strip()
+    if "://" in address:
+        return address
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"viewer address must be HOST:PORT or a rerun+http:// URL, got {address!r}")
+    return f"rerun+http://{host or '127.0.0.1'}:{port}/proxy"
+
+
+class LiveStreamer:
+    """An ``on_step`` observer streaming a decimated view of the flight to a rerun viewer.
+
+    Every ``1 / rate_hz`` simulated seconds it records one frame (pose, thrust arrows, the
+    time series); frames are sent in batches of ``batch`` with ``send_columns``. Steps between
+    frames cost one comparison.
+
+    Args:
+        vehicle: the vehicle being flown: pass ``Rollout.vehicle``, whose model the fault
+            schedule edits (the thrust arrows and fault markers read its gears live).
+        connect: viewer address (``HOST:PORT`` or a ``rerun+http://`` URL). With neither
+            ``connect`` nor ``spawn`` the default local viewer (``127.0.0.1:9876``) is used.
+        spawn: start a viewer (the ``rerun`` binary) and stream to it; with ``connect`` too,
+            the spawned viewer is started and the stream goes to ``connect``.
+        rate_hz: frames per simulated second (> 0).
+        batch: frames per send (>= 1); the default sends about ten batches per simulated second.
+        recording: an existing recording stream to log into instead (then no connection is made).
+    """
+
+    def __init__(self, vehicle: Vehicle, connect: str | None = None, spawn: bool = False, rate_hz: float = 30.0,
+                 *, batch: int | None = None, recording: rr.RecordingStream | None = None):
+        if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not math.isfinite(rate_hz) \
+                or rate_hz <= 0:
+            raise ConfigError(f"live stream rate must be a finite number of Hz > 0, got {rate_hz!r}")
+        self.vehicle = vehicle
+        self.period = 1.0 / float(rate_hz)
+        self.batch = max(1, int(round(rate_hz / 10.0))) if batch is None else int(batch)
+        if self.batch < 1:
+            raise ConfigError(f"live stream batch must be >= 1 frame, got {batch}")
+        self.drawing = vehicle_drawing(vehicle)
+        url = viewer_url(connect) if (connect or not spawn) else None
+        bp = blueprint()
+        if recording is not None:
+            self.rec = recording
+        else:
+            self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+            try:
+                if spawn:
+                    self.rec.spawn(connect=url is None, default_blueprint=bp)
+                if url is not None:
+                    self.rec.connect_grpc(url, default_blueprint=bp)
+            except Exception as exc:  # rerun raises RuntimeError/ValueError with a message
+                what = "start the rerun viewer" if spawn and url is None else f"connect to {url}"
+                raise RecordingError(f"cannot {what}: {str(exc).strip().splitlines()[0] if str(exc).strip() else exc}"
+                                     ) from None
+        log_static_scene(self.rec, self.drawing)
+        log_series_styles(self.rec)
+        model = vehicle.model
+        self._acts = np.asarray(vehicle.actuator_ids)
+        self._gear = model.actuator_gear[self._acts].copy()
+        self._body = (model.body_mass[vehicle.body_id], model.body_ipos[vehicle.body_id].copy())
+        self._next_t = -math.inf
+        self._frames = 0
+        self._rows: list[tuple] = []
+        self._path: list[np.ndarray] = []
+        self._ref_path: list[np.ndarray] = []
+        self._active: int | None = None
+        self._events = 0
+        self._closed = False
+
+    def __call__(self, k: int, t: float, x: np.ndarray, r: np.ndarray, u: np.ndarray, controller) -> None:
+        if t < self._next_t:
+            return
+        self._frames += 1
+        self._next_t = (math.floor(t / self.period + 1e-9) + 1) * self.period - 1e-9 * self.period
+        self._frame(float(t), x, r, u, controller)
+
+    def _frame(self, t: float, x: np.ndarray, r: np.ndarray, u: np.ndarray, controller) -> None:
+        d = self.drawing
+        gear = self.vehicle.model.actuator_gear[self._acts]
+        gains = np.einsum("iab,ib->ia", d.site_rot, gear[:, 0:3])
+        finite = bool(np.all(np.isfinite(x)))
+        pos = x[frames.POSITION] * np.array([1.0, -1.0, -1.0])
+        quat = frames.euler_to_quat_mujoco(*x[frames.EULER]) if finite else np.array([1.0, 0, 0, 0])
+        sig = controller.signals() if controller is not None else {}
+        costs = sig.pop("J", None)
+        active = controller.active_model if controller is not None else None
+        self._rows.append((t, x.copy(), np.array(r, dtype=float), np.array(u, dtype=float), gains, pos, quat,
+                           active, None if costs is None else np.ravel(costs), sig))
+        if finite:
+            self._path.append(pos)
+        self._ref_path.append(np.array([r[0], -r[1], -r[2]], dtype=float))
+        self._watch_events(t, gear, pos, active)
+        if len(self._rows) >= self.batch:
+            self._flush_rows()
+
+    def _watch_events(self, t: float, gear: np.ndarray, pos: np.ndarray, active: int | None) -> None:
+        model, b = self.vehicle.model, self.vehicle.body_id
+        texts = []
+        changed = np.flatnonzero(np.any(gear != self._gear, axis=1))
+        for i in changed:
+            old, new = np.linalg.norm(self._gear[i, 0:3]), np.linalg.norm(gear[i, 0:3])
+            sign = np.sign(self._gear[i, 0:3] @ gear[i, 0:3])
+            if np.array_equal(gear[i, 0:3], self._gear[i, 0:3]):
+                texts.append(f"rotor {i + 1} reaction torque gain changed")
+            else:
+                texts.append(f"rotor {i + 1} thrust gain x{sign * new / old if old else math.inf:.3g}")
+        if changed.size:
+            self._gear = gear.copy()
+        mass, ipos = float(model.body_mass[b]), model.body_ipos[b]
+        if mass != self._body[0] or np.any(ipos != self._body[1]):
+            texts.append(f"vehicle body changed: mass {mass:.4g} kg, CoM (FLU) {np.round(ipos, 4).tolist()} m")
+            self._body = (mass, ipos.copy())
+        tc = [_time_column([t])]
+        for text in texts:
+            self.rec.send_columns(f"world/faults/{self._events}", indexes=tc,
+                                  columns=rr.Points3D.columns(positions=[pos], labels=[f"plant change: {text}"],
+                                                              radii=[0.06], colors=[(230, 40, 40)]))
+            self.rec.send_columns("events", indexes=tc, columns=rr.TextLog.columns(text=[text], level=["WARN"]))
+            self._events += 1
+        if active is not None and active != self._active:
+            if self._active is not None:
+                self.rec.send_columns("events", indexes=tc,
+                                      columns=rr.TextLog.columns(text=[f"active model {self._active} -> {active}"],
+                                                                 level=["INFO"]))
+            self._active = active
+
+    def _flush_rows(self) -> None:
+        rows, self._rows = self._rows, []
+        if not rows:
+            return
+        t, x, r, u, gains, pos, quat, active, costs, sig = zip(*rows)
+        signals = {}
+        if sig[0]:
+            for name in sig[0]:
+                signals[name] = np.array([np.ravel(s[name]) for s in sig])
+        _send_frames(self.rec, self.drawing, np.array(t), np.array(x), np.array(r), np.array(u), np.array(gains),
+                     np.array(pos), np.array(quat),
+                     None if active[0] is None else np.array(active, dtype=float),
+                     None if costs[0] is None else np.array(costs), signals)
+        tc = [_time_column([t[-1]])]
+        for path, pts, color in (("world/trajectory", self._path, (230, 120, 30)),
+                                 ("world/reference", self._ref_path, (120, 120, 120))):
+            if len(pts) >= 2:
+                step = max(1, len(pts) // 2000)
+                strip = np.array(pts[::step] + ([pts[-1]] if (len(pts) - 1) % step else []))
+                self.rec.send_columns(path, indexes=tc,
+                                      columns=rr.LineStrips3D.columns(strips=[strip], colors=[color], radii=[0.01]))
+
+    def close(self, result=None) -> None:
+        """Send the frames still buffered and release the viewer connection.
+
+        Args:
+            result: optionally the finished rollout; its full-rate recording (every control
+                step, the static trajectory and the fault events) is then sent as well.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._flush_rows()
+            if result is not None:
+                log_rollout(result, self.vehicle, self.rec)
+            self.rec.flush()
+        finally:
+            self.rec.disconnect()

@@ -1,0 +1,137 @@
+"""``quadsim run``: fly one scenario on the MuJoCo plant and report what happened.
+
+Flags and scenario-TOML keys are the same settings; a flag overrides the file. Exit 0 for any
+flight, diverged or not (a lost vehicle is a result); exit 2 for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from quadsim.errors import ConfigError
+from quadsim.scenario import Scenario, load_scenario
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags shared by commands that fly a scenario (all default to the scenario's value)."""
+    parser.add_argument("--controller", help="lqr | l1 | mrac | mm-l1 | mm-mrac (default l1)")
+    parser.add_argument("--fault", action="append", metavar="SPEC",
+                        help="KIND[:key=value,...]@START[-END], repeatable; e.g. invert:rotor=1,factor=0.5@13")
+    parser.add_argument("--duration", type=float, help="flight time [s] (default 30)")
+    parser.add_argument("--climb", type=float, help="altitude change of the reference [m] (default 1)")
+    parser.add_argument("--rotor-direction", choices=("bidirectional", "unidirectional"),
+                        help="reversible motors (default) or u >= 0 only")
+    parser.add_argument("--model", help="MJCF file of the vehicle (default the Draganfly X-pro)")
+    parser.add_argument("--seed", type=int, help="seed of the rollout's random generator (default 0)")
+    parser.add_argument("--control-rate", type=float, help="controller rate [Hz] (default 1000)")
+    parser.add_argument("--sensor-noise", type=float, help="std of noise on the measured state (default 0)")
+    parser.add_argument("--unmatched", choices=("none", "dc"), help="L1 unmatched-term realisation")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario file (if any) with the flags applied on top."""
+    base = load_scenario(args.scenario) if getattr(args, "scenario", None) else Scenario()
+    for name in ("duration", "climb", "control_rate", "sensor_noise"):
+        value = getattr(args, name)
+        if value is not None and not math.isfinite(value):
+            raise ConfigError(f"--{name.replace('_', '-')} must be a finite number, got {value}")
+    sc = base.with_overrides(
+        controller=args.controller,
+        faults=tuple(args.fault) if args.fault else None,
+        duration=args.duration,
+        climb=args.climb,
+        rotor_direction=args.rotor_direction,
+        model=args.model,
+        seed=args.seed,
+        control_rate=args.control_rate,
+        sensor_noise=args.sensor_noise,
+        unmatched=args.unmatched,
+    )
+    import controllers
+
+    if sc.controller not in controllers.registered():
+        raise ConfigError(f"unknown controller {sc.controller!r}; choose one of {', '.join(controllers.registered())}")
+    sc.parsed_faults()
+    return sc
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", help="scenario TOML file (optional)")
+    add_scenario_arguments(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+    parser.add_argument("--save", metavar="FILE.rrd", help="save a rerun recording of the flight")
+    parser.add_argument("--connect", nargs="?", const="", metavar="ADDR",
+                        help="stream live to a running rerun viewer (default address if none given)")
+    parser.add_argument("--spawn", action="store_true", help="start a rerun viewer and stream to it")
+    parser.add_argument("--plot", metavar="FILE.png", help="plot position, attitude, commands, estimates")
+
+
+def _check_output(path: str | None, suffix: str) -> Path | None:
+    if path is None:
+        return None
+    p = Path(path)
+    if p.suffix.lower() != suffix:
+        raise ConfigError(f"{path}: expected a {suffix} file")
+    if not p.parent.exists():
+        raise ConfigError(f"{path}: directory {p.parent} does not exist")
+    return p
+
+
+def main(args: argparse.Namespace) -> int:
+    from quadsim.metrics import summarise
+    from quadsim.sim import Rollout
+
+    scenario = scenario_from_args(args)
+    save = _check_output(args.save, ".rrd")
+    plot = _check_output(args.plot, ".png")
+    rollout = Rollout(scenario)
+    streamer = None
+    if args.connect is not None or args.spawn:
+        from quadsim.rerun_log import LiveStreamer
+
+        streamer = LiveStreamer(rollout.vehicle, connect=args.connect or None, spawn=args.spawn)
+    try:
+        result = rollout.run(on_step=streamer)
+    finally:
+        if streamer is not None:
+            streamer.close()
+    summary = summarise(result)
+    if save is not None:
+        from quadsim.rerun_log import save_rrd
+
+        save_rrd(result, rollout.vehicle, save)
+    if plot is not None:
+        from quadsim.plotting import plot_rollout
+
+        plot_rollout(result, plot)
+    if args.json:
+        json.dump(summary, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(format_summary(summary))
+    return 0
+
+
+def format_summary(s: dict) -> str:
+    """Human-readable lines for a run summary."""
+
+    def m(v: float | None) -> str:
+        return "-" if v is None else f"{v:.4g}"
+
+    lines = [
+        f"controller {s['controller']}, faults {', '.join(s['faults']) or 'none'}, "
+        f"{s['duration']:g} s, {s['rotor_direction']} rotors",
+        ("DIVERGED at {:.3f} s ({})".format(s["diverged_at"], s["diverged_reason"]) if s["diverged"]
+         else "flight completed"),
+        f"max position error after fault {m(s['max_position_error_after_fault'])} m, "
+        f"final error {m(s['final_position_error'])} m, rms {m(s['rms_position_error'])} m, "
+        f"max altitude loss {m(s['max_altitude_loss'])} m",
+        f"hover feasible at the end: {s['hover_feasible']} (margin {m(s['hover_margin'])} V^2)",
+    ]
+    if s["active_model"]:
+        lines.append("active model: " + ", ".join(f"{i} from {t:.3f} s" for t, i in s["active_model"]))
+    return "\n".join(lines) + "\n"
