@@ -1,0 +1,359 @@
+"""``quadsim paper``: Section 5 of the paper reproduced on the MuJoCo plant, and extended.
+
+Runs, all 30 s with the climb of 1 m and faults at 13 s (bidirectional rotors unless said):
+
+- the paper's two scenarios, (a) ``loe:rotor=1,factor=0.5@13`` and (b)
+  ``invert:rotor=1,factor=0.5@13``, for l1, mrac, mm-l1 and mm-mrac (Figs. 4-12);
+- beyond the paper: (b) on every rotor k = 2..4 for l1, mrac and mm-l1; the fault-free flight of
+  mm-l1 for 60 s (it must never switch); (b) with unidirectional motors, where no hover exists.
+
+and writes into ``--out`` (default ``paper_out/``): PNG figures analogous to Figs. 4-12,
+``summary.json`` (metrics of every run) and ``REPORT.md`` (each claim of the paper beside the
+numbers measured in *this* invocation, marked reproduced or not). Nothing is read from stored
+values. Runs go to a process pool (``--workers``, default 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from quadsim.errors import ConfigError
+from quadsim.scenario import Scenario
+
+LOSS = "loe:rotor={k},factor=0.5@13"
+INVERSION = "invert:rotor={k},factor=0.5@13"
+ONSET = 13.0
+SWITCH_DEADLINE = 0.2  # [s] mm-l1 must switch to the right model within this of the fault
+MAX_ERROR_RECOVERED = 0.25  # [m] worst error after the fault for mm-l1 on an inversion
+FINAL_ERROR_RECOVERED = 0.05  # [m]
+LOST_ERROR = 1.0  # [m] a single-model controller "loses the vehicle" if diverged or worse than this
+
+
+@dataclass(frozen=True)
+class Run:
+    key: str
+    scenario: Scenario
+
+
+def paper_runs(duration: float = 30.0) -> list[Run]:
+    runs: list[Run] = []
+    for ctrl in ("l1", "mrac", "mm-l1", "mm-mrac"):
+        runs.append(Run(f"a/{ctrl}", Scenario(controller=ctrl, faults=(LOSS.format(k=1),), duration=duration)))
+        runs.append(Run(f"b/{ctrl}", Scenario(controller=ctrl, faults=(INVERSION.format(k=1),), duration=duration)))
+    for k in (2, 3, 4):
+        for ctrl in ("l1", "mrac", "mm-l1"):
+            runs.append(Run(f"b{k}/{ctrl}", Scenario(controller=ctrl, faults=(INVERSION.format(k=k),), duration=duration)))
+    runs.append(Run("nofault/mm-l1", Scenario(controller="mm-l1", duration=2 * duration)))
+    runs.append(Run("b-unidirectional/mm-l1", Scenario(controller="mm-l1", faults=(INVERSION.format(k=1),),
+                                                        duration=duration, rotor_direction="unidirectional")))
+    return runs
+
+
+def _fly(run: Run):
+    from quadsim.metrics import summarise
+    from quadsim.sim import run_scenario
+
+    result = run_scenario(run.scenario)
+    return run.key, summarise(result), result
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="paper_out", help="output directory (default paper_out/)")
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes (default 2)")
+    parser.add_argument("--save-rrd", action="store_true", help="also save a rerun recording of every run")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} exists and is not a directory")
+    started = time.perf_counter()
+    runs = paper_runs()
+    results = {}
+    summaries = {}
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        for key, summary, result in pool.map(_fly, runs):
+            summaries[key] = summary
+            results[key] = result
+            print(f"  {key:26s} {'DIVERGED' if summary['diverged'] else 'ok':8s} "
+                  f"max err after fault {_m(summary['max_position_error_after_fault'])} m", file=sys.stderr)
+    elapsed = time.perf_counter() - started
+    # Write everything into a temporary directory, then move it in place: no half-written output.
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".paper-", dir=out.parent))
+    try:
+        figures = write_figures(results, tmp)
+        claims = evaluate_claims(summaries)
+        if args.save_rrd:
+            from quadsim.rerun_log import save_rrd
+            from quadsim.vehicle import load_vehicle
+
+            (tmp / "recordings").mkdir()
+            for key, res in results.items():
+                vehicle = load_vehicle(res.scenario.model, res.scenario.rotor_direction)
+                save_rrd(res, vehicle, tmp / "recordings" / (key.replace("/", "_") + ".rrd"))
+        payload = {"runs": summaries, "claims": claims, "elapsed_s": elapsed}
+        (tmp / "summary.json").write_text(json.dumps(payload, indent=2) + "\n")
+        (tmp / "REPORT.md").write_text(render_report(summaries, claims, figures, elapsed))
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.replace(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    n_ok = sum(c["reproduced"] for c in claims)
+    print(f"{n_ok}/{len(claims)} claims reproduced; report in {out / 'REPORT.md'} ({elapsed:.0f} s)")
+    return 0
+
+
+def _m(v: float | None, fmt: str = ".3g") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def _lost(s: dict) -> bool:
+    err = s["max_position_error_after_fault"]
+    return bool(s["diverged"] or (err is not None and err > LOST_ERROR))
+
+
+def _recovered(s: dict, max_error: float = 0.3, final: float = FINAL_ERROR_RECOVERED) -> bool:
+    return (not s["diverged"] and s["max_position_error_after_fault"] is not None
+            and s["max_position_error_after_fault"] <= max_error and s["final_position_error"] < final)
+
+
+def _switched_to(s: dict, model: int) -> tuple[bool, float | None]:
+    """(switched to ``model`` within the deadline and stayed, delay)."""
+    sw = s["active_model"]
+    after = [(t, i) for t, i in sw[1:] if t >= ONSET]
+    if not after:
+        return False, None
+    t_first, first = after[0]
+    stayed = first == model and len(after) == 1 and s["final_model"] == model
+    delay = t_first - ONSET
+    return stayed and delay <= SWITCH_DEADLINE, delay
+
+
+def _fmt_run(s: dict) -> str:
+    if s["diverged"]:
+        return f"lost at {s['diverged_at']:.2f} s ({s['diverged_reason']})"
+    return (f"max err {_m(s['max_position_error_after_fault'])} m, final {_m(s['final_position_error'])} m, "
+            f"alt. loss {_m(s['max_altitude_loss'])} m")
+
+
+def evaluate_claims(r: dict[str, dict]) -> list[dict]:
+    """Each claim of Section 5 (and the extensions) with what was measured."""
+    claims: list[dict] = []
+
+    def add(claim: str, measured: str, ok: bool, source: str = "paper") -> None:
+        claims.append({"claim": claim, "measured": measured, "reproduced": bool(ok), "source": source})
+
+    a_l1, a_mrac, a_mm, a_mmr = r["a/l1"], r["a/mrac"], r["a/mm-l1"], r["a/mm-mrac"]
+    b_l1, b_mrac, b_mm, b_mmr = r["b/l1"], r["b/mrac"], r["b/mm-l1"], r["b/mm-mrac"]
+    add("(a) loss only: L1 recovers", _fmt_run(a_l1), _recovered(a_l1))
+    add("(a) loss only: MRAC (Gamma = 50) recovers", _fmt_run(a_mrac), _recovered(a_mrac))
+    add("(a) L1 has the better transient than MRAC (smaller worst error after the fault)",
+        f"L1 {_m(a_l1['max_position_error_after_fault'])} m vs MRAC {_m(a_mrac['max_position_error_after_fault'])} m",
+        (a_l1["max_position_error_after_fault"] or np.inf) < (a_mrac["max_position_error_after_fault"] or np.inf))
+    add("(a) MRAC has the better steady state than L1 (smaller final error)",
+        f"MRAC {_m(a_mrac['final_position_error'])} m vs L1 {_m(a_l1['final_position_error'])} m",
+        (a_mrac["final_position_error"] or np.inf) < (a_l1["final_position_error"] or np.inf))
+    add("(a) MM-L1 recovers and stays on model 0", _fmt_run(a_mm) + f"; switches {a_mm['active_model']}",
+        _recovered(a_mm) and a_mm["switch_count"] == 0)
+    add("(a) MM-L1 does at least as well as L1 (worst error after the fault)",
+        f"MM-L1 {_m(a_mm['max_position_error_after_fault'])} m vs L1 {_m(a_l1['max_position_error_after_fault'])} m",
+        a_mm["max_position_error_after_fault"] <= a_l1["max_position_error_after_fault"] + 1e-9, "issue")
+    add("(a) M-MRAC recovers", _fmt_run(a_mmr), _recovered(a_mmr))
+    add("(b) loss + inversion: L1 is unstable", _fmt_run(b_l1), _lost(b_l1))
+    add("(b) loss + inversion: MRAC is unstable", _fmt_run(b_mrac), _lost(b_mrac))
+    ok, delay = _switched_to(b_mm, 1)
+    add("(b) MM-L1 switches to model 1 and recovers",
+        _fmt_run(b_mm) + f"; switched to {b_mm['final_model']} after {_m(delay)} s",
+        ok and _recovered(b_mm, MAX_ERROR_RECOVERED))
+    ok_r, delay_r = _switched_to(b_mmr, 1)
+    add("(b) M-MRAC recovers", _fmt_run(b_mmr) + f"; switched to {b_mmr['final_model']} after {_m(delay_r)} s",
+        not b_mmr["diverged"] and b_mmr["final_position_error"] < FINAL_ERROR_RECOVERED)
+    add("(b) M-MRAC is poorer than MM-L1 (worst error after the fault)",
+        f"M-MRAC {_m(b_mmr['max_position_error_after_fault'])} m vs MM-L1 {_m(b_mm['max_position_error_after_fault'])} m",
+        (b_mmr["max_position_error_after_fault"] or np.inf) > (b_mm["max_position_error_after_fault"] or np.inf))
+    for k in (2, 3, 4):
+        s = r[f"b{k}/mm-l1"]
+        ok, delay = _switched_to(s, k)
+        add(f"(b) on rotor {k}: MM-L1 switches to model {k} within {SWITCH_DEADLINE} s, worst error <= "
+            f"{MAX_ERROR_RECOVERED} m, final < {FINAL_ERROR_RECOVERED} m",
+            _fmt_run(s) + f"; switched to {s['final_model']} after {_m(delay)} s",
+            ok and _recovered(s, MAX_ERROR_RECOVERED), "extension")
+        add(f"(b) on rotor {k}: single-model L1 and MRAC lose the vehicle",
+            f"L1: {_fmt_run(r[f'b{k}/l1'])}; MRAC: {_fmt_run(r[f'b{k}/mrac'])}",
+            _lost(r[f"b{k}/l1"]) and _lost(r[f"b{k}/mrac"]), "extension")
+    nf = r["nofault/mm-l1"]
+    add("no fault, 60 s: MM-L1 never switches", f"switches {nf['active_model']}, final err {_m(nf['final_position_error'])} m",
+        nf["switch_count"] == 0 and not nf["diverged"], "extension")
+    uni = r["b-unidirectional/mm-l1"]
+    add("(b) with unidirectional motors no hover exists, and MM-L1 cannot save the vehicle",
+        f"hover feasible {uni['hover_feasible']} (margin {_m(uni['hover_margin'])} V^2); {_fmt_run(uni)}",
+        (not uni["hover_feasible"]) and _lost(uni), "extension")
+    return claims
+
+
+# ---------------------------------------------------------------------------------------- figures
+
+
+def write_figures(results: dict, out: Path) -> dict[str, str]:
+    """Figures analogous to the paper's Figs. 4-12, plus the every-rotor summary. Returns name -> caption."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figs: dict[str, str] = {}
+
+    def tracking(keys: list[str], labels: list[str], name: str, caption: str) -> None:
+        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+        for key, label in zip(keys, labels):
+            res = results[key]
+            for i, axis in enumerate(("X", "Y", "Z")):
+                axes[i].plot(res.t, res.x[:, 6 + i], label=label + (" (lost)" if res.diverged else ""))
+        ref = results[keys[0]]
+        for i, axis in enumerate(("X", "Y", "Z")):
+            axes[i].plot(ref.t, ref.ref[:, i], "k:", lw=1, label="reference")
+            axes[i].set_ylabel(f"{axis} NED [m]")
+            axes[i].axvline(ONSET, color="0.5", ls="--", lw=0.8)
+            axes[i].grid(alpha=0.3)
+        axes[2].set_ylim(-4.5, -1.0)
+        axes[0].set_ylim(-1.0, 1.0)
+        axes[1].set_ylim(-1.0, 1.0)
+        axes[0].legend(fontsize=8, loc="upper left")
+        axes[-1].set_xlabel("time [s]")
+        axes[0].set_title(caption, fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=100)
+        plt.close(fig)
+        figs[name] = caption
+
+    def commands(keys: list[str], labels: list[str], name: str, caption: str) -> None:
+        fig, axes = plt.subplots(len(keys), 1, figsize=(8, 2.6 * len(keys)), sharex=True, squeeze=False)
+        for ax, key, label in zip(axes[:, 0], keys, labels):
+            res = results[key]
+            for i in range(4):
+                ax.plot(res.t, res.u[:, i], lw=0.9, label=f"rotor {i + 1}")
+            ax.set_ylabel(f"{label}\nu [V$^2$]")
+            ax.axvline(ONSET, color="0.5", ls="--", lw=0.8)
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=8, ncol=4)
+        axes[0, 0].set_title(caption, fontsize=9)
+        axes[-1, 0].set_xlabel("time [s]")
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=100)
+        plt.close(fig)
+        figs[name] = caption
+
+    def switching(key: str, name: str, caption: str) -> None:
+        res = results[key]
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for i in range(res.costs.shape[1]):
+            axes[0].semilogy(res.t, np.maximum(res.costs[:, i], 1e-12), label=f"J_{i}", lw=1)
+        axes[0].set_ylabel("switching cost J_i (27)")
+        axes[0].legend(fontsize=8, ncol=5)
+        axes[1].step(res.t, res.active_model, where="post", color="k")
+        axes[1].set_ylabel("active model")
+        axes[1].set_yticks(range(res.costs.shape[1]))
+        for ax in axes:
+            ax.axvline(ONSET, color="0.5", ls="--", lw=0.8)
+            ax.grid(alpha=0.3)
+        axes[0].set_title(caption, fontsize=9)
+        axes[-1].set_xlabel("time [s]")
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=100)
+        plt.close(fig)
+        figs[name] = caption
+
+    tracking(["a/l1", "a/mrac"], ["L1", "MRAC"], "fig04_tracking_loss.png",
+             "Fig. 4: nominal controllers, 50% loss of rotor 1 at 13 s")
+    commands(["a/l1", "a/mrac"], ["L1", "MRAC"], "fig05_commands_loss.png",
+             "Fig. 5: rotor commands, 50% loss of rotor 1")
+    tracking(["b/l1", "b/mrac"], ["L1", "MRAC"], "fig06_tracking_inversion.png",
+             "Fig. 6: nominal controllers, 50% loss with inversion of rotor 1 at 13 s")
+    tracking(["a/mm-l1", "a/mm-mrac"], ["MM-L1", "M-MRAC"], "fig07_mm_tracking_loss.png",
+             "Fig. 7: multiple-model controllers, 50% loss of rotor 1")
+    commands(["a/mm-l1", "a/mm-mrac"], ["MM-L1", "M-MRAC"], "fig08_mm_commands_loss.png",
+             "Fig. 8: multiple-model rotor commands, 50% loss of rotor 1")
+    switching("a/mm-l1", "fig09_switching_loss.png", "Fig. 9: MM-L1 switching function, 50% loss of rotor 1")
+    tracking(["b/mm-l1", "b/mm-mrac"], ["MM-L1", "M-MRAC"], "fig10_mm_tracking_inversion.png",
+             "Fig. 10: multiple-model controllers, 50% loss with inversion of rotor 1")
+    commands(["b/mm-l1", "b/mm-mrac"], ["MM-L1", "M-MRAC"], "fig11_mm_commands_inversion.png",
+             "Fig. 11: multiple-model rotor commands, inversion of rotor 1")
+    switching("b/mm-l1", "fig12_switching_inversion.png", "Fig. 12: MM-L1 switching function, inversion of rotor 1")
+
+    # Beyond the paper: inversion of every rotor, worst error per controller.
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    width = 0.27
+    for j, ctrl in enumerate(("l1", "mrac", "mm-l1")):
+        vals = []
+        for k in (1, 2, 3, 4):
+            res = results["b/" + ctrl] if k == 1 else results[f"b{k}/{ctrl}"]
+            vals.append(min(float(res.position_error[res.t >= ONSET].max()), 10.0))
+        ax.bar(np.arange(4) + (j - 1) * width, vals, width, label=ctrl)
+    ax.set_xticks(range(4), [f"rotor {k}" for k in (1, 2, 3, 4)])
+    ax.set_yscale("log")
+    ax.axhline(MAX_ERROR_RECOVERED, color="k", ls=":", lw=1)
+    ax.set_ylabel("worst |p - r| after fault [m]\n(capped at 10 = lost)")
+    ax.set_title("50% loss with inversion at 13 s, each rotor", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "every_rotor_inversion.png", dpi=100)
+    plt.close(fig)
+    figs["every_rotor_inversion.png"] = "Beyond the paper: inversion of each rotor, worst error after the fault"
+    return figs
+
+
+def render_report(r: dict, claims: list[dict], figures: dict[str, str], elapsed: float) -> str:
+    lines = [
+        "# Section 5 of Souanef, Whidborne & Boubakir (2023) on the MuJoCo plant",
+        "",
+        "Generated by `quadsim paper` from the runs of this invocation "
+        f"({len(r)} flights, {elapsed:.0f} s wall time). Plant: MuJoCo RK4 at 1 kHz, Draganfly X-pro MJCF; "
+        "controllers at 1 kHz designed on the analytic hover linearisation; 1 m climb from 2 to 3 m, "
+        "X, Y, psi held; faults at 13 s; bidirectional (reversible) motors unless stated.",
+        "",
+        f"**{sum(c['reproduced'] for c in claims)} of {len(claims)} claims reproduced.**",
+        "",
+        "| claim | source | measured | reproduced |",
+        "|---|---|---|---|",
+    ]
+    for c in claims:
+        lines.append(f"| {c['claim']} | {c['source']} | {c['measured']} | {'yes' if c['reproduced'] else '**no**'} |")
+    lines += ["", "## Runs", "", "| run | controller | faults | rotors | diverged | max err after fault [m] | "
+              "final err [m] | max alt. loss [m] | switches | hover feasible |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for key, s in r.items():
+        sw = "; ".join(f"{i}@{t:.3f}s" for t, i in s["active_model"]) or "-"
+        lines.append(
+            f"| {key} | {s['controller']} | {', '.join(s['faults']) or 'none'} | {s['rotor_direction']} | "
+            f"{'at %.2f s' % s['diverged_at'] if s['diverged'] else 'no'} | {_m(s['max_position_error_after_fault'])} | "
+            f"{_m(s['final_position_error'])} | {_m(s['max_altitude_loss'])} | {sw} | {s['hover_feasible']} |"
+        )
+    lines += ["", "## Figures", ""]
+    for name, caption in figures.items():
+        lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
+    lines += [
+        "## Reading the table",
+        "",
+        "- \"lost\" means the flight was ended by divergence detection (position error > 10 m, tilt > 90 deg, "
+        "ground contact, non-finite state or a MuJoCo instability warning) or had a worst error > 1 m.",
+        "- \"recovers\" means not lost, worst error after the fault <= 0.3 m (0.25 m for MM-L1 on inversions), "
+        "and mean error over the last 2 s < 0.05 m.",
+        "- A claim marked **no** is a difference between the paper and this plant, reported as measured.",
+        "",
+    ]
+    return "\n".join(lines)
