@@ -73,7 +73,8 @@ class FaultSchedule:
         # Next time anything can change: a pending start or end, or every step while ramping.
         pending = [f.start for f in self.faults if f.start > t]
         pending += [f.end for f in self.faults if f.end is not None and f.end > t]
-        ramping = any(0.0 < lv < 1.0 for lv in levels)
+        ramping = any(f.ramp > 0 and f.start <= t < f.start + f.ramp and (f.end is None or t < f.end)
+                      for f in self.faults)
         self._next_change = t if ramping else min(pending, default=np.inf)
         if np.array_equal(levels, self._levels):
             return False
