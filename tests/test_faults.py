@@ -237,3 +237,36 @@ def test_every_registered_kind_round_trips_through_the_grammar():
         g = parse_fault(f.spec())
         assert (g.kind, g.values, g.start, g.end, g.ramp) == (f.kind, f.values, f.start, f.end, f.ramp)
         assert math.isfinite(f.start)
+
+
+def test_lqr_with_a_shifted_com_settles_level_at_the_predicted_offset():
+    """A CoM shift in flight: LQR (no integral action) must settle level (phi = theta = 0, or
+    the vehicle would accelerate sideways) with the position/yaw offset p that makes the
+    shifted-CoM mixing balance: mix' (u_eq + K_l x_ss + K_g r) = [m g, 0, 0, 0]."""
+    import controllers
+    from quadsim.analytic import AnalyticModel
+    from quadsim.scenario import Scenario
+    from quadsim.sim import Rollout
+
+    ro = Rollout(Scenario(controller="lqr", faults=("com:dx=0.03,dy=-0.02@3",), duration=25.0, climb=0.0))
+    res = ro.run()
+    v = ro.vehicle
+    faulted = read_params_now(v)
+    d = controllers.make_design(AnalyticModel(load_vehicle().params), ro.dt)
+    idx = [6, 7, 8, 11]  # X, Y, Z, psi
+    r = res.ref[-1]
+    mix = faulted.mixing
+    lhs = mix @ d.k_l[:, idx]
+    rhs = np.array([faulted.weight, 0, 0, 0]) - mix @ (d.u_eq + d.k_g @ r)
+    p = np.linalg.solve(lhs, rhs)
+    x_end = res.x[-1]
+    np.testing.assert_allclose(x_end[idx], p, atol=1e-4)
+    assert abs(x_end[9]) < 1e-5 and abs(x_end[10]) < 1e-5
+    assert np.max(np.abs(p[:2])) > 1e-3  # the offset is real, not trivially zero
+
+
+def read_params_now(vehicle):
+    from quadsim.vehicle import read_params
+
+    return read_params(vehicle.model, vehicle.body_id, vehicle.actuator_ids, vehicle.site_ids,
+                       vehicle.rotor_direction)

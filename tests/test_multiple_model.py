@@ -1,0 +1,91 @@
+"""Multiple-model L1 and M-MRAC on the MuJoCo plant (bidirectional rotors, climb 1 m, 30 s):
+the claims of Section 5 and the multiple-model issue."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.models import ModelHypothesis, inverted, nominal, pairs_set, paper_set
+from quadsim.errors import ConfigError
+
+LOSS = "loe:rotor=1,factor=0.5@13"
+
+
+def inversion(k: int) -> str:
+    return f"invert:rotor={k},factor=0.5@13"
+
+
+def test_loss_only_never_leaves_the_nominal_model_and_matches_l1(fly):
+    s, _ = fly("mm-l1", LOSS)
+    s_l1, _ = fly("l1", LOSS)
+    assert s["active_model"] == [[0.0, 0]] and s["final_model"] == 0
+    assert s["max_position_error_after_fault"] <= s_l1["max_position_error_after_fault"] + 1e-9
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4])
+def test_inversion_of_rotor_k_switches_to_model_k_and_recovers(fly, k):
+    s, res = fly("mm-l1", inversion(k))
+    assert not s["diverged"]
+    switches = s["active_model"]
+    assert switches[0] == [0.0, 0] and len(switches) == 2, switches
+    t_switch, model = switches[1]
+    assert model == k and s["final_model"] == k
+    assert 13.0 <= t_switch <= 13.2
+    assert s["max_position_error_after_fault"] <= 0.25
+    assert s["final_position_error"] < 0.05
+    # The recovered vehicle drives the inverted rotor backwards at about -2 u_eq (hover LP).
+    assert res.u[-1, k - 1] == pytest.approx(-2 * 2.356 * 9.81 / 0.44, rel=1e-3)
+    # At the switch the selected model's cost is the lowest of all (Eq. 27).
+    i = np.searchsorted(res.t, t_switch)
+    assert np.argmin(res.costs[i]) == k
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4])
+def test_single_model_controllers_lose_the_vehicle_in_the_same_runs(fly, k):
+    for name in ("l1", "mrac"):
+        s, _ = fly(name, inversion(k))
+        assert s["diverged"] or s["max_position_error_after_fault"] > 1.0, name
+
+
+def test_mm_mrac_recovers_from_inversion_of_rotor_1(fly):
+    s, _ = fly("mm-mrac", inversion(1))
+    assert not s["diverged"] and s["final_model"] == 1
+    assert s["final_position_error"] < 0.05
+
+
+def test_no_fault_for_60_s_never_switches(fly):
+    s, res = fly("mm-l1", duration=60.0)
+    assert s["active_model"] == [[0.0, 0]] and not s["diverged"]
+    assert np.all(res.active_model == 0)
+
+
+def test_unidirectional_motors_cannot_survive_the_inversion(fly):
+    s, _ = fly("mm-l1", inversion(1), rotor_direction="unidirectional")
+    assert not s["hover_feasible"]
+    assert s["diverged"] or s["max_position_error_after_fault"] > 1.0
+
+
+def test_a_user_added_model_needs_no_new_code():
+    """Rotors 1 and 2 inverted together: the 11-model set (pairs added as data) picks model
+    'rotor 1+2 inverted' and recovers."""
+    from quadsim.metrics import summarise
+    from quadsim.scenario import Scenario
+    from quadsim.sim import Rollout
+
+    models = pairs_set()
+    target = [h.name for h in models].index("rotor 1+2 inverted")
+    res = Rollout(Scenario(controller="mm-l1", faults=("invert:rotor=1@5", "invert:rotor=2@5"), duration=10.0),
+                  models=models).run()
+    s = summarise(res)
+    assert s["final_model"] == target and not s["diverged"]
+    assert s["final_position_error"] < 0.05
+
+
+def test_model_sets_are_data():
+    assert [h.name for h in paper_set()] == ["nominal"] + [f"rotor {i} inverted" for i in range(1, 5)]
+    np.testing.assert_array_equal(inverted(2, 4).beta, np.diag([1, -1, 1, -1]))
+    assert len(pairs_set()) == 11
+    assert np.array_equal(nominal().beta, np.eye(4))
+    with pytest.raises(ConfigError, match="invertible"):
+        ModelHypothesis("bad", np.zeros((4, 4)))
