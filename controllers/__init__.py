@@ -4,7 +4,10 @@ Registered names: ``lqr``, ``l1``, ``mrac``, ``mm-l1``, ``mm-mrac``. Build one w
 ``controllers.make(name, design)`` where ``design = controllers.make_design(analytic_model, dt)``.
 """
 
-from controllers import l1, lqr, mm_l1, mm_mrac, mrac  # noqa: F401  (registration)
+# Registration order is the order users see: baseline, single-model, multiple-model.
+from controllers import lqr  # noqa: F401, I001
+from controllers import l1, mrac  # noqa: F401
+from controllers import mm_l1, mm_mrac  # noqa: F401
 from controllers.base import Controller, make, register, registered
 from controllers.design import Design, make_design
 

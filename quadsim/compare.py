@@ -3,7 +3,7 @@
 Two checks, both computed from the vehicle parameters read from the MJCF model:
 
 1. **Trajectories.** One seeded, exciting rotor-command sequence (collective steps, per-rotor
-   doublets and cosines around the hover trim, held constant over each physics step) is flown
+   doublet pairs and cosines around the hover trim, held constant over each physics step) is flown
    through the MuJoCo plant (RK4 at 1 kHz, on a copy of the model) and through
    :meth:`quadsim.analytic.AnalyticModel.rhs` (Eqs. 5-6) integrated with
    :func:`scipy.integrate.solve_ivp` (DOP853, rtol 1e-11, atol 1e-12), one solve per hold
@@ -57,7 +57,7 @@ ATOL = 1e-12
 #: Central-difference step of the linearisations (state tangent and command).
 FD_EPS = 1e-6
 #: Size of the per-rotor (differential) part of the excitation [V^2 at the X-pro's hover trim].
-DIFFERENTIAL_GAIN = 4.0
+DIFFERENTIAL_GAIN = 5.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -73,10 +73,10 @@ def excitation(
     Each rotor's command is the trim plus
     - collective steps (the same on all four rotors) every 0.5 s, biased upward so the vehicle
       climbs away from the floor,
-    - two doublets per rotor (+a for T, then -a for T: the rate they cause returns to zero,
-      so the attitude stays bounded),
-    - two cosines per rotor with random frequency 0.5-4 Hz and sign (a cosine, unlike a sine,
-      produces no secular drift of the attitude it excites).
+    - two step patterns per rotor, +a for T, -a for 2T, +a for T (a pair of opposite doublets:
+      both the rate and the angle they excite return to zero, so attitudes do not drift),
+    - two cosines per rotor with random frequency 1-4 Hz and sign (a cosine, unlike a sine,
+      excites no secular drift of the attitude; its offset a/(I w^2) is small at w >= 2 pi).
 
     Args:
         trim: (4,) hover commands [V^2].
@@ -92,23 +92,25 @@ def excitation(
     duration = n_steps * dt
     n_rotors = trim.shape[0]
     u = np.tile(trim, (n_steps, 1))
-    scale = float(np.mean(np.abs(trim))) / 52.5  # commands scale with the vehicle's hover need
+    # Amplitudes are set for the X-pro (trim 52.5 V^2) and scale with another vehicle's trim.
+    scale = float(np.mean(np.abs(trim))) / 52.5
     diff = DIFFERENTIAL_GAIN * scale
-    # Collective steps.
+    # Collective steps: -0.5 to +2.5 V^2 per rotor at the X-pro scale (mean +1: a slow climb).
     edges = np.arange(0.0, duration, 0.5)
     levels = scale * (1.0 + rng.uniform(-1.5, 1.5, size=edges.shape))
     u += levels[np.searchsorted(edges, t, side="right") - 1][:, None]
     for i in range(n_rotors):
-        # Doublets.
+        # Doublet pairs: + for T, - for 2T, + for T.
         for _ in range(2):
-            start = rng.uniform(0.05, 0.8) * duration
-            width = rng.uniform(0.1, 0.3)
+            start = rng.uniform(0.05, 0.75) * duration
+            width = rng.uniform(0.1, 0.25)
             amp = diff * rng.uniform(0.8, 1.5) * rng.choice([-1.0, 1.0])
             u[(t >= start) & (t < start + width), i] += amp
-            u[(t >= start + width) & (t < start + 2 * width), i] -= amp
+            u[(t >= start + width) & (t < start + 3 * width), i] -= amp
+            u[(t >= start + 3 * width) & (t < start + 4 * width), i] += amp
         # Cosines.
         for _ in range(2):
-            f = rng.uniform(0.5, 4.0)
+            f = rng.uniform(1.0, 4.0)
             amp = diff * rng.uniform(0.5, 1.5) * rng.choice([-1.0, 1.0])
             u[:, i] += amp * np.cos(2 * np.pi * f * t)
     return np.clip(u, ctrl_range[:, 0], ctrl_range[:, 1])
@@ -120,8 +122,12 @@ def excitation(
 
 
 def _compared_vehicle(vehicle: Vehicle) -> Vehicle:
-    """A copy of the vehicle whose model runs RK4 at 1 kHz (the caller's model is not touched)."""
-    return dataclasses.replace(vehicle, model=copy.copy(vehicle.model))
+    """A copy of the vehicle to compare (the caller's model is not touched), with contacts
+    disabled: the floor of a scene is scenery, the analytic model flies in free space, and a
+    seed or a long --duration that takes the vehicle below the floor must not void the check."""
+    model = copy.copy(vehicle.model)
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    return dataclasses.replace(vehicle, model=model)
 
 
 def _hover_state(plant: Plant) -> np.ndarray:
@@ -147,12 +153,13 @@ def _attitude_difference(xa: np.ndarray, xb: np.ndarray) -> float:
 
 
 def fly_both(vehicle: Vehicle, seed: int, duration: float) -> dict[str, Any]:
-    """Fly the seeded sequence through the plant and the analytic model.
+    """Fly the seeded sequence through the plant (a copy of ``vehicle.model`` at RK4, 1 kHz) and
+    through the analytic model built from ``vehicle.params``.
 
     Returns a dict of arrays: ``t`` (N+1,), ``u`` (N, 4), ``x_plant`` and ``x_analytic``
-    (N+1, 12), plus ``contact`` and ``unstable`` flags of the plant run.
+    (N+1, 12), and ``unstable``: whether MuJoCo raised an instability warning.
     """
-    plant = Plant(vehicle, timestep=TIMESTEP, integrator=INTEGRATOR)
+    plant = Plant(_compared_vehicle(vehicle), timestep=TIMESTEP, integrator=INTEGRATOR)
     dt = plant.dt
     n = int(round(duration / dt))
     if n < 1:
@@ -164,11 +171,9 @@ def fly_both(vehicle: Vehicle, seed: int, duration: float) -> dict[str, Any]:
     x0 = _hover_state(plant)
     x_plant = np.empty((n + 1, 12))
     x_plant[0] = x0
-    contact = False
     for k in range(n):
         plant.step(u[k])
         plant.state(out=x_plant[k + 1])
-        contact = contact or plant.in_contact()
 
     x_analytic = np.empty((n + 1, 12))
     x_analytic[0] = x0
@@ -193,7 +198,6 @@ def fly_both(vehicle: Vehicle, seed: int, duration: float) -> dict[str, Any]:
         "u": u,
         "x_plant": x_plant,
         "x_analytic": x_analytic,
-        "contact": contact,
         "unstable": plant.unstable(),
         "dt": dt,
     }
@@ -226,7 +230,7 @@ def tangent_to_paper_jacobian(vehicle: Vehicle, qpos0: np.ndarray, qvel0: np.nda
     m = vehicle.model
     nv = m.nv
     if nv != 6:
-        raise ConfigError(f"compare needs a vehicle whose only joint is the free joint (nv = 6), got nv = {nv}")
+        raise ConfigError(f"compare needs a vehicle whose only joint is its free joint (nv = 6), not {nv}")
     q, v = vehicle.qpos_adr, vehicle.qvel_adr
 
     def paper(dx: np.ndarray) -> np.ndarray:
@@ -418,10 +422,11 @@ def compare(
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise ConfigError(f"--duration must be a positive finite number of seconds, got {duration}")
     vehicle = load_vehicle() if vehicle is None else vehicle
-    flown = fly_both(_compared_vehicle(vehicle), seed, float(duration))
+    flown = fly_both(vehicle, seed, float(duration))
     res = residuals(flown["x_plant"], flown["x_analytic"])
     lin = linearisation(vehicle)
     xp = flown["x_plant"]
+    displacement = np.linalg.norm(xp[:, frames.POSITION] - xp[0, frames.POSITION], axis=1)
     tilt = np.arccos(np.clip(np.cos(xp[:, frames.PHI]) * np.cos(xp[:, frames.THETA]), -1.0, 1.0))
     u = flown["u"]
     trim = AnalyticModel(vehicle.params).trim()
@@ -454,10 +459,10 @@ def compare(
             "max_abs_yaw": float(np.abs(xp[:, frames.PSI]).max()),
             "max_speed": float(np.linalg.norm(xp[:, frames.VELOCITY], axis=1).max()),
             "max_rate": float(np.linalg.norm(xp[:, frames.RATES], axis=1).max()),
-            "max_displacement": float(np.linalg.norm(xp[:, frames.POSITION] - xp[0, frames.POSITION], axis=1).max()),
+            "max_displacement": float(displacement.max()),
             "command_deviation_max": float(np.abs(u - trim).max()),
         },
-        "plant_contact": bool(flown["contact"]),
+        "contacts": "disabled",
         "plant_unstable": bool(flown["unstable"]),
     }
     if keep_series:
@@ -515,19 +520,19 @@ def _print_text(r: dict[str, Any]) -> None:
     lin = r["linearisation"]
     ex = r["excitation"]
     print(f"model      {r['model']}")
-    print(f"flight     {r['duration']:g} s, seed {r['seed']}, MuJoCo {r['integrator']} at {1 / r['timestep']:g} Hz "
-          f"vs {r['analytic_integrator']}")
+    print(f"flight     {r['duration']:g} s, seed {r['seed']}, MuJoCo {r['integrator']} at "
+          f"{1 / r['timestep']:g} Hz vs {r['analytic_integrator']}")
     print(f"excitation max tilt {math.degrees(ex['max_tilt']):.1f} deg, max rate {ex['max_rate']:.2f} rad/s, "
           f"max speed {ex['max_speed']:.2f} m/s, commands trim +-{ex['command_deviation_max']:.2f} V^2")
     print(f"position   max difference {r['max_position_difference']:.3e} m")
     print(f"attitude   max difference {r['max_attitude_difference']:.3e} rad")
     print(f"velocity   max difference {r['max_velocity_difference']:.3e} m/s")
     print(f"rates      max difference {r['max_rate_difference']:.3e} rad/s")
-    print(f"linearisation (relative to the largest entry): mjd_transitionFD A {lin['transitionFD']['A']:.2e}, "
-          f"B {lin['transitionFD']['B']:.2e}; RK4 step + logm A {lin['rk4_step_logm']['A']:.2e}, "
-          f"B {lin['rk4_step_logm']['B']:.2e}")
-    if r["plant_contact"] or r["plant_unstable"]:
-        print("warning: the plant touched something or raised an instability warning; the comparison is void")
+    fd, rk4 = lin["transitionFD"], lin["rk4_step_logm"]
+    print(f"linearisation (relative to the largest entry): mjd_transitionFD A {fd['A']:.2e}, "
+          f"B {fd['B']:.2e}; RK4 step + logm A {rk4['A']:.2e}, B {rk4['B']:.2e}")
+    if r["plant_unstable"]:
+        print("warning: MuJoCo raised an instability warning; the comparison is void")
 
 
 def main(args: argparse.Namespace) -> int:

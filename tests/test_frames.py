@@ -107,7 +107,8 @@ def test_euler_rotation_round_trip_and_quaternion_agree():
         np.testing.assert_allclose(r_ned @ r_ned.T, np.eye(3), atol=1e-14)
         np.testing.assert_allclose(rotation_ned_to_euler(r_ned), [phi, theta, psi], atol=1e-12)
         # The MuJoCo quaternion is the same rotation seen in z-up / FLU axes: R_zup = T R_ned T.
-        np.testing.assert_allclose(_quat_to_matrix(euler_to_quat_mujoco(phi, theta, psi)), t @ r_ned @ t, atol=1e-14)
+        r_zup = _quat_to_matrix(euler_to_quat_mujoco(phi, theta, psi))
+        np.testing.assert_allclose(r_zup, t @ r_ned @ t, atol=1e-14)
 
 
 def test_rotation_is_transpose_of_the_papers_s_b():
@@ -194,10 +195,9 @@ def test_forward_flight_while_yawed_is_positive_u():
     x = mujoco_to_paper(_level(quat=quat), qvel)
     assert x[PSI] == pytest.approx(math.pi / 2, abs=1e-14)
     np.testing.assert_allclose(x[frames.VELOCITY], [2.0, 0.0, 0.0], atol=1e-14)
-    # Flying to the vehicle's right (south when nose east) is +V; the same world velocity seen
-    # at zero yaw would be a sideways slide to the left (-V, east is +Y of NED is to the right
-    # only when facing north).
+    # Flying to the vehicle's right (south, MuJoCo -x, when the nose points east) is +V.
     x_south = mujoco_to_paper(_level(quat=quat), np.array([-2.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
     np.testing.assert_allclose(x_south[frames.VELOCITY], [0.0, 2.0, 0.0], atol=1e-14)
+    # The same eastward world velocity at zero yaw (nose north) is a slide to the right: +V.
     x_level = mujoco_to_paper(_level(), qvel)
     np.testing.assert_allclose(x_level[frames.VELOCITY], [0.0, 2.0, 0.0], atol=1e-14)

@@ -34,7 +34,7 @@
       </default>
       <default class="rotor">
         <!-- ctrlrange is the bidirectional (reversible motor) range +-14.8^2 V^2;
-             quadsim.vehicle.load_model narrows it to [0, 219.04] for unidirectional ESCs. -->
+             quadsim.vehicle.load_vehicle narrows it to [0, 219.04] for unidirectional ESCs. -->
         <general ctrlrange="-219.04 219.04" dyntype="none" gaintype="fixed" biastype="none"/>
       </default>
     </default>
