@@ -12,9 +12,10 @@ Three entry points, all writing the same entities:
 
 Frames. rerun shows MuJoCo's z-up world: x north, y west, z up (``world`` is logged as
 ``RIGHT_HAND_Z_UP``). A paper/NED position (N, E, D) is drawn at (N, -E, -D); the vehicle's
-body frame in the 3D view is MuJoCo's FLU (x forward, y left, z up). Poses come from
-:meth:`RolloutResult.mujoco_positions` and :meth:`RolloutResult.mujoco_quaternions`; MuJoCo
-quaternions are (w, x, y, z), rerun's are (x, y, z, w) and are reordered here. The *time
+body frame in the 3D view is MuJoCo's FLU (x forward, y left, z up). Poses are
+:meth:`RolloutResult.mujoco_positions` and the quaternions of
+:meth:`RolloutResult.mujoco_quaternions` (computed column-wise by :func:`quaternions_zup`);
+MuJoCo quaternions are (w, x, y, z), rerun's are (x, y, z, w) and are reordered here. The *time
 series* stay in the paper's frame: position and reference in NED [m], attitude as ZYX Euler
 roll/pitch/yaw [deg], so the plots read like the paper's figures.
 
@@ -49,9 +50,10 @@ Thrust arrows. The result records only the commands u. The thrust rotor i produc
 times its thrust gain, the force part of its actuator gear, which faults change. For a saved
 flight the gains are rebuilt from the scenario's fault specs with the fault plugins' own
 :meth:`faults.Fault.edit` applied to the nominal gear (from ``vehicle.params``, read when the
-vehicle was loaded), so an inverted rotor's arrow points down its axis and turns red from the
-fault's onset. A live stream reads the gear from ``vehicle.model`` as the schedule has edited
-it, so the streamer must be given the vehicle the rollout flies (``Rollout.vehicle``).
+vehicle was loaded), so an inverted rotor's arrow points down its axis and is red for as
+long as its thrust is reversed (until the controller turns its command around). A live
+stream reads the gear from ``vehicle.model`` as the schedule has edited it, so the streamer
+must be given the vehicle the rollout flies (``Rollout.vehicle``).
 Non-finite states (a flight lost to a NaN) are left out of the pose and arrows.
 """
 
@@ -60,10 +62,16 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
+import socket
+import sys
+import time
 import uuid
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import mujoco
 import numpy as np
@@ -194,6 +202,24 @@ def _time_column(t) -> rr.TimeColumn:
     return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
 
 
+def quaternions_zup(euler: np.ndarray) -> np.ndarray:
+    """(N, 4) MuJoCo body->world quaternions (w, x, y, z) for (N, 3) ZYX Euler angles [rad].
+
+    :func:`quadsim.frames.euler_to_quat_mujoco` on whole columns (the same formula,
+    ``qz(-psi) qy(-theta) qx(phi)``): one numpy pass instead of a Python call per step.
+    """
+    e = np.asarray(euler, dtype=float)
+    cx, sx = np.cos(e[:, 0] / 2), np.sin(e[:, 0] / 2)
+    cy, sy = np.cos(-e[:, 1] / 2), np.sin(-e[:, 1] / 2)
+    cz, sz = np.cos(-e[:, 2] / 2), np.sin(-e[:, 2] / 2)
+    return np.column_stack([
+        cz * cy * cx + sz * sy * sx,
+        cz * cy * sx - sz * sy * cx,
+        cz * sy * cx + sz * cy * sx,
+        sz * cy * cx - cz * sy * sx,
+    ])
+
+
 def _xyzw(quat_wxyz: np.ndarray) -> np.ndarray:
     """rerun order (x, y, z, w) from MuJoCo's (w, x, y, z); works on (4,) and (N, 4)."""
     return np.roll(np.asarray(quat_wxyz, dtype=float), -1, axis=-1)
@@ -310,8 +336,10 @@ def _send_frames(rec: rr.RecordingStream, drawing: VehicleDrawing, t: np.ndarray
         keep = slice(None) if m == n else finite
         pose_times = times if m == n else [_time_column(t[finite])]
         rec.send_columns("world/vehicle", indexes=pose_times,
-                         columns=rr.Transform3D.columns(translation=pos[keep], quaternion=_xyzw(quat_wxyz[keep])))
-        vectors, colors, _ = _thrust_arrows(drawing, u[keep], gains[keep])
+                         columns=rr.Transform3D.columns(translation=pos[keep],
+                                                        quaternion=_xyzw(quat_wxyz[keep])))
+        vectors, colors, thrust = _thrust_arrows(drawing, u, gains)
+        vectors, colors = vectors[keep], colors[keep]
         rec.send_columns("world/vehicle/thrust", indexes=pose_times,
                          columns=rr.Arrows3D.columns(vectors=vectors.reshape(-1, 3),
                                                      colors=colors.reshape(-1, 4)).partition(np.full(m, 4)))
@@ -320,7 +348,7 @@ def _send_frames(rec: rr.RecordingStream, drawing: VehicleDrawing, t: np.ndarray
     scalars("plots/position_error", np.linalg.norm(x[:, frames.POSITION] - ref[:, 0:3], axis=1))
     scalars("plots/attitude", np.degrees(x[:, frames.EULER]))
     scalars("plots/commands", u)
-    scalars("plots/thrust", _thrust_arrows(drawing, u, gains)[2])
+    scalars("plots/thrust", thrust if m else _thrust_arrows(drawing, u, gains)[2])
     if active is not None:
         scalars("plots/active_model", active)
     if costs is not None:
@@ -370,22 +398,20 @@ def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream) -> None
     x = np.asarray(result.x, dtype=float)
     signals = {k: np.asarray(v) for k, v in result.signals.items()}
     log_static_scene(rec, drawing)
-    log_series_styles(rec, result.model_names, {k: v.shape[1] if v.ndim == 2 else 1 for k, v in signals.items()})
-    rec.log("info", rr.TextDocument(json.dumps(_info(result), indent=2), media_type="text/plain"), static=True)
+    sizes = {k: v.reshape(len(t), -1).shape[1] for k, v in signals.items()}
+    log_series_styles(rec, result.model_names, sizes)
+    info = json.dumps(_info(result), indent=2)
+    rec.log("info", rr.TextDocument(info, media_type="text/plain"), static=True)
 
     finite = np.all(np.isfinite(x), axis=1)
-    pos = np.zeros((len(t), 3))
-    quat = np.tile([1.0, 0.0, 0.0, 0.0], (len(t), 1))
-    pos[finite] = result.mujoco_positions()[finite]
-    if np.all(finite):
-        quat = result.mujoco_quaternions()
-    else:
-        quat[finite] = np.array([frames.euler_to_quat_mujoco(*e) for e in x[finite][:, frames.EULER]])
+    pos = np.where(finite[:, None], result.mujoco_positions(), 0.0)
+    quat = np.where(finite[:, None], quaternions_zup(x[:, frames.EULER]), [1.0, 0.0, 0.0, 0.0])
     gains = _gains_over_time(result, drawing)
     _send_frames(rec, drawing, t, x, np.asarray(result.ref, dtype=float), np.asarray(result.u, dtype=float),
                  gains, pos, quat, result.active_model, result.costs, signals)
 
-    rec.log("world/trajectory", rr.LineStrips3D([pos[finite]], radii=0.01, colors=[(230, 120, 30)]), static=True)
+    rec.log("world/trajectory", rr.LineStrips3D([pos[finite]], radii=0.01, colors=[(230, 120, 30)]),
+            static=True)
     ref_zup = np.asarray(result.ref, dtype=float)[:, 0:3] * np.array([1.0, -1.0, -1.0])
     rec.log("world/reference", rr.LineStrips3D([ref_zup], radii=0.006, colors=[(120, 120, 120)]), static=True)
 
@@ -403,15 +429,18 @@ def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream) -> None
         events.append((float(ev["time"]), label, "WARN"))
     if result.active_model is not None:
         a = np.asarray(result.active_model)
+        names = result.model_names
         for k in np.flatnonzero(np.diff(a)) + 1:
-            events.append((float(t[k]), f"active model {a[k - 1]} ({_model_name(result.model_names, int(a[k - 1]))})"
-                                        f" -> {a[k]} ({_model_name(result.model_names, int(a[k]))})", "INFO"))
+            before, after = int(a[k - 1]), int(a[k])
+            events.append((float(t[k]), f"active model {before} ({_model_name(names, before)}) -> "
+                                        f"{after} ({_model_name(names, after)})", "INFO"))
     if result.diverged:
         events.append((float(result.diverged_at), f"flight lost: {result.diverged_reason}", "ERROR"))
     if events:
         events.sort(key=lambda e: e[0])
         rec.send_columns("events", indexes=[_time_column([e[0] for e in events])],
-                         columns=rr.TextLog.columns(text=[e[1] for e in events], level=[e[2] for e in events]))
+                         columns=rr.TextLog.columns(text=[e[1] for e in events],
+                                                    level=[e[2] for e in events]))
 
 
 def _info(result) -> dict:
@@ -426,9 +455,15 @@ def _info(result) -> dict:
     }
 
 
-def blueprint(signal_names: Sequence[str] = (), multiple_model: bool = True) -> rrb.Blueprint:
-    """The layout a recording opens on: 3D view and events left; tracking, attitude, rotors
-    and the active model right."""
+def blueprint(signal_names: Sequence[str] | None = None, multiple_model: bool = True) -> rrb.Blueprint:
+    """The layout a recording opens on: the 3D view and the event log on the left; tracking
+    (Z first: the manoeuvre is a climb), attitude, rotors and the active model on the right.
+
+    Args:
+        signal_names: controller signals to give a tab each; None (not yet known, as when
+            streaming live) gives one tab for all of ``plots/signals``.
+        multiple_model: include the active-model and J_i tabs (opened first).
+    """
     position = rrb.Tabs(
         rrb.TimeSeriesView(origin="/plots/position/Z", name="Z (down) vs reference"),
         rrb.TimeSeriesView(origin="/plots/position/X", name="X (north) vs reference"),
@@ -439,29 +474,28 @@ def blueprint(signal_names: Sequence[str] = (), multiple_model: bool = True) -> 
         rrb.TimeSeriesView(origin="/plots/commands", name="rotor commands"),
         rrb.TimeSeriesView(origin="/plots/thrust", name="rotor thrust"),
     )
-    models = [rrb.TimeSeriesView(origin="/plots/active_model", name="active model")] if multiple_model else []
+    tabs = []
     if multiple_model:
-        models.append(rrb.TimeSeriesView(origin="/plots/costs", name="switching costs J_i"))
-    models += [rrb.TimeSeriesView(origin=f"/plots/signals/{s}", name=s) for s in signal_names]
-    if not signal_names:
-        models.append(rrb.TimeSeriesView(origin="/plots/signals", name="controller signals"))
-    right = rrb.Vertical(
-        position,
-        rrb.TimeSeriesView(origin="/plots/attitude", name="attitude (ZYX Euler)"),
-        rotors,
-        rrb.Tabs(*models),
-    )
+        tabs.append(rrb.TimeSeriesView(origin="/plots/active_model", name="active model"))
+        tabs.append(rrb.TimeSeriesView(origin="/plots/costs", name="switching costs J_i"))
+    if signal_names is None:
+        tabs.append(rrb.TimeSeriesView(origin="/plots/signals", name="controller signals"))
+    else:
+        tabs += [rrb.TimeSeriesView(origin=f"/plots/signals/{s}", name=s) for s in signal_names]
+    right = [position, rrb.TimeSeriesView(origin="/plots/attitude", name="attitude (ZYX Euler)"), rotors]
+    if tabs:
+        right.append(rrb.Tabs(*tabs))
     left = rrb.Vertical(
         rrb.Spatial3DView(origin="/world", name="3D (z-up: x north, y west)"),
         rrb.TextLogView(origin="/events", name="events"),
         row_shares=[5, 1],
     )
-    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]), collapse_panels=True)
+    layout = rrb.Horizontal(left, rrb.Vertical(*right), column_shares=[3, 2])
+    return rrb.Blueprint(layout, collapse_panels=True)
 
 
 def _result_blueprint(result) -> rrb.Blueprint:
-    names = [k for k in result.signals]
-    return blueprint(names, multiple_model=result.active_model is not None)
+    return blueprint(list(result.signals), multiple_model=result.active_model is not None)
 
 
 def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike) -> Path:
@@ -505,8 +539,6 @@ def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike) -> Path:
 
 def _check_complete(tmp: Path, path: Path) -> None:
     """The written file must open with its footer (rerun reports write errors asynchronously)."""
-    import warnings
-
     from rerun.chunk import RrdReader
 
     try:
@@ -522,8 +554,25 @@ def _check_complete(tmp: Path, path: Path) -> None:
 # Live streaming.
 
 
+def display_available() -> bool:
+    """Whether a viewer window can be opened here (macOS/Windows, or an X11/Wayland display)."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def viewer_executable() -> str | None:
+    """The ``rerun`` viewer binary: on PATH, or installed beside this Python (rerun-sdk ships it)."""
+    found = shutil.which("rerun")
+    if found:
+        return found
+    beside = Path(sys.executable).with_name("rerun")
+    return str(beside) if beside.is_file() and os.access(beside, os.X_OK) else None
+
+
 def viewer_url(address: str | None) -> str:
-    """A rerun gRPC URL from ``host:port``, ``:port``, a full ``rerun+http://`` URL, or None."""
+    """A rerun gRPC URL from ``HOST:PORT``, ``:PORT``, a full ``rerun+http://`` URL, or None/""
+    (the default local viewer)."""
     if address is None or not str(address).strip():
         return DEFAULT_ADDRESS
     address = str(address).strip()
@@ -535,59 +584,74 @@ def viewer_url(address: str | None) -> str:
     return f"rerun+http://{host or '127.0.0.1'}:{port}/proxy"
 
 
+def _listening(url: str, timeout: float = 1.0) -> tuple[bool, str]:
+    """Whether something accepts TCP connections at the URL's host and port, and 'host:port'."""
+    parts = urlsplit(url)
+    default = 443 if parts.scheme.endswith("https") else 9876
+    try:
+        host, port = parts.hostname or "127.0.0.1", parts.port or default
+    except ValueError:
+        raise ConfigError(f"malformed viewer address {url!r}") from None
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True, f"{host}:{port}"
+    except OSError:
+        return False, f"{host}:{port}"
+
+
 class LiveStreamer:
     """An ``on_step`` observer streaming a decimated view of the flight to a rerun viewer.
 
     Every ``1 / rate_hz`` simulated seconds it records one frame (pose, thrust arrows, the
-    time series); frames are sent in batches of ``batch`` with ``send_columns``. Steps between
-    frames cost one comparison.
+    time series); frames are sent with ``send_columns`` in batches, at most one batch per
+    ``flush_interval`` of wall time. A step between frames costs one comparison. Fault markers
+    and model switches are detected at the frames (from the vehicle model's gears and the
+    controller's active model), so they are placed to within one frame; ``close(result)``
+    adds the exact, full-rate recording at the end.
 
     Args:
         vehicle: the vehicle being flown: pass ``Rollout.vehicle``, whose model the fault
             schedule edits (the thrust arrows and fault markers read its gears live).
         connect: viewer address (``HOST:PORT`` or a ``rerun+http://`` URL). With neither
-            ``connect`` nor ``spawn`` the default local viewer (``127.0.0.1:9876``) is used.
+            ``connect`` nor ``spawn``, the default local viewer (``127.0.0.1:9876``).
         spawn: start a viewer (the ``rerun`` binary) and stream to it; with ``connect`` too,
-            the spawned viewer is started and the stream goes to ``connect``.
+            the viewer is started and the stream goes to ``connect``.
         rate_hz: frames per simulated second (> 0).
-        batch: frames per send (>= 1); the default sends about ten batches per simulated second.
-        recording: an existing recording stream to log into instead (then no connection is made).
+        flush_interval: wall time between sends [s] (>= 0; 0 sends every frame).
+        recording: an existing recording stream to log into (no viewer is contacted).
+
+    Raises:
+        RecordingError: no viewer listening at the address, no display or no ``rerun`` binary
+            to spawn one.
+        ConfigError: a bad rate, interval or address.
     """
 
-    def __init__(self, vehicle: Vehicle, connect: str | None = None, spawn: bool = False, rate_hz: float = 30.0,
-                 *, batch: int | None = None, recording: rr.RecordingStream | None = None):
-        if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not math.isfinite(rate_hz) \
-                or rate_hz <= 0:
-            raise ConfigError(f"live stream rate must be a finite number of Hz > 0, got {rate_hz!r}")
+    def __init__(self, vehicle: Vehicle, connect: str | None = None, spawn: bool = False,
+                 rate_hz: float = 30.0, *, flush_interval: float = 0.1,
+                 recording: rr.RecordingStream | None = None):
+        for name, value, low_ok in (("rate", rate_hz, False), ("flush interval", flush_interval, True)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or value < 0 or (value == 0 and not low_ok):
+                raise ConfigError(f"live stream {name} must be a finite number {'>=' if low_ok else '>'} 0, "
+                                  f"got {value!r}")
         self.vehicle = vehicle
         self.period = 1.0 / float(rate_hz)
-        self.batch = max(1, int(round(rate_hz / 10.0))) if batch is None else int(batch)
-        if self.batch < 1:
-            raise ConfigError(f"live stream batch must be >= 1 frame, got {batch}")
+        self.flush_interval = float(flush_interval)
         self.drawing = vehicle_drawing(vehicle)
-        url = viewer_url(connect) if (connect or not spawn) else None
-        bp = blueprint()
         if recording is not None:
             self.rec = recording
         else:
-            self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-            try:
-                if spawn:
-                    self.rec.spawn(connect=url is None, default_blueprint=bp)
-                if url is not None:
-                    self.rec.connect_grpc(url, default_blueprint=bp)
-            except Exception as exc:  # rerun raises RuntimeError/ValueError with a message
-                what = "start the rerun viewer" if spawn and url is None else f"connect to {url}"
-                raise RecordingError(f"cannot {what}: {str(exc).strip().splitlines()[0] if str(exc).strip() else exc}"
-                                     ) from None
+            self.rec = self._connect(connect, spawn)
         log_static_scene(self.rec, self.drawing)
         log_series_styles(self.rec)
         model = vehicle.model
         self._acts = np.asarray(vehicle.actuator_ids)
         self._gear = model.actuator_gear[self._acts].copy()
-        self._body = (model.body_mass[vehicle.body_id], model.body_ipos[vehicle.body_id].copy())
+        self._body = (float(model.body_mass[vehicle.body_id]), model.body_ipos[vehicle.body_id].copy())
+        self._flip = np.array([1.0, -1.0, -1.0])
         self._next_t = -math.inf
-        self._frames = 0
+        self._last_send = time.perf_counter()
+        self.frames = 0
         self._rows: list[tuple] = []
         self._path: list[np.ndarray] = []
         self._ref_path: list[np.ndarray] = []
@@ -595,20 +659,45 @@ class LiveStreamer:
         self._events = 0
         self._closed = False
 
+    @staticmethod
+    def _connect(connect: str | None, spawn: bool) -> rr.RecordingStream:
+        url = viewer_url(connect) if (connect or not spawn) else None
+        bp = blueprint()
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        if spawn:
+            if not display_available():
+                raise RecordingError("cannot spawn a rerun viewer: no display (DISPLAY/WAYLAND_DISPLAY "
+                                     "unset); save with --save FILE.rrd, or --connect to a viewer elsewhere")
+            exe = viewer_executable()
+            if exe is None:
+                raise RecordingError("cannot spawn a rerun viewer: no `rerun` binary on PATH or beside "
+                                     "this Python")
+            rr.spawn(executable_path=exe, connect=url is None, default_blueprint=bp, recording=rec)
+            if url is None:
+                ok, where = _listening(DEFAULT_ADDRESS)
+                if not ok:
+                    raise RecordingError(f"the spawned rerun viewer is not listening at {where}")
+        if url is not None:
+            ok, where = _listening(url)
+            if not ok:
+                raise RecordingError(f"no rerun viewer is listening at {where} (start one with `rerun`, "
+                                     "or use --spawn)")
+            rec.connect_grpc(url, default_blueprint=bp)
+        return rec
+
     def __call__(self, k: int, t: float, x: np.ndarray, r: np.ndarray, u: np.ndarray, controller) -> None:
         if t < self._next_t:
             return
-        self._frames += 1
-        self._next_t = (math.floor(t / self.period + 1e-9) + 1) * self.period - 1e-9 * self.period
+        self.frames += 1
+        self._next_t = (math.floor(t / self.period + 1e-9) + 1.0 - 1e-9) * self.period
         self._frame(float(t), x, r, u, controller)
 
     def _frame(self, t: float, x: np.ndarray, r: np.ndarray, u: np.ndarray, controller) -> None:
-        d = self.drawing
         gear = self.vehicle.model.actuator_gear[self._acts]
-        gains = np.einsum("iab,ib->ia", d.site_rot, gear[:, 0:3])
+        gains = np.einsum("iab,ib->ia", self.drawing.site_rot, gear[:, 0:3])
         finite = bool(np.all(np.isfinite(x)))
-        pos = x[frames.POSITION] * np.array([1.0, -1.0, -1.0])
-        quat = frames.euler_to_quat_mujoco(*x[frames.EULER]) if finite else np.array([1.0, 0, 0, 0])
+        pos = x[frames.POSITION] * self._flip
+        quat = frames.euler_to_quat_mujoco(*x[frames.EULER].tolist()) if finite else np.array([1.0, 0, 0, 0])
         sig = controller.signals() if controller is not None else {}
         costs = sig.pop("J", None)
         active = controller.active_model if controller is not None else None
@@ -618,68 +707,70 @@ class LiveStreamer:
             self._path.append(pos)
         self._ref_path.append(np.array([r[0], -r[1], -r[2]], dtype=float))
         self._watch_events(t, gear, pos, active)
-        if len(self._rows) >= self.batch:
+        now = time.perf_counter()
+        if now - self._last_send >= self.flush_interval:
+            self._last_send = now
             self._flush_rows()
 
     def _watch_events(self, t: float, gear: np.ndarray, pos: np.ndarray, active: int | None) -> None:
         model, b = self.vehicle.model, self.vehicle.body_id
         texts = []
-        changed = np.flatnonzero(np.any(gear != self._gear, axis=1))
-        for i in changed:
-            old, new = np.linalg.norm(self._gear[i, 0:3]), np.linalg.norm(gear[i, 0:3])
-            sign = np.sign(self._gear[i, 0:3] @ gear[i, 0:3])
-            if np.array_equal(gear[i, 0:3], self._gear[i, 0:3]):
+        for i in np.flatnonzero(np.any(gear != self._gear, axis=1)):
+            old, new = self._gear[i, 0:3], gear[i, 0:3]
+            if np.array_equal(old, new):
                 texts.append(f"rotor {i + 1} reaction torque gain changed")
             else:
-                texts.append(f"rotor {i + 1} thrust gain x{sign * new / old if old else math.inf:.3g}")
-        if changed.size:
-            self._gear = gear.copy()
+                ratio = float(np.sign(old @ new) * np.linalg.norm(new) / max(np.linalg.norm(old), 1e-300))
+                texts.append(f"rotor {i + 1} thrust gain x{ratio:.3g}")
+            self._gear[i] = gear[i]
         mass, ipos = float(model.body_mass[b]), model.body_ipos[b]
         if mass != self._body[0] or np.any(ipos != self._body[1]):
-            texts.append(f"vehicle body changed: mass {mass:.4g} kg, CoM (FLU) {np.round(ipos, 4).tolist()} m")
+            texts.append(f"vehicle body changed: mass {mass:.4g} kg, "
+                         f"CoM (FLU) {np.round(ipos, 4).tolist()} m")
             self._body = (mass, ipos.copy())
-        tc = [_time_column([t])]
-        for text in texts:
-            self.rec.send_columns(f"world/faults/{self._events}", indexes=tc,
-                                  columns=rr.Points3D.columns(positions=[pos], labels=[f"plant change: {text}"],
-                                                              radii=[0.06], colors=[(230, 40, 40)]))
-            self.rec.send_columns("events", indexes=tc, columns=rr.TextLog.columns(text=[text], level=["WARN"]))
-            self._events += 1
         if active is not None and active != self._active:
             if self._active is not None:
-                self.rec.send_columns("events", indexes=tc,
-                                      columns=rr.TextLog.columns(text=[f"active model {self._active} -> {active}"],
-                                                                 level=["INFO"]))
+                self._event(t, f"active model {self._active} -> {active}", "INFO")
             self._active = active
+        for text in texts:
+            self.rec.send_columns(f"world/faults/{self._events}", indexes=[_time_column([t])],
+                                  columns=rr.Points3D.columns(positions=[pos],
+                                                              labels=[f"plant change: {text}"],
+                                                              radii=[0.06], colors=[(230, 40, 40)]))
+            self._events += 1
+            self._event(t, f"plant change: {text}", "WARN")
+
+    def _event(self, t: float, text: str, level: str) -> None:
+        self.rec.send_columns("events", indexes=[_time_column([t])],
+                              columns=rr.TextLog.columns(text=[text], level=[level]))
 
     def _flush_rows(self) -> None:
         rows, self._rows = self._rows, []
         if not rows:
             return
         t, x, r, u, gains, pos, quat, active, costs, sig = zip(*rows)
-        signals = {}
-        if sig[0]:
-            for name in sig[0]:
-                signals[name] = np.array([np.ravel(s[name]) for s in sig])
-        _send_frames(self.rec, self.drawing, np.array(t), np.array(x), np.array(r), np.array(u), np.array(gains),
-                     np.array(pos), np.array(quat),
+        signals = {name: np.array([np.ravel(s[name]) for s in sig]) for name in sig[0]}
+        _send_frames(self.rec, self.drawing, np.array(t), np.array(x), np.array(r), np.array(u),
+                     np.array(gains), np.array(pos), np.array(quat),
                      None if active[0] is None else np.array(active, dtype=float),
                      None if costs[0] is None else np.array(costs), signals)
         tc = [_time_column([t[-1]])]
         for path, pts, color in (("world/trajectory", self._path, (230, 120, 30)),
                                  ("world/reference", self._ref_path, (120, 120, 120))):
             if len(pts) >= 2:
-                step = max(1, len(pts) // 2000)
+                step = max(1, len(pts) // 2000)  # at most ~2000 points per update
                 strip = np.array(pts[::step] + ([pts[-1]] if (len(pts) - 1) % step else []))
-                self.rec.send_columns(path, indexes=tc,
-                                      columns=rr.LineStrips3D.columns(strips=[strip], colors=[color], radii=[0.01]))
+                cols = rr.LineStrips3D.columns(strips=[strip], colors=[color], radii=[0.01])
+                self.rec.send_columns(path, indexes=tc, columns=cols)
 
-    def close(self, result=None) -> None:
+    def close(self, result=None, timeout: float = 5.0) -> None:
         """Send the frames still buffered and release the viewer connection.
 
         Args:
             result: optionally the finished rollout; its full-rate recording (every control
-                step, the static trajectory and the fault events) is then sent as well.
+                step, the static trajectory, exact fault and switch times) is sent as well.
+            timeout: how long to wait for the viewer to take the data [s]; if it is gone, a
+                RuntimeWarning says so (the flight's result is not affected).
         """
         if self._closed:
             return
@@ -688,6 +779,9 @@ class LiveStreamer:
             self._flush_rows()
             if result is not None:
                 log_rollout(result, self.vehicle, self.rec)
-            self.rec.flush()
+            self.rec.flush(timeout_sec=timeout)
+        except RuntimeError as exc:  # the viewer went away: the flight itself is fine
+            warnings.warn(f"rerun live stream incomplete: {str(exc).strip().splitlines()[0]}", RuntimeWarning,
+                          stacklevel=2)
         finally:
             self.rec.disconnect()

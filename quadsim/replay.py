@@ -1,0 +1,282 @@
+"""``quadsim replay FILE.rrd [--summary]``: open a saved flight in the rerun viewer, or say what it holds.
+
+With a display (and without ``--summary``) the file is opened in the rerun viewer (the
+``rerun`` binary shipped with rerun-sdk) on the layout it was saved with. Headless, or with
+``--summary``, it prints the recording's entities, its time range, the active-model switches
+and the events, read back with rerun's own reader (:class:`rerun.chunk.RrdReader`).
+
+A missing, truncated or non-rerun file is a :class:`~quadsim.rerun_log.RecordingError` (one
+line, exit status 2). rerun is imported only when the command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadsim.errors import QuadsimError
+
+#: Entities rerun adds by itself (recording properties); not shown in summaries.
+_INTERNAL = ("/__properties",)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE.rrd", help="a recording saved by `quadsim run --save`")
+    parser.add_argument("--summary", action="store_true",
+                        help="print what the recording holds instead of opening the viewer")
+
+
+def main(args: argparse.Namespace) -> int:
+    from quadsim.rerun_log import display_available
+
+    path = Path(args.file)
+    if args.summary or not display_available():
+        info = read_recording(path)
+        if not args.summary:
+            print("no display: printing what the recording holds "
+                  "(open it with `rerun FILE` where there is a display)")
+        print(format_summary(info))
+        return 0
+    _open_store(path)  # a bad file is an error here, not in a viewer window
+    return open_viewer(path)
+
+
+def open_viewer(path: Path) -> int:
+    """Run the rerun viewer on ``path`` until it is closed; its exit status."""
+    from quadsim.rerun_log import viewer_executable
+
+    exe = viewer_executable()
+    cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
+    try:
+        return subprocess.run(cmd, check=False).returncode
+    except OSError as exc:
+        raise _error()(f"cannot start the rerun viewer ({cmd[0]}): {exc.strerror}") from None
+
+
+def _error() -> type[QuadsimError]:
+    from quadsim.rerun_log import RecordingError
+
+    return RecordingError
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _open_store(path: Path):
+    """The recording store of ``path`` (rerun's LazyStore), or a one-line RecordingError."""
+    err = _error()
+    if not path.exists():
+        raise err(f"recording not found: {path}")
+    if path.is_dir():
+        raise err(f"{path} is a directory, not a rerun recording")
+    if path.stat().st_size == 0:
+        raise err(f"{path} is empty, not a rerun recording")
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "no footer" warning; reported below as an error
+            reader = RrdReader(path)
+            recordings = reader.recordings()
+            if not recordings:
+                raise err(f"{path} holds no rerun recording")
+            return reader, recordings[0], reader.store(store=recordings[0])
+    except QuadsimError:
+        raise
+    except Exception as exc:  # rerun raises RuntimeError/ValueError with the reason
+        msg = _one_line(exc)
+        prefix = f"Failed to read RRD file at {path}: "
+        msg = msg[len(prefix):] if msg.startswith(prefix) else msg
+        if "Not an RRD file" in msg or "too small to be an RRD" in msg:
+            raise err(f"{path} is not a rerun recording (.rrd)") from None
+        if "without footer" in msg:
+            raise err(f"{path} is incomplete (no footer): truncated, or its writer did not finish") from None
+        if "exceeds file size" in msg or "decode" in msg.lower():
+            raise err(f"{path} is truncated or corrupt: {msg}") from None
+        raise err(f"cannot read recording {path}: {msg}") from None
+
+
+def _times(batch) -> np.ndarray:
+    import pyarrow as pa
+
+    ns = batch.column("time").cast(pa.int64()).to_numpy(zero_copy_only=False)
+    return np.asarray(ns, dtype=np.int64) / 1e9
+
+
+def _values(batch, component: str, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows with exactly one instance, (M, width) values) of a list-of-instances column."""
+    col = batch.column(component)
+    lengths = np.asarray(col.value_lengths().fill_null(0).to_numpy(zero_copy_only=False))
+    flat = col.flatten()
+    if width > 1 or str(flat.type).startswith("fixed_size_list"):
+        flat = flat.flatten()
+    values = np.asarray(flat.to_numpy(zero_copy_only=False)).reshape(-1, width)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(int)
+    one = lengths == 1
+    return one, values[starts[one]]
+
+
+def read_recording(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a quadsim recording back with rerun's reader.
+
+    Returns a dict with:
+        ``path``, ``application_id``, ``recording_id``;
+        ``entities``: entity path -> {"rows": temporal rows, "static": has static data,
+        "archetypes": sorted archetype names};
+        ``time_range``: (first, last) time [s] on the ``time`` timeline, or None;
+        ``active_model``: {"t": (N,) [s], "index": (N,) int} or None;
+        ``switches``: [[time, model index], ...] starting with the first sample (as in
+        ``quadsim run --json``), empty without an active-model series;
+        ``vehicle``: {"t": (N,) [s], "positions": (N, 3) float32 z-up [m],
+        "quaternions": (N, 4) float32 (x, y, z, w)} or None;
+        ``events``: [(time [s], level, text)] from the ``events`` text log, in time order;
+        ``info``: the scenario and model names saved with the flight (dict), or None;
+        ``series``: entity path -> {"t": (N,) [s], "values": (N, k)} for every scalar
+        time series (``/plots/...``), in time order.
+
+    Raises:
+        RecordingError: missing, truncated or non-rerun file.
+    """
+    path = Path(path)
+    _reader, entry, store = _open_store(path)
+    entities: dict[str, dict[str, Any]] = {}
+    t_min, t_max = np.inf, -np.inf
+    active: list[tuple[np.ndarray, np.ndarray]] = []
+    pose: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    events: list[tuple[float, str, str]] = []
+    series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    info = None
+    try:
+        chunks = list(store.stream())
+    except Exception as exc:
+        raise _error()(f"{path} is truncated or corrupt: {_one_line(exc)}") from None
+    for ch in chunks:
+        ent = ch.entity_path
+        if ent in _INTERNAL:
+            continue
+        batch = ch.to_record_batch()
+        e = entities.setdefault(ent, {"rows": 0, "static": False, "archetypes": set()})
+        for field in batch.schema:
+            arch = (field.metadata or {}).get(b"rerun:archetype")
+            if arch:
+                e["archetypes"].add(arch.decode().rsplit(".", 1)[-1])
+        if ch.is_static:
+            e["static"] = True
+            if ent == "/info" and "TextDocument:text" in batch.schema.names:
+                try:
+                    info = json.loads(batch.column("TextDocument:text").to_pylist()[-1][0])
+                except (ValueError, TypeError, IndexError):
+                    info = None
+            continue
+        e["rows"] += ch.num_rows
+        if "time" not in batch.schema.names or ch.num_rows == 0:
+            continue
+        t = _times(batch)
+        t_min, t_max = min(t_min, float(t.min())), max(t_max, float(t.max()))
+        names = batch.schema.names
+        if "Scalars:scalars" in names:
+            col = batch.column("Scalars:scalars")
+            lengths = np.asarray(col.value_lengths().fill_null(0).to_numpy(zero_copy_only=False))
+            width = int(lengths.max()) if lengths.size else 0
+            if width and np.all(lengths == width):
+                values = np.asarray(col.flatten().to_numpy(zero_copy_only=False), dtype=float)
+                values = values.reshape(-1, width)
+                series.setdefault(ent, []).append((t, values))
+        if ent == "/plots/active_model" and "Scalars:scalars" in names:
+            one, v = _values(batch, "Scalars:scalars", 1)
+            active.append((t[one], v[:, 0]))
+        elif ent == "/world/vehicle" and {"Transform3D:translation", "Transform3D:quaternion"} <= set(names):
+            one_p, p = _values(batch, "Transform3D:translation", 3)
+            one_q, q = _values(batch, "Transform3D:quaternion", 4)
+            if np.array_equal(one_p, one_q):
+                pose.append((t[one_p], p, q))
+        elif ent == "/events" and "TextLog:text" in names:
+            texts = [row[0] if row else "" for row in batch.column("TextLog:text").to_pylist()]
+            levels = [None] * len(t)
+            if "TextLog:level" in names:
+                levels = batch.column("TextLog:level").to_pylist()
+            events += [(float(tt), (lv or [""])[0] or "", tx) for tt, lv, tx in zip(t, levels, texts)]
+
+    out: dict[str, Any] = {
+        "path": str(path),
+        "application_id": entry.application_id,
+        "recording_id": entry.recording_id,
+        "entities": {k: {**v, "archetypes": sorted(v["archetypes"])} for k, v in sorted(entities.items())},
+        "time_range": None if t_min > t_max else (t_min, t_max),
+        "active_model": None,
+        "switches": [],
+        "vehicle": None,
+        "events": sorted(events, key=lambda e: e[0]),
+        "info": info,
+        "series": {},
+    }
+    for ent, parts in sorted(series.items()):
+        if len({p[1].shape[1] for p in parts}) != 1:
+            continue
+        t = np.concatenate([p[0] for p in parts])
+        order = np.argsort(t, kind="stable")
+        out["series"][ent] = {"t": t[order], "values": np.concatenate([p[1] for p in parts])[order]}
+    if active:
+        t = np.concatenate([a[0] for a in active])
+        idx = np.concatenate([a[1] for a in active])
+        order = np.argsort(t, kind="stable")
+        t, idx = t[order], np.round(idx[order]).astype(int)
+        out["active_model"] = {"t": t, "index": idx}
+        keep = np.concatenate([[True], np.diff(idx) != 0])
+        out["switches"] = [[float(tt), int(i)] for tt, i in zip(t[keep], idx[keep])]
+    if pose:
+        t = np.concatenate([p[0] for p in pose])
+        order = np.argsort(t, kind="stable")
+        out["vehicle"] = {
+            "t": t[order],
+            "positions": np.concatenate([p[1] for p in pose])[order].astype(np.float32),
+            "quaternions": np.concatenate([p[2] for p in pose])[order].astype(np.float32),
+        }
+    return out
+
+
+def format_summary(info: dict[str, Any]) -> str:
+    """Human-readable lines describing a recording read by :func:`read_recording`."""
+    lines = [f"{info['path']}: rerun recording of {info['application_id']!r} (id {info['recording_id']})"]
+    meta = info.get("info") or {}
+    model_names = list(meta.get("model_names") or [])
+    sc = meta.get("scenario")
+    if sc:
+        faults = ", ".join(sc.get("faults") or []) or "none"
+        lost = ""
+        if meta.get("diverged"):
+            lost = f", lost at {meta['diverged_at']:.3f} s ({meta.get('diverged_reason')})"
+        lines.append(f"flight: controller {sc.get('controller')}, faults {faults}, "
+                     f"duration {sc.get('duration')} s, {meta.get('steps', '?')} steps{lost}")
+    tr = info["time_range"]
+    span = "no time-stamped data" if tr is None else f"{tr[0]:.3f} s to {tr[1]:.3f} s (timeline 'time')"
+    lines.append(f"time range: {span}")
+    ents = info["entities"]
+    lines.append(f"entities ({len(ents)}):")
+    width = max((len(k) for k in ents), default=0)
+    for name, e in ents.items():
+        rows = f"{e['rows']} rows" if e["rows"] else "static"
+        if e["rows"] and e["static"]:
+            rows += " + static"
+        lines.append(f"  {name:<{width}}  {rows:<16} {', '.join(e['archetypes'])}")
+    if info["active_model"] is None:
+        lines.append("active model: none recorded (not a multiple-model controller)")
+    else:
+        sw = info["switches"]
+        parts = [f"{t:.3f} s -> {i}" + (f" ({model_names[i]})" if 0 <= i < len(model_names) else "")
+                 for t, i in sw]
+        lines.append(f"active-model switches ({max(len(sw) - 1, 0)}): " + "; ".join(parts))
+    if info["events"]:
+        lines.append("events:")
+        lines += [f"  {t:8.3f} s  {lv:<5} {text}" for t, lv, text in info["events"]]
+    return "\n".join(lines)

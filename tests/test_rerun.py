@@ -1,0 +1,338 @@
+"""rerun recordings: what a saved flight holds, read back with rerun's own reader, and replay.
+
+One short multiple-model flight with a switch (rotor 1 inverted at half thrust at 2 s) is
+flown once for the module, saved, and read back with :class:`rerun.chunk.RrdReader`.
+"""
+
+from __future__ import annotations
+
+import socket
+import warnings
+
+import mujoco
+import numpy as np
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from quadsim import cli, frames, rerun_log
+from quadsim.errors import ConfigError
+from quadsim.replay import read_recording
+from quadsim.rerun_log import LiveStreamer, RecordingError, save_rrd, viewer_url
+from quadsim.scenario import Scenario
+from quadsim.sim import Rollout
+
+SCENARIO = Scenario(controller="mm-l1", faults=("invert:rotor=1,factor=0.5@2",), duration=4.0)
+
+
+@pytest.fixture(scope="module")
+def flight():
+    rollout = Rollout(SCENARIO)
+    result = rollout.run()
+    return rollout, result
+
+
+@pytest.fixture(scope="module")
+def saved(flight, tmp_path_factory):
+    rollout, result = flight
+    path = tmp_path_factory.mktemp("rrd") / "flight.rrd"
+    assert save_rrd(result, rollout.vehicle, path) == path
+    return path
+
+
+@pytest.fixture(scope="module")
+def recording(saved):
+    return read_recording(saved)
+
+
+@pytest.fixture
+def replay_cli(monkeypatch):
+    """``quadsim.cli.main`` with only the replay subcommand registered, so this test depends
+    on the dispatcher and replay alone, not on every other subcommand importing."""
+    monkeypatch.setattr(cli, "COMMANDS", {"replay": cli.COMMANDS["replay"]})
+    return cli.main
+
+
+def _chunks(path, entity):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        store = RrdReader(path).store()
+    return [c.to_record_batch() for c in store.stream() if c.entity_path == entity]
+
+
+def _rows(batch, component, width):
+    col = batch.column(component)
+    return np.asarray(col.flatten().flatten().to_numpy(zero_copy_only=False)).reshape(len(batch), -1, width)
+
+
+# --- the saved recording ---------------------------------------------------------------------
+
+
+def test_flight_has_a_switch(flight):
+    _, result = flight
+    assert result.active_model[0] == 0 and result.active_model[-1] == 1
+    assert not result.diverged
+
+
+def test_active_model_series_equals_the_rollouts(flight, recording):
+    _, result = flight
+    am = recording["active_model"]
+    np.testing.assert_array_equal(am["index"], result.active_model)
+    np.testing.assert_allclose(am["t"], result.t, rtol=0, atol=1e-9)
+    k = int(np.flatnonzero(np.diff(result.active_model))[0]) + 1
+    assert recording["switches"] == [[0.0, 0], [pytest.approx(result.t[k], abs=1e-9), 1]]
+
+
+def test_vehicle_pose_equals_the_loops_state_to_float32(flight, recording):
+    _, result = flight
+    v = recording["vehicle"]
+    np.testing.assert_allclose(v["t"], result.t, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(v["positions"], result.mujoco_positions().astype(np.float32))
+    # rerun stores (x, y, z, w); MuJoCo's order is (w, x, y, z).
+    wxyz = result.mujoco_quaternions()
+    np.testing.assert_array_equal(v["quaternions"], np.roll(wxyz, -1, axis=1).astype(np.float32))
+
+
+def test_column_quaternions_match_the_frames_module():
+    rng = np.random.default_rng(0)
+    euler = rng.uniform([-np.pi, -np.pi / 2, -np.pi], [np.pi, np.pi / 2, np.pi], size=(200, 3))
+    expected = np.array([frames.euler_to_quat_mujoco(*e) for e in euler])
+    np.testing.assert_allclose(rerun_log.quaternions_zup(euler), expected, rtol=0, atol=1e-15)
+
+
+def test_frames_z_up_is_ned_flipped(flight, recording):
+    """The 3D world is MuJoCo's z-up: (N, E, D) is drawn at (N, -E, -D); the plots stay NED."""
+    _, result = flight
+    p = recording["vehicle"]["positions"]
+    ned = result.x[:, frames.POSITION]
+    np.testing.assert_allclose(p, ned * [1, -1, -1], rtol=0, atol=1e-6)
+    assert p[-1, 2] > p[0, 2] + 0.3  # the climb goes up in the 3D view
+    z = recording["series"]["/plots/position/Z"]["values"]
+    np.testing.assert_array_equal(z[:, 0], ned[:, 2])
+    np.testing.assert_array_equal(z[:, 1], result.ref[:, 2])
+
+
+def test_time_series_carry_every_step(flight, recording):
+    _, result = flight
+    s = recording["series"]
+    np.testing.assert_array_equal(s["/plots/commands"]["values"], result.u)
+    np.testing.assert_array_equal(s["/plots/costs"]["values"], result.costs)
+    np.testing.assert_allclose(s["/plots/attitude"]["values"], np.degrees(result.x[:, frames.EULER]), rtol=0,
+                               atol=1e-12)
+    for name, values in result.signals.items():
+        got = s[f"/plots/signals/{name}"]["values"]
+        np.testing.assert_array_equal(got, values.reshape(len(result.t), -1))
+
+
+def test_thrust_shows_the_inverted_rotor(flight, saved, recording):
+    """Rotor 1's thrust is k_f u before the fault and -0.5 k_f u after; its arrow goes red
+    exactly when that thrust is negative."""
+    rollout, result = flight
+    kf = rollout.vehicle.params.thrust_coefficients
+    thrust = recording["series"]["/plots/thrust"]["values"]
+    gain = np.where(result.t >= 2.0, -0.5, 1.0)
+    np.testing.assert_allclose(thrust[:, 0], gain * kf[0] * result.u[:, 0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(thrust[:, 1:], kf[1:] * result.u[:, 1:], rtol=1e-12, atol=1e-12)
+
+    (batch,) = [b for b in _chunks(saved, "/world/vehicle/thrust") if "Arrows3D:vectors" in b.schema.names]
+    vectors = _rows(batch, "Arrows3D:vectors", 3)  # (N, 4, 3) body FLU
+    colors = np.asarray(batch.column("Arrows3D:colors").flatten().to_numpy(zero_copy_only=False))
+    colors = colors.reshape(len(batch), 4)
+    red = colors == rerun_log._RED.view(">u4")[0]
+    green = colors == rerun_log._GREEN.view(">u4")[0]
+    assert np.array_equal(red, thrust < 0) and np.array_equal(green, thrust > 0)
+    # Arrows point along body z (up) for positive thrust, scaled by the documented gain.
+    scale = rerun_log.vehicle_drawing(rollout.vehicle).thrust_scale
+    np.testing.assert_allclose(vectors[:, :, 2], thrust * scale, rtol=1e-5, atol=1e-6)
+    # Hover commands are positive: rotor 1 is green before the fault and red right after it,
+    # until the controller has turned its command around.
+    assert green[result.t < 2.0].all()
+    assert red[(result.t >= 2.0) & (result.t < 2.01), 0].all()
+
+
+def test_geometry_comes_from_the_mjcf_geoms(flight, saved, recording):
+    rollout, _ = flight
+    model = rollout.vehicle.model
+    visible, hidden = set(), set()
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] == rollout.vehicle.body_id:
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)
+            (visible if model.geom_group[g] < 3 else hidden).add(name)
+    drawn = {e.rsplit("/", 1)[1] for e in recording["entities"] if e.startswith("/world/vehicle/geometry/")}
+    assert drawn == visible and not drawn & hidden
+    hub = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "hub")
+    (batch,) = _chunks(saved, "/world/vehicle/geometry/hub")
+    np.testing.assert_allclose(_rows(batch, "Boxes3D:half_sizes", 3)[0, 0], model.geom_size[hub], rtol=1e-6)
+    # A capsule made with fromto="0.05 0 0 0.5 0 0": rerun's capsule starts at its translation
+    # and runs `length` along its local +z.
+    (batch,) = _chunks(saved, "/world/vehicle/geometry/arm_front")
+    start = _rows(batch, "Capsules3D:translations", 3)[0, 0]
+    xyzw = _rows(batch, "Capsules3D:quaternions", 4)[0, 0]
+    length = float(np.asarray(batch.column("Capsules3D:lengths").flatten())[0])
+    axis = np.empty(3)
+    mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), np.roll(xyzw.astype(float), 1))
+    ends = sorted([tuple(start), tuple(start + length * axis)])  # either direction draws the arm
+    np.testing.assert_allclose(ends, [(0.05, 0, 0), (0.5, 0, 0)], atol=1e-6)
+
+
+def test_recording_names_entities_events_and_layout(flight, saved, recording):
+    _, result = flight
+    ents = recording["entities"]
+    for e in ("/world", "/world/vehicle", "/world/vehicle/thrust", "/world/trajectory", "/world/reference",
+              "/world/faults/0", "/events", "/info", "/plots/position/X", "/plots/position/Y",
+              "/plots/position/Z", "/plots/attitude", "/plots/commands", "/plots/active_model",
+              "/plots/costs"):
+        assert e in ents, e
+    assert "Transform3D" in ents["/world/vehicle"]["archetypes"]
+    assert recording["time_range"] == (0.0, pytest.approx(result.t[-1], abs=1e-9))
+    texts = [text for _, _, text in recording["events"]]
+    assert "fault start: invert:rotor=1,factor=0.5@2" in texts
+    assert any(text.startswith("active model 0 (nominal) -> 1 (rotor 1 inverted)") for text in texts)
+    assert recording["info"]["scenario"]["controller"] == "mm-l1"
+    assert recording["info"]["model_names"] == result.model_names
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert len(RrdReader(saved).blueprints()) == 1
+
+
+# --- writing safely ----------------------------------------------------------------------------
+
+
+def test_save_leaves_no_temporary_file(saved):
+    assert sorted(p.name for p in saved.parent.iterdir()) == ["flight.rrd"]
+
+
+def test_failed_save_leaves_nothing(flight, tmp_path, monkeypatch):
+    rollout, result = flight
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(rerun_log, "log_rollout", broken)
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        save_rrd(result, rollout.vehicle, tmp_path / "f.rrd")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_save_to_missing_directory_is_a_user_error(flight, tmp_path):
+    rollout, result = flight
+    with pytest.raises(RecordingError, match="does not exist"):
+        save_rrd(result, rollout.vehicle, tmp_path / "nope" / "f.rrd")
+    assert list(tmp_path.iterdir()) == []
+
+
+# --- replay -----------------------------------------------------------------------------------
+
+
+def test_replay_summary_names_entities_and_switches(flight, saved, replay_cli, capsys):
+    _, result = flight
+    assert replay_cli(["replay", str(saved), "--summary"]) == 0
+    out = capsys.readouterr().out
+    k = int(np.flatnonzero(np.diff(result.active_model))[0]) + 1
+    for text in ("/world/vehicle ", "/world/vehicle/thrust", "/plots/active_model", "/events",
+                 "time range: 0.000 s to 4.000 s", "controller mm-l1",
+                 "active-model switches (1): 0.000 s -> 0 (nominal); "
+                 f"{result.t[k]:.3f} s -> 1 (rotor 1 inverted)"):
+        assert text in out, text
+
+
+def test_replay_without_display_prints_the_summary(saved, replay_cli, capsys, monkeypatch):
+    monkeypatch.setattr(rerun_log, "display_available", lambda: False)
+    monkeypatch.setattr("subprocess.run", lambda *a, **k: pytest.fail("no viewer without a display"))
+    assert replay_cli(["replay", str(saved)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("no display") and "active-model switches" in out
+
+
+def test_replay_with_display_opens_the_viewer_on_the_file(saved, replay_cli, monkeypatch):
+    calls = []
+
+    class Done:
+        returncode = 0
+
+    monkeypatch.setattr(rerun_log, "display_available", lambda: True)
+    monkeypatch.setattr("subprocess.run", lambda cmd, **k: calls.append(cmd) or Done())
+    assert replay_cli(["replay", str(saved)]) == 0
+    (cmd,) = calls
+    assert cmd[-1] == str(saved) and "rerun" in " ".join(cmd[:-1])
+
+
+@pytest.mark.parametrize("kind", ["missing", "empty", "text", "truncated", "no-footer", "directory"])
+def test_replay_bad_file_exits_2_with_one_line(kind, saved, tmp_path, replay_cli, capsys, monkeypatch):
+    monkeypatch.setattr("subprocess.run", lambda *a, **k: pytest.fail("no viewer for a bad file"))
+    data = saved.read_bytes()
+    path = tmp_path / "bad.rrd"
+    if kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "text":
+        path.write_text("time,x,y,z\n0,1,2,3\n")
+    elif kind == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    elif kind == "no-footer":
+        path.write_bytes(data[:-16])
+    elif kind == "directory":
+        path.mkdir()
+    for args in (["replay", str(path), "--summary"], ["replay", str(path)]):
+        assert replay_cli(args) == 2
+        captured = capsys.readouterr()
+        assert captured.out == ""
+        lines = captured.err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("quadsim replay: error: ") and str(path) in lines[0]
+
+
+# --- live streaming ------------------------------------------------------------------------------
+
+
+def test_live_streamer_sends_decimated_frames(tmp_path):
+    rollout = Rollout(SCENARIO)
+    rec = rr.RecordingStream("quadsim-test")
+    path = tmp_path / "live.rrd"
+    rec.save(path)
+    streamer = LiveStreamer(rollout.vehicle, rate_hz=30.0, recording=rec)
+    result = rollout.run(on_step=streamer)
+    streamer.close()
+    got = read_recording(path)
+    t = got["vehicle"]["t"]
+    k = np.round(t / rollout.dt).astype(int)
+    # one frame per 1/30 s of flight: the first step at or after each multiple of 1/30 s
+    expected = np.unique(np.ceil(np.arange(0, result.t[-1], 1 / 30) / rollout.dt - 1e-6).astype(int))
+    np.testing.assert_array_equal(k, expected[expected < len(result.t) - 1])
+    assert streamer.frames == len(k)
+    positions = result.mujoco_positions()[k].astype(np.float32)
+    np.testing.assert_array_equal(got["vehicle"]["positions"], positions)
+    np.testing.assert_array_equal(got["active_model"]["index"], result.active_model[k])
+    np.testing.assert_array_equal(got["series"]["/plots/commands"]["values"], result.u[k])
+    texts = [text for _, _, text in got["events"]]
+    assert "plant change: rotor 1 thrust gain x-0.5" in texts
+    assert "active model 0 -> 1" in texts
+    assert "/world/trajectory" in got["entities"] and "/world/faults/0" in got["entities"]
+
+
+def test_live_streamer_refuses_an_absent_viewer():
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    vehicle = Rollout(SCENARIO).vehicle
+    with pytest.raises(RecordingError, match=f"no rerun viewer is listening at 127.0.0.1:{port}"):
+        LiveStreamer(vehicle, connect=f"127.0.0.1:{port}")
+
+
+def test_live_streamer_spawn_needs_a_display(monkeypatch):
+    monkeypatch.setattr(rerun_log, "display_available", lambda: False)
+    with pytest.raises(RecordingError, match="no display"):
+        LiveStreamer(Rollout(SCENARIO).vehicle, spawn=True)
+
+
+@pytest.mark.parametrize("rate", [0.0, -1.0, float("nan"), True])
+def test_live_streamer_rejects_bad_rates(rate):
+    with pytest.raises(ConfigError, match="rate"):
+        LiveStreamer(Rollout(SCENARIO).vehicle, rate_hz=rate, recording=rr.RecordingStream("x"))
+
+
+def test_viewer_addresses():
+    assert viewer_url(None) == viewer_url("") == "rerun+http://127.0.0.1:9876/proxy"
+    assert viewer_url("10.0.0.2:9000") == "rerun+http://10.0.0.2:9000/proxy"
+    assert viewer_url(":9000") == "rerun+http://127.0.0.1:9000/proxy"
+    assert viewer_url("rerun+http://h:1/proxy") == "rerun+http://h:1/proxy"
+    with pytest.raises(ConfigError, match="HOST:PORT"):
+        viewer_url("localhost")
