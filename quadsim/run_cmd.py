@@ -67,6 +67,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", nargs="?", const="", metavar="ADDR",
                         help="stream live to a running rerun viewer (default address if none given)")
     parser.add_argument("--spawn", action="store_true", help="start a rerun viewer and stream to it")
+    parser.add_argument("--live-rate", type=float, default=30.0, metavar="HZ",
+                        help="frames per simulated second sent to a live viewer (default 30)")
     parser.add_argument("--plot", metavar="FILE.png", help="plot position, attitude, commands, estimates")
 
 
@@ -93,7 +95,8 @@ def main(args: argparse.Namespace) -> int:
     if args.connect is not None or args.spawn:
         from quadsim.rerun_log import LiveStreamer
 
-        streamer = LiveStreamer(rollout.vehicle, connect=args.connect or None, spawn=args.spawn)
+        streamer = LiveStreamer(rollout.vehicle, connect=args.connect or None, spawn=args.spawn,
+                                rate_hz=args.live_rate)
     try:
         result = rollout.run(on_step=streamer)
     finally:
