@@ -1,0 +1,293 @@
+"""Campaigns: rows equal `quadsim run --json`, resume after SIGKILL, error rows, Dask, bad specs.
+
+The main campaign is 68 short flights (1.5 s, onsets around 0.75 s, lqr and l1, both rotor kinds),
+run once on a 2-worker process pool (module fixture) and reused by the other tests.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import distributed
+import pytest
+
+from quadsim import cli
+from quadsim.campaign import (
+    RECOVERY_TOLERANCE,
+    CampaignSpec,
+    ResultsDB,
+    load_campaign,
+    metrics_of,
+    recovered,
+    run_config,
+    summary_table,
+)
+
+REPO = Path(__file__).resolve().parent.parent
+
+SPEC = """
+duration = 1.5
+controllers = ["lqr", "l1"]
+rotor_direction = ["bidirectional", "unidirectional"]
+faults = ["invert:rotor={rotor},factor={factor}@0.75", "loe:rotor={rotor},factor=0.5@{onset}", "none"]
+
+[axes]
+rotor = [1, 2, 3, 4]
+factor = [0.5, 1.0]
+onset = [0.6, 0.9]
+"""
+N_ROLLOUTS = 2 * 2 * (4 * 2 + 4 * 2 + 1)  # controllers x rotor kinds x (invert + loe + none)
+
+
+def rows_by_key(db_path: Path, drop=("wall_time",)) -> dict[str, dict]:
+    with ResultsDB(db_path, create=False) as db:
+        return {r["key"]: {k: v for k, v in r.items() if k not in drop} for r in db.rows()}
+
+
+def raw_rows(db_path: Path) -> dict[str, tuple]:
+    con = sqlite3.connect(db_path)
+    try:
+        return {r[0]: r for r in con.execute("SELECT * FROM rollouts")}
+    finally:
+        con.close()
+
+
+def campaign(*args: str) -> int:
+    return cli.main(["campaign", *map(str, args)])
+
+
+@pytest.fixture(scope="module")
+def spec_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("spec") / "campaign.toml"
+    path.write_text(SPEC)
+    return path
+
+
+@pytest.fixture(scope="module")
+def pool_db(spec_file, tmp_path_factory) -> Path:
+    db = tmp_path_factory.mktemp("pool") / "results.sqlite"
+    assert campaign(spec_file, "--out", db, "--workers", 2) == 0
+    return db
+
+
+def test_design_example_expands_to_one_rollout_per_axis_combination():
+    data = {
+        "duration": 20.0, "controllers": ["l1", "mm-l1"], "rotor_direction": "bidirectional",
+        "faults": ["invert:rotor={rotor},factor={factor}@{onset}", "loe:rotor={rotor},factor=0.5@{onset}"],
+        "axes": {"rotor": [1, 2, 3, 4], "factor": [0.5, 1.0], "onset": [5.0, 10.0]},
+    }
+    spec = CampaignSpec.from_dict(data)
+    assert len(spec.configurations) == 2 * (16 + 8)
+    assert len({c.key for c in spec.configurations}) == len(spec.configurations)
+    by = {}
+    for c in spec.configurations:
+        by.setdefault((c.controller, c.template), []).append(c)
+    assert sorted(len(v) for v in by.values()) == [8, 8, 16, 16]
+    loe = by[("l1", "loe:rotor={rotor},factor=0.5@{onset}")]
+    assert {tuple(c.config["scenario"]["faults"]) for c in loe} == {
+        (f"loe:rotor={r},factor=0.5@{t}",) for r in (1, 2, 3, 4) for t in (5, 10)}
+    # "none" adds one flight per controller; a list setting is an axis; a sample is a seeded subset.
+    more = CampaignSpec.from_dict({**data, "faults": data["faults"] + ["none"], "seed": [0, 1]})
+    assert len(more.configurations) == 2 * (16 + 8 + 1) * 2
+    sample = {**data, "sample": {"size": 10, "seed": 3}}
+    sampled = [CampaignSpec.from_dict(sample).configurations for _ in range(2)]
+    assert [c.key for c in sampled[0]] == [c.key for c in sampled[1]]
+    assert len(sampled[0]) == 10 and {c.key for c in sampled[0]} <= {c.key for c in spec.configurations}
+
+
+def test_pool_rows_equal_quadsim_run_json(pool_db, spec_file, capsys):
+    """Every row of the 2-worker campaign equals, value for value, `quadsim run --json` of the
+    same configuration (all keys but wall_time)."""
+    rows = rows_by_key(pool_db)
+    expected = {c.key: c for c in load_campaign(spec_file).configurations}
+    assert len(rows) == N_ROLLOUTS and set(rows) == set(expected)
+    capsys.readouterr()
+    for key, row in rows.items():
+        sc = row["config"]["scenario"]
+        assert row["status"] in ("ok", "diverged") and row["error"] is None
+        assert (sc["climb_start"], sc["climb_time"], sc["model"]) == (2.0, 3.0, None)  # CLI defaults
+        args = ["run", "--json", "--controller", sc["controller"], "--duration", repr(sc["duration"]),
+                "--climb", repr(sc["climb"]), "--rotor-direction", sc["rotor_direction"],
+                "--seed", str(sc["seed"]), "--control-rate", repr(sc["control_rate"]),
+                "--sensor-noise", repr(sc["sensor_noise"]), "--unmatched", sc["unmatched"]]
+        for f in sc["faults"]:
+            args += ["--fault", f]
+        assert cli.main(args) == 0
+        reference = json.loads(capsys.readouterr().out)
+        reference.pop("wall_time")
+        assert metrics_of(row) == reference, key
+        assert row["status"] == ("diverged" if reference["diverged"] else "ok")
+    statuses = {r["status"] for r in rows.values()}
+    assert statuses == {"ok", "diverged"}  # the sweep exercises both outcomes
+
+
+def test_sigkill_then_rerun_resumes_without_loss_or_duplicates(pool_db, spec_file, tmp_path):
+    db = tmp_path / "killed.sqlite"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    args = ["campaign", str(spec_file), "--out", str(db), "--workers", "2"]
+    log = open(tmp_path / "stderr.txt", "wb")  # a file, not a pipe: MuJoCo warnings cannot block it
+    proc = subprocess.Popen([sys.executable, "-m", "quadsim.cli", *args], env=env, stdout=subprocess.DEVNULL,
+                            stderr=log, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300  # a guard against a hang, not a timing assertion
+        count = 0
+        while count < 6:
+            if proc.poll() is not None:
+                pytest.fail(f"campaign ended before the kill: {(tmp_path / 'stderr.txt').read_text()[-500:]}")
+            assert time.monotonic() < deadline, "no rows appeared"
+            time.sleep(0.05)
+            if db.exists():
+                con = sqlite3.connect(db)
+                try:
+                    count = con.execute("SELECT COUNT(*) FROM rollouts").fetchone()[0]
+                except sqlite3.OperationalError:  # table not created yet
+                    count = 0
+                finally:
+                    con.close()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the killed campaign's orphaned pool workers
+        except ProcessLookupError:
+            pass
+        log.close()
+    before = raw_rows(db)
+    assert 0 < len(before) < N_ROLLOUTS, "the kill must come part-way"
+
+    assert cli.main(args) == 0  # the same command again
+    after = raw_rows(db)
+    con = sqlite3.connect(db)
+    (total, distinct), = con.execute("SELECT COUNT(*), COUNT(DISTINCT key) FROM rollouts").fetchall()
+    con.close()
+    assert total == distinct == N_ROLLOUTS
+    assert set(after) == {c.key for c in load_campaign(spec_file).configurations}
+    for key, row in before.items():
+        assert after[key] == row  # written before the kill: unchanged, wall_time included
+    assert rows_by_key(db) == rows_by_key(pool_db)
+
+
+def test_rollout_that_raises_is_one_error_row_and_the_rest_complete(tmp_path, capsys):
+    spec = tmp_path / "err.toml"
+    spec.write_text("""
+duration = 2.0
+controllers = ["lqr"]
+faults = ["mass:factor={factor}@1.0", "loe:rotor={rotor},factor=0.5@1.0"]
+[axes]
+factor = [1e-300, 1.2]   # 1e-300 is a valid factor > 0, but leaves the vehicle without mass
+rotor = [1, 2, 3]
+""")
+    db = tmp_path / "err.sqlite"
+    assert campaign(spec, "--out", db, "--workers", 2) == 0
+    rows = list(rows_by_key(db, drop=()).values())
+    assert len(rows) == 5
+    errors = [r for r in rows if r["status"] == "error"]
+    assert len(errors) == 1
+    err = errors[0]
+    assert err["faults"] == ["mass:factor=1e-300@1"] and err["axes"] == {"factor": 1e-300}
+    assert err["error"] == "ModelError: vehicle has no mass"
+    assert err["final_position_error"] is None and err["diverged"] is None
+    assert all(r["status"] in ("ok", "diverged") and r["final_position_error"] is not None
+               for r in rows if r is not err)
+    # `quadsim run` of the same configuration fails the same way (a user error: exit 2).
+    capsys.readouterr()
+    run = ["run", "--json", "--controller", "lqr", "--duration", "2", "--fault", "mass:factor=1e-300@1"]
+    assert cli.main(run) == 2
+    assert "vehicle has no mass" in capsys.readouterr().err
+    # Rerunning records nothing new: the error row is a result too.
+    snapshot = raw_rows(db)
+    assert campaign(spec, "--out", db) == 0
+    assert raw_rows(db) == snapshot
+
+
+BAD_SPECS = {
+    "unknown key": 'controllers = ["lqr"]\nfaults = ["none"]\nduraton = 2.0\n',
+    "placeholder without axis": 'controllers = ["lqr"]\nfaults = ["loe:rotor={rotor},factor=0.5@1"]\n',
+    "one expansion malformed": 'controllers = ["lqr"]\nfaults = ["loe:rotor={rotor},factor=0.5@1"]\n'
+                               '[axes]\nrotor = [1, 2, 5]\n',
+    "unknown controller": 'controllers = ["lqr", "pid"]\nfaults = ["none"]\n',
+    "not TOML": 'controllers = ["lqr"\nfaults = ["none"]\n',
+    "bad fault kind": 'controllers = ["lqr"]\nfaults = ["explode:rotor=1@1"]\n',
+    "unused axis": 'controllers = ["lqr"]\nfaults = ["none"]\n[axes]\nrotor = [1]\n',
+    "control period": 'controllers = ["lqr"]\nfaults = ["none"]\ncontrol_rate = 300.0\n',
+    "negative duration": 'controllers = ["lqr"]\nfaults = ["none"]\nduration = [2.0, -1.0]\n',
+    "bad wind": 'controllers = ["lqr"]\nfaults = ["none"]\n[wind]\nvelocity = [1.0, 2.0]\n',
+}
+
+
+@pytest.mark.parametrize("name", list(BAD_SPECS))
+def test_malformed_spec_rejected_before_any_rollout(name, tmp_path, capsys):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(BAD_SPECS[name])
+    db = tmp_path / "never.sqlite"
+    capsys.readouterr()
+    assert campaign(spec, "--out", db) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("quadsim campaign: error: ") and err.count("\n") == 1, err
+    assert not db.exists()  # no database, so no rollout ran
+
+
+def test_summary_export_and_heatmap_from_the_database(pool_db, tmp_path, capsys):
+    csv_path, png = tmp_path / "rows.csv", tmp_path / "map.png"
+    capsys.readouterr()
+    assert campaign("--summary", pool_db, "--export", csv_path, "--heatmap", png) == 0
+    out = capsys.readouterr().out
+    with open(csv_path, newline="") as fh:
+        table = list(csv.reader(fh))
+    assert len(table) == N_ROLLOUTS + 1
+    assert {"key", "config", "status", "final_position_error", "wall_time"} <= set(table[0])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The summary's recovery counts equal an independent SQL count of the definition.
+    con = sqlite3.connect(pool_db)
+    sql = dict(((c, t), (k, n)) for c, t, k, n in con.execute(
+        "SELECT controller, template, SUM(status = 'ok' AND diverged = 0 AND final_position_error < ?), "
+        "COUNT(*) FROM rollouts WHERE status != 'error' GROUP BY controller, template",
+        (RECOVERY_TOLERANCE,)))
+    con.close()
+    with ResultsDB(pool_db, create=False) as db:
+        rows = db.rows()
+    entries = summary_table(rows)
+    assert {(e["controller"], e["template"]): (e["recovered"], e["flown"]) for e in entries} == sql
+    for e in entries:
+        assert e["template"] in out and f"{e['flown']}" in out
+        group = [r for r in rows if (r["controller"], r["template"]) == (e["controller"], e["template"])]
+        worst = [r["max_position_error_after_fault"] for r in group]
+        worst = [w for w in worst if w is not None]
+        assert e["worst_error"] == (max(worst) if worst else None)
+    assert 0 < sum(recovered(r) for r in rows) < len(rows)
+
+
+def test_wind_is_a_campaign_disturbance_symmetric_in_north_and_east():
+    """A steady wind pushes the hovering vehicle downwind; the X-pro is symmetric under a
+    quarter turn, so a north and an east wind of the same speed give the same error."""
+    def final_error(wind):
+        data = {"duration": 2.0, "controllers": ["lqr"], "faults": ["none"]}
+        if wind is not None:
+            data["wind"] = {"velocity": wind}
+        (conf,) = CampaignSpec.from_dict(data).configurations
+        out = run_config(conf.config)
+        assert out["status"] == "ok", out
+        return conf.key, out["summary"]["final_position_error"]
+
+    calm_key, calm = final_error(None)
+    north_key, north = final_error([4.0, 0.0, 0.0])
+    east_key, east = final_error([0.0, 4.0, 0.0])
+    assert len({calm_key, north_key, east_key}) == 3
+    assert north > 10 * calm and north == pytest.approx(east, rel=1e-9)
+
+
+def test_dask_local_cluster_gives_the_same_rows(pool_db, spec_file, tmp_path):
+    db = tmp_path / "dask.sqlite"
+    # Two single-threaded workers in this process, reached over TCP on the loopback like a cluster.
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
+                                  protocol="tcp://", host="127.0.0.1") as cluster:
+        assert campaign(spec_file, "--out", db, "--executor", cluster.scheduler_address) == 0
+    assert rows_by_key(db) == rows_by_key(pool_db)
