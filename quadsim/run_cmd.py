@@ -23,6 +23,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         help="KIND[:key=value,...]@START[-END], repeatable; e.g. invert:rotor=1,factor=0.5@13")
     parser.add_argument("--duration", type=float, help="flight time [s] (default 30)")
     parser.add_argument("--climb", type=float, help="altitude change of the reference [m] (default 1)")
+    parser.add_argument("--climb-start", type=float, help="when the climb starts [s] (default 2)")
+    parser.add_argument("--climb-time", type=float, help="duration of the smooth climb [s] (default 3)")
     parser.add_argument("--rotor-direction", choices=("bidirectional", "unidirectional"),
                         help="reversible motors (default) or u >= 0 only")
     parser.add_argument("--model", help="MJCF file of the vehicle (default the Draganfly X-pro)")
@@ -35,7 +37,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The scenario file (if any) with the flags applied on top."""
     base = load_scenario(args.scenario) if getattr(args, "scenario", None) else Scenario()
-    for name in ("duration", "climb", "control_rate", "sensor_noise"):
+    for name in ("duration", "climb", "climb_start", "climb_time", "control_rate", "sensor_noise"):
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
             raise ConfigError(f"--{name.replace('_', '-')} must be a finite number, got {value}")
@@ -44,6 +46,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         faults=tuple(args.fault) if args.fault else None,
         duration=args.duration,
         climb=args.climb,
+        climb_start=args.climb_start,
+        climb_time=args.climb_time,
         rotor_direction=args.rotor_direction,
         model=args.model,
         seed=args.seed,

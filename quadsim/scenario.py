@@ -78,6 +78,8 @@ class Scenario:
             )
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.unmatched not in ("none", "dc"):
+            raise ConfigError(f"unmatched must be 'none' or 'dc', got {self.unmatched!r}")
         object.__setattr__(self, "faults", tuple(self.faults))
 
     def parsed_faults(self) -> list[Fault]:
