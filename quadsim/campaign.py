@@ -76,14 +76,13 @@ import string
 import sys
 import tempfile
 import time
-import tomllib
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from quadsim.errors import ConfigError, QuadsimError, SpecError
-from quadsim.scenario import SCENARIO_KEYS, scenario_from_dict
+from quadsim.scenario import SCENARIO_KEYS, read_toml, scenario_from_dict
 
 #: [m] a rollout recovered if not diverged and final_position_error is below this.
 RECOVERY_TOLERANCE = 0.05
@@ -403,14 +402,7 @@ def _check_designs(configs: Iterable[Configuration], source: str) -> None:
 def load_campaign(path: str | Path) -> CampaignSpec:
     """Read and validate a campaign spec TOML file (SpecError with one line if malformed)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise SpecError(f"cannot read campaign spec {path}: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"campaign spec {path} is not valid TOML: {_one_line(str(exc))}") from None
+    data = read_toml(path, "campaign spec")
     return CampaignSpec.from_dict(data, source=str(path), base_dir=path.resolve().parent)
 
 

@@ -123,15 +123,20 @@ def scenario_from_dict(data: dict[str, Any], source: str = "scenario") -> Scenar
         raise SpecError(f"{source}: {exc}") from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario TOML file (SpecError with one line if unreadable or malformed)."""
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """Parse a TOML file; SpecError with one line naming ``what`` and the file if it cannot be read."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
-        raise SpecError(f"cannot read scenario {path}: {exc.strerror}") from None
+        raise SpecError(f"cannot read {what} {path}: {exc.strerror}") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"scenario {path} is not valid TOML: {exc}") from None
-    return scenario_from_dict(data, source=str(path))
+        detail = " ".join(str(exc).split())
+        raise SpecError(f"{what} {path} is not valid TOML: {detail}") from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario TOML file (SpecError with one line if unreadable or malformed)."""
+    return scenario_from_dict(read_toml(path, "scenario"), source=str(path))
