@@ -25,6 +25,9 @@ Each control step, for the measured state x and reference r:
    ``u_cmd = beta_a (u_eq + u_a + K_l x)``, saturated to the limits the controller knows;
 4. each model's applied adaptive input ``v_i = beta_i^-1 u_cmd - u_eq - K_l x`` drives its
    predictor; inactive models' filter states follow v_i, so a switch is bumpless.
+
+The arithmetic of a step is :func:`controllers.kernels.adaptive_command` (compiled loops over the
+models); this class validates the settings, owns the arrays and resets them.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers import kernels
 from controllers.base import Controller
 from controllers.design import Design
 from controllers.estimator import AdaptationBounds, PredictorBank
@@ -111,19 +115,27 @@ class AdaptiveController(Controller):
         self.switching = switching or SwitchingRule()
         m = len(self.models)
         self.bank = PredictorBank(design, m, gamma, bounds or AdaptationBounds(), adapt_theta=adapt_theta)
-        self._beta = np.stack([h.beta for h in self.models])  # (M, 4, 4)
-        self._beta_active = self._beta[0]
-        self._beta_inv_t = np.stack([np.linalg.inv(h.beta).T for h in self.models])  # (M, 4, 4)
+        # All arrays of the step live in one packed buffer (views below), see controllers.kernels.
+        self.packed = kernels.PackedArrays(kernels.controller_shapes(m))
+        f = self.packed.views
+        rule = self.switching
+        f["beta"][:] = np.stack([h.beta for h in self.models])  # (M, 4, 4)
+        f["beta_inv_t"][:] = np.stack([np.linalg.inv(h.beta).T for h in self.models])  # (M, 4, 4)
+        f["k_l"][:] = design.k_l
+        f["k_g"][:] = design.k_g
+        f["limits"][:] = [design.u_eq, design.u_min, design.u_max]
         cam_inv = np.linalg.solve(design.a_m, np.eye(12))
-        self._unmatched_gain = np.linalg.solve(design.c @ cam_inv @ design.b, design.c @ cam_inv @ design.b_u)
-        self._decay = math.exp(-self.switching.c3 * design.dt)
-        self._u = np.zeros((m, 4))  # filter state (L1) / last law output (CE), model coordinates
-        self._v = np.zeros((m, 4))  # applied adaptive input, model coordinates
-        self._cost_int = np.zeros(m)
-        self._cost = np.zeros(m)
-        self._active = 0
-        self._last_switch = 0.0
-        self._cmd = np.zeros(4)
+        f["unmatched_gain"][:] = np.linalg.solve(design.c @ cam_inv @ design.b, design.c @ cam_inv @ design.b_u)
+        f["params"][:] = [design.dt, float(law == "l1"), float(unmatched == "dc"), self.k_filter, rule.c1,
+                          rule.c2, math.exp(-rule.c3 * design.dt), rule.dwell, rule.hysteresis,
+                          float(rule.reset_predictor), float(rule.reset_estimates)]
+        self._beta_inv_t = f["beta_inv_t"]
+        self._u = f["u"]  # filter state (L1) / last law output (CE), model coordinates
+        self._v = f["v"]  # applied adaptive input, model coordinates
+        self._cost_int = f["cost_int"]
+        self._cost = f["cost"]
+        self._mode = f["mode"]  # [active model, time of the last switch]
+        self._cmd = f["cmd"]
 
     @property
     def n_models(self) -> int:
@@ -131,7 +143,7 @@ class AdaptiveController(Controller):
 
     @property
     def active_model(self) -> int | None:
-        return self._active if len(self.models) > 1 else None
+        return int(self._mode[kernels.M_ACTIVE]) if len(self.models) > 1 else None
 
     def reset(self, x0: np.ndarray) -> None:
         """Start at x0 with the command at trim: the adaptive input is -K_l x0 in model 0's
@@ -144,71 +156,24 @@ class AdaptiveController(Controller):
         self._u[:] = self._v
         self._cost_int[:] = 0.0
         self._cost[:] = 0.0
-        self._active = 0
-        self._beta_active = self._beta[0]
-        self._last_switch = 0.0
-
-    def _switch(self, t: float, x: np.ndarray) -> None:
-        rule = self.switching
-        best = int(np.argmin(self._cost))
-        if best == self._active or t - self._last_switch < rule.dwell:
-            return
-        if self._cost[best] < rule.hysteresis * self._cost[self._active]:
-            self._active = best
-            self._beta_active = self._beta[best]
-            self._last_switch = t
-            if rule.reset_predictor:
-                self.bank.xhat[best] = x
-            if rule.reset_estimates:
-                self.bank.reset_model(best)
-            # The new model's filter state is already its applied input v_best: bumpless.
+        self._mode[:] = 0.0  # model 0 active, last switch at t = 0
 
     def compute(self, t: float, x: np.ndarray, r: np.ndarray) -> np.ndarray:
-        d = self.design
-        bank = self.bank
-        xt = bank.error(x)
-        bank.adapt(x, self._v)
-        a = self._active
-        if len(self.models) > 1:
-            e2 = np.einsum("ij,ij->i", xt, xt)
-            rule = self.switching
-            self._cost_int *= self._decay
-            self._cost_int += d.dt * e2
-            self._cost[:] = rule.c1 * e2 + rule.c2 * self._cost_int
-            self._switch(t, x)
-            a = self._active
-
-        # Control law of the active model (model coordinates).
-        target = d.k_g @ r - (bank.theta[a] @ x + bank.sigma[a])
-        if self.unmatched == "dc":
-            target = target - self._unmatched_gain @ bank.sigma_u[a]
-        omega = bank.omega[a]
-        if self.law == "l1":
-            # u' = K (target - omega u): exact ZOH of the first-order filter per channel.
-            rate = self.k_filter * omega
-            decay = np.exp(-rate * d.dt)
-            self._u[a] = decay * self._u[a] + (1.0 - decay) * (target / omega)
-        else:
-            self._u[a] = target / omega
-
-        # Command, saturation, and the applied input in every model's coordinates.
-        base = d.u_eq + d.k_l @ x
-        cmd = self._beta_active @ (base + self._u[a])
-        np.clip(cmd, d.u_min, d.u_max, out=self._cmd)
-        np.subtract(self._cmd @ self._beta_inv_t, base, out=self._v)  # (M, 4)
-        active_u = self._u[a].copy()
-        self._u[:] = self._v  # inactive filters follow their applied input
-        self._u[a] = active_u
-        bank.predict(x, self._v)
-        return self._cmd
+        """Steps 1-4 of the module docstring, in :func:`controllers.kernels.adaptive_command`."""
+        return kernels.adaptive_command(float(t), np.asarray(x, dtype=float), np.asarray(r, dtype=float),
+                                        self.bank.packed.buf, self.packed.buf)
 
     def signals(self) -> dict[str, np.ndarray]:
-        a = self._active
+        """prediction_error |xtilde_a| (1,), omega_hat (4,) and sigma_hat (4,) of the active model a,
+        and with several models the costs J (M,) (as the compiled loop records them)."""
+        m = len(self.models)
+        row = np.zeros(kernels.RECORD_J + m)
+        kernels.adaptive_record(row, self.bank.packed.buf, self.packed.buf)
         out = {
-            "prediction_error": np.array([np.linalg.norm(self.bank.xtilde[a])]),
-            "omega_hat": self.bank.omega[a].copy(),
-            "sigma_hat": self.bank.sigma[a].copy(),
+            "prediction_error": row[kernels.RECORD_PE : kernels.RECORD_PE + 1],
+            "omega_hat": row[kernels.RECORD_OMEGA],
+            "sigma_hat": row[kernels.RECORD_SIGMA],
         }
-        if len(self.models) > 1:
-            out["J"] = self._cost.copy()
+        if m > 1:
+            out["J"] = row[kernels.RECORD_J :]
         return out

@@ -23,7 +23,8 @@ advances the predictor exactly (zero-order hold of A_m, precomputed) using the *
 estimates. This semi-implicit (symplectic) ordering keeps the lightly damped
 estimator modes near 240 rad/s stable at dt = 1 ms.
 
-All models are updated together as stacked arrays, so M models cost little more than one.
+The arithmetic is in :mod:`controllers.kernels` (compiled loops over all models, one
+implementation shared with the simulator's compiled loop); this class owns the arrays.
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers import kernels
 from controllers.design import Design
-from controllers.projection import bounded_step
 
 
 @dataclass(frozen=True)
@@ -49,13 +50,19 @@ class AdaptationBounds:
 class PredictorBank:
     """M state predictors with their estimates, stacked on a leading model axis.
 
-    Attributes (after :meth:`reset`):
+    Attributes (after :meth:`reset`), views into one packed buffer (write into them, do not
+    rebind them; see :mod:`controllers.kernels`):
         xhat: (M, 12) predicted states (paper frame).
         omega: (M, 4) diagonal input-gain estimates.
         theta: (M, 4, 12) state-dependent uncertainty estimates.
         sigma: (M, 4) matched disturbance estimates [V^2].
         sigma_u: (M, 8) unmatched disturbance estimates.
         xtilde: (M, 12) last prediction error xhat - x.
+
+    ``gamma``, ``bounds`` and the ``adapt_*`` switches are fixed at construction. The methods run
+    the kernels of :mod:`controllers.kernels`; :class:`~controllers.adaptive.AdaptiveController`'s
+    step calls those kernels on the bank's buffer directly (overriding a method here does not
+    change it).
     """
 
     def __init__(self, design: Design, n_models: int, gamma: float, bounds: AdaptationBounds,
@@ -67,17 +74,19 @@ class PredictorBank:
         self.adapt_theta = adapt_theta
         self.adapt_unmatched = adapt_unmatched
         d = design
-        self._pb = d.p @ d.b  # (12, 4)
-        self._pbu = d.p @ d.b_u  # (12, 8)
-        self._phi_t = d.phi.T.copy()
-        self._gb_t = (d.gam @ d.b).T.copy()  # (4, 12)
-        self._gbu_t = (d.gam @ d.b_u).T.copy()  # (8, 12)
-        self.xhat = np.zeros((n_models, 12))
-        self.omega = np.ones((n_models, 4))
-        self.theta = np.zeros((n_models, 4, 12))
-        self.sigma = np.zeros((n_models, 4))
-        self.sigma_u = np.zeros((n_models, 8))
-        self.xtilde = np.zeros((n_models, 12))
+        self.packed = kernels.PackedArrays(kernels.bank_shapes(n_models))
+        f = self.packed.views
+        f["zoh"][:] = np.hstack([d.phi, d.gam @ d.b, d.gam @ d.b_u])  # [Phi | Gamma_d B | Gamma_d B_u]
+        f["gradient"][:] = np.vstack([(d.p @ d.b).T, (d.p @ d.b_u).T])  # [B^T P; B_u^T P]
+        f["params"][:] = [self.gamma, d.dt, bounds.omega[0], bounds.omega[1], bounds.theta, bounds.sigma,
+                          bounds.sigma_u, kernels.PROJECTION_EPS, float(adapt_theta), float(adapt_unmatched)]
+        self.xhat = f["xhat"]
+        self.omega = f["omega"]
+        self.theta = f["theta"]
+        self.sigma = f["sigma"]
+        self.sigma_u = f["sigma_u"]
+        self.xtilde = f["xtilde"]
+        self.omega[:] = 1.0
 
     def reset(self, x0: np.ndarray) -> None:
         self.xhat[:] = x0
@@ -89,33 +98,22 @@ class PredictorBank:
 
     def reset_model(self, i: int) -> None:
         """Restart model i's estimates from their priors (omega = 1, theta = sigma = 0)."""
-        self.omega[i] = 1.0
-        self.theta[i] = 0.0
-        self.sigma[i] = 0.0
-        self.sigma_u[i] = 0.0
+        kernels.bank_reset_model(i, self.packed.buf)
 
     def error(self, x: np.ndarray) -> np.ndarray:
         """Prediction errors xtilde (M, 12) for the measured state x (12,)."""
-        np.subtract(self.xhat, x, out=self.xtilde)
+        kernels.bank_error(np.asarray(x, dtype=float), self.packed.buf)
         return self.xtilde
 
     def adapt(self, x: np.ndarray, v_prev: np.ndarray) -> None:
         """One adaptation step (Eq. 15/24) from the current xtilde and the inputs v_prev (M, 4)
         that drove the predictors to it."""
-        dt, gam, b = self.design.dt, self.gamma, self.bounds
-        g = self.xtilde @ self._pb  # (M, 4) = (B^T P xtilde)^T
-        bounded_step(self.omega, -gam * g * v_prev, dt, b.omega[0], b.omega[1])
-        if self.adapt_theta:
-            bounded_step(self.theta, -gam * g[:, :, None] * x[None, None, :], dt, -b.theta, b.theta)
-        bounded_step(self.sigma, -gam * g, dt, -b.sigma, b.sigma)
-        if self.adapt_unmatched:
-            bounded_step(self.sigma_u, -gam * (self.xtilde @ self._pbu), dt, -b.sigma_u, b.sigma_u)
+        kernels.bank_adapt(np.asarray(x, dtype=float), np.asarray(v_prev, dtype=float), self.packed.buf)
 
     def matched(self, x: np.ndarray) -> np.ndarray:
         """theta_i x + sigma_i (M, 4): the matched uncertainty estimate without the omega term."""
-        return self.theta @ x + self.sigma
+        return kernels.bank_matched(np.asarray(x, dtype=float), self.packed.buf, np.empty((self.m, 4)))
 
     def predict(self, x: np.ndarray, v: np.ndarray) -> None:
         """Advance every predictor by dt with inputs v (M, 4) (zero-order hold, exact for A_m)."""
-        drive = self.omega * v + self.matched(x)
-        self.xhat = self.xhat @ self._phi_t + drive @ self._gb_t + self.sigma_u @ self._gbu_t
+        kernels.bank_predict(np.asarray(x, dtype=float), np.asarray(v, dtype=float), self.packed.buf)

@@ -3,12 +3,16 @@
 With A_m = A + B K_l Hurwitz and K_g = -(C A_m^-1 B)^-1 the linear closed loop has unit DC
 gain from r to y = [X, Y, Z, psi]. No adaptation and no integral action: a fault that changes
 the plant leaves a steady-state offset that the linear model predicts.
+
+The arithmetic is :func:`controllers.kernels.lqr_command` (shared with the simulator's compiled
+loop); the gains sit in one packed buffer.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from controllers import kernels
 from controllers.base import Controller, register
 from controllers.design import Design
 
@@ -19,13 +23,15 @@ class LQR(Controller):
 
     def __init__(self, design: Design):
         super().__init__(design)
-        self._u = np.zeros(4)
+        self.packed = kernels.PackedArrays(kernels.lqr_shapes())
+        f = self.packed.views
+        f["k_l"][:] = design.k_l
+        f["k_g"][:] = design.k_g
+        f["limits"][:] = [design.u_eq, design.u_min, design.u_max]
+        self._u = f["cmd"]
 
     def reset(self, x0: np.ndarray) -> None:
         self._u[:] = 0.0
 
     def compute(self, t: float, x: np.ndarray, r: np.ndarray) -> np.ndarray:
-        d = self.design
-        u = d.u_eq + d.k_l @ x + d.k_g @ r
-        np.clip(u, d.u_min, d.u_max, out=self._u)
-        return self._u
+        return kernels.lqr_command(np.asarray(x, dtype=float), np.asarray(r, dtype=float), self.packed.buf)

@@ -30,6 +30,8 @@ _INSTABILITY_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQVEL,
     mujoco.mjtWarning.mjWARN_BADCTRL,
 )
+#: Their indices into ``MjData.warning``, for compiled code.
+INSTABILITY_WARNING_IDS = tuple(int(w) for w in _INSTABILITY_WARNINGS)
 
 
 class Plant:
@@ -61,7 +63,10 @@ class Plant:
         self._contiguous_acts = bool(np.all(np.diff(self._acts) == 1))
         self._ctrl = self.data.ctrl[self._acts[0] : self._acts[-1] + 1] if self._contiguous_acts else None
         self._x = np.zeros(12)
-        self._warnings_at_reset = np.zeros(len(_INSTABILITY_WARNINGS), dtype=int)
+        #: Live view of every MuJoCo warning's counter (MjData.warning[i].number), and a copy of
+        #: the counters at the last reset; indexed by mjtWarning.
+        self.warning_numbers = self.data.warning.number
+        self.warnings_at_reset = np.zeros(len(self.warning_numbers), dtype=self.warning_numbers.dtype)
 
     @property
     def dt(self) -> float:
@@ -92,7 +97,7 @@ class Plant:
             self._qpos[:] = qpos
             self._qvel[:] = qvel
         mujoco.mj_forward(self.model, self.data)
-        self._warnings_at_reset = self._warning_counts()
+        self.warnings_at_reset[:] = self.warning_numbers
         return self.state()
 
     def set_command(self, u: np.ndarray) -> None:
@@ -117,12 +122,21 @@ class Plant:
         """Paper-frame state x (12,), see :func:`quadsim.frames.mujoco_to_paper`."""
         return mujoco_to_paper(self._qpos, self._qvel, self._x if out is None else out)
 
-    def _warning_counts(self) -> np.ndarray:
-        return np.array([self.data.warning[w].number for w in _INSTABILITY_WARNINGS], dtype=int)
-
     def unstable(self) -> bool:
         """True if MuJoCo raised an instability warning (bad qacc/qpos/qvel/ctrl) since reset."""
-        return bool(np.any(self._warning_counts() > self._warnings_at_reset))
+        now, then = self.warning_numbers, self.warnings_at_reset
+        return any(now[w] > then[w] for w in INSTABILITY_WARNING_IDS)
+
+    def loop_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """Live views into MjData/MjModel for a compiled control loop:
+        ``(qpos (7,), qvel (6,), ctrl (4,), ctrlrange (4, 2))`` of the free joint and the rotors.
+
+        None if the rotor actuators are not contiguous in MuJoCo's actuator order (then no single
+        view covers their controls and the loop takes the generic path)."""
+        if not self._contiguous_acts:
+            return None
+        a0, a1 = self._acts[0], self._acts[-1] + 1
+        return self._qpos, self._qvel, self._ctrl, self.model.actuator_ctrlrange[a0:a1]
 
     def in_contact(self) -> bool:
         """True if any geom of the vehicle touches something (e.g. it hit the floor)."""

@@ -1,0 +1,494 @@
+"""Compiled per-step maths of the built-in controllers: the one implementation of their equations.
+
+A control step of the adaptive controllers is a few hundred multiply-adds over 4-, 8- and 12-vectors
+per model. In numpy every one of those is a separate call (~1 us of overhead each: ~250 us a step
+for mm-l1); written here as plain loops and compiled by numba, the step costs well under a
+microsecond per model. :class:`~controllers.estimator.PredictorBank`,
+:class:`~controllers.adaptive.AdaptiveController` and :class:`~controllers.lqr.LQR` own the arrays
+and call these kernels; the simulator's compiled loop (:mod:`quadsim.sim`) calls the same kernels.
+
+Equations (numbers as in the paper, Souanef et al. 2023):
+
+* :func:`lqr_command` — the baseline u = u_eq + K_l x + K_g r (Eq. 10 with u = K_g r);
+* :func:`prediction_error`, :func:`adapt`, :func:`predict` — the prediction error, the adaptation
+  laws Eq. (15)/(24) with the projection operator (:func:`bounded_update`) and the state predictor
+  Eq. (14)/(23), for M models at once;
+* :func:`switch` — the switching costs and rule, Eq. (27);
+* :func:`adaptive_command` — one step of the adaptive controllers: the above, then the L1 law
+  Eqs. (16)-(17)/(25)-(26) or certainty equivalence, the command u_cmd = beta_a (u_eq + K_l x + u_a)
+  and every model's applied input v_i (:mod:`controllers.adaptive` says it in words).
+
+Argument packing. Numba unboxes every array argument of a call from Python (~80 ns each), and a
+controller has 25 arrays: ~2 us a step for that alone. So each owner keeps its arrays back to back
+in one float64 buffer (:class:`PackedArrays`); its public attributes (``bank.xhat``, ...) are numpy
+views into that buffer. An entry point (``bank_*``, ``adaptive_*``, ``lqr_command``) gets the buffer
+alone, rebuilds the same views (:func:`bank_views`, :func:`controller_views`) and calls the maths
+with named arrays. Write into those attributes (``bank.xhat[i] = x``); never rebind them.
+
+Compilation: ``cache=True`` keeps the machine code under ``__pycache__``; the first call in a fresh
+checkout compiles (see the README for how long), later processes load it. A cached kernel calls
+only kernels of its own file: numba checks the source file of the cached function alone, so a
+cached call across files would keep stale machine code after the callee's file changed
+(:mod:`quadsim.sim` explains how its loop handles that).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.lib.stride_tricks import as_strided
+
+#: Boundary layer of the projection operator, as a fraction of the half-range: the default ``eps``
+#: of :func:`controllers.projection.proj` (a test checks they agree).
+PROJECTION_EPS = 0.1
+
+JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+class PackedArrays:
+    """Named float64 arrays stored back to back in one buffer that starts with its own index.
+
+    ``buf[i]`` and ``buf[i + 1]`` (as integers) are where field i starts and ends in ``buf``, for
+    i < len(fields); the fields follow that index. A kernel gets just ``buf`` and rebuilds any
+    field as a view by its index (:func:`field_vec`, :func:`field_mat`, :func:`field_cube`).
+
+    Args:
+        fields: name -> shape, in the order of the kernel's field indices.
+
+    Attributes:
+        buf: (size,) the buffer.
+        views: name -> numpy view of its field, with its shape.
+    """
+
+    def __init__(self, fields: dict[str, tuple[int, ...]]):
+        sizes = [int(np.prod(shape, dtype=np.int64)) for shape in fields.values()]
+        off = len(fields) + 1 + np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self.buf = np.zeros(int(off[-1]))
+        self.buf[: len(off)] = off  # exact: the offsets are far below 2**53
+        self.views = {name: self.buf[off[i] : off[i + 1]].reshape(shape)
+                      for i, (name, shape) in enumerate(fields.items())}
+
+
+# Views by field index. as_strided rather than reshape: numba's reshape calls a runtime helper
+# (~15 ns, ~0.4 us a step over all fields), as_strided is ~1 ns; the shapes come from the index.
+
+
+@njit(inline="always", **JIT)
+def field_vec(buf, i):
+    return buf[int(buf[i]) : int(buf[i + 1])]
+
+
+@njit(inline="always", **JIT)
+def field_mat(buf, i, cols):
+    a, b = int(buf[i]), int(buf[i + 1])
+    return as_strided(buf[a:b], shape=((b - a) // cols, cols), strides=(8 * cols, 8))
+
+
+@njit(inline="always", **JIT)
+def field_rows(buf, i, rows):
+    """Field i as a (rows, size // rows) matrix (for a field whose width varies)."""
+    a, b = int(buf[i]), int(buf[i + 1])
+    cols = (b - a) // rows
+    return as_strided(buf[a:b], shape=(rows, cols), strides=(8 * cols, 8))
+
+
+@njit(inline="always", **JIT)
+def field_cube(buf, i, rows, cols):
+    a, b = int(buf[i]), int(buf[i + 1])
+    shape = ((b - a) // (rows * cols), rows, cols)
+    return as_strided(buf[a:b], shape=shape, strides=(8 * rows * cols, 8 * cols, 8))
+
+
+@njit(inline="always", **JIT)
+def clip(value, lo, hi):
+    """np.clip for one number (NaN passes through)."""
+    if value < lo:
+        return lo
+    if value > hi:
+        return hi
+    return value
+
+
+# --------------------------------------------------------------------------------------------
+# Projection operator (controllers.projection, scalar form)
+# --------------------------------------------------------------------------------------------
+
+
+@njit(inline="always", **JIT)
+def bounded_update(theta, rate, dt, lo, hi, eps):
+    """``clip(theta + dt * Proj(theta, rate), lo, hi)`` for one estimate in the box [lo, hi].
+
+    Proj as in :func:`controllers.projection.proj`: with c = (lo+hi)/2, h = (hi-lo)/2 and
+    f = ((theta-c)^2/h^2 - (1-eps)^2) / (1 - (1-eps)^2), the rate is scaled by 1 - min(f, 1)
+    when f > 0 and it points outward; the clip catches a single step's overshoot.
+    """
+    c = 0.5 * (hi + lo)
+    d = theta - c
+    if rate * d > 0.0:  # outward: Proj may scale the rate down
+        h = 0.5 * (hi - lo)
+        inner = (1.0 - eps) * (1.0 - eps)
+        # f > 0 exactly when d^2/h^2 > inner; skip the divisions when clearly inside the inner box.
+        if d * d > 0.999 * inner * (h * h):
+            f = (d * d / (h * h) - inner) / (1.0 - inner)
+            if f > 0.0:
+                rate = rate * (1.0 - min(f, 1.0))
+    return clip(theta + dt * rate, lo, hi)
+
+
+# --------------------------------------------------------------------------------------------
+# Baseline LQR
+# --------------------------------------------------------------------------------------------
+
+#: Fields of the LQR's packed buffer: gains, limits (rows u_eq, u_min, u_max), the command.
+LQR_FIELDS = ("k_l", "k_g", "limits", "cmd")
+L_KL, L_KG, L_LIMITS, L_CMD = range(len(LQR_FIELDS))
+#: Rows of a ``limits`` field.
+U_EQ, U_MIN, U_MAX = range(3)
+
+
+def lqr_shapes() -> dict[str, tuple[int, ...]]:
+    return dict(zip(LQR_FIELDS, [(4, 12), (4, 4), (3, 4), (4,)]))
+
+
+@njit(**JIT)
+def lqr_command(x, r, lq):
+    """Eq. (10) with u = K_g r: ``cmd = clip(u_eq + K_l x + K_g r, u_min, u_max)`` from the LQR's
+    buffer ``lq``; returns the ``cmd`` field (4,) [V^2]."""
+    k_l, k_g = field_mat(lq, L_KL, 12), field_mat(lq, L_KG, 4)
+    limits, cmd = field_mat(lq, L_LIMITS, 4), field_vec(lq, L_CMD)
+    for j in range(4):
+        klx = 0.0
+        for i in range(12):
+            klx += k_l[j, i] * x[i]
+        kgr = 0.0
+        for i in range(4):
+            kgr += k_g[j, i] * r[i]
+        cmd[j] = clip(limits[U_EQ, j] + klx + kgr, limits[U_MIN, j], limits[U_MAX, j])
+    return cmd
+
+
+# --------------------------------------------------------------------------------------------
+# Predictor bank: Eqs. (14)-(15) / (23)-(24) for M models at once
+# --------------------------------------------------------------------------------------------
+
+#: Fields of a PredictorBank's packed buffer: state, constants, scratch.
+BANK_FIELDS = ("xhat", "omega", "theta", "sigma", "sigma_u", "xtilde",
+               "zoh", "gradient", "params", "g", "xnew")
+(B_XHAT, B_OMEGA, B_THETA, B_SIGMA, B_SIGMA_U, B_XTILDE,
+ B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW) = range(len(BANK_FIELDS))
+#: Entries of the bank's ``params`` field.
+BANK_PARAMS = ("gamma", "dt", "omega_lo", "omega_hi", "theta_max", "sigma_max", "sigma_u_max",
+               "eps", "adapt_theta", "adapt_unmatched")
+(BP_GAMMA, BP_DT, BP_OMEGA_LO, BP_OMEGA_HI, BP_THETA, BP_SIGMA, BP_SIGMA_U,
+ BP_EPS, BP_ADAPT_THETA, BP_ADAPT_UNMATCHED) = range(len(BANK_PARAMS))
+
+
+def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
+    """Shapes of the bank's packed fields for m models, in :data:`BANK_FIELDS` order:
+
+    zoh (12, 24) = [Phi | Gamma_d B | Gamma_d B_u], the predictor's zero-order hold over dt;
+    gradient (12, 12) = [B^T P; B_u^T P], the rows that turn xtilde into the adaptation gradients;
+    g (M, 4), xnew (12,): scratch.
+    """
+    shapes = [(m, 12), (m, 4), (m, 4, 12), (m, 4), (m, 8), (m, 12),
+              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,)]
+    return dict(zip(BANK_FIELDS, shapes))
+
+
+@njit(inline="always", **JIT)
+def bank_views(b):
+    """The bank buffer's fields as arrays, in :data:`BANK_FIELDS` order."""
+    return (field_mat(b, B_XHAT, 12), field_mat(b, B_OMEGA, 4), field_cube(b, B_THETA, 4, 12),
+            field_mat(b, B_SIGMA, 4), field_mat(b, B_SIGMA_U, 8), field_mat(b, B_XTILDE, 12),
+            field_mat(b, B_ZOH, 24), field_mat(b, B_GRADIENT, 12), field_vec(b, B_PARAMS),
+            field_mat(b, B_G, 4), field_vec(b, B_XNEW))
+
+
+@njit(**JIT)
+def prediction_error(x, xhat, xtilde):
+    """xtilde_i = xhat_i - x for every model i (into ``xtilde``)."""
+    for i in range(xhat.shape[0]):
+        for j in range(12):
+            xtilde[i, j] = xhat[i, j] - x[j]
+
+
+@njit(**JIT)
+def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
+    """One Euler step of the adaptation laws, Eq. (15)/(24), projected and clipped:
+
+        omega_i   += dt Gamma Proj(omega_i,   -(B^T P xtilde_i) * v_i)     (diagonal omega)
+        theta_i   += dt Gamma Proj(theta_i,   -(B^T P xtilde_i) x^T)
+        sigma_i   += dt Gamma Proj(sigma_i,   -(B^T P xtilde_i))
+        sigma_u_i += dt Gamma Proj(sigma_u_i, -(B_u^T P xtilde_i))
+
+    from the current xtilde and the inputs v_prev (M, 4) that drove the predictors to it; ``g``
+    receives B^T P xtilde_i.
+    """
+    gam, dt, eps = params[BP_GAMMA], params[BP_DT], params[BP_EPS]
+    w_lo, w_hi = params[BP_OMEGA_LO], params[BP_OMEGA_HI]
+    th, sg, su = params[BP_THETA], params[BP_SIGMA], params[BP_SIGMA_U]
+    for i in range(xtilde.shape[0]):
+        for j in range(4):
+            s = 0.0
+            for k in range(12):
+                s += gradient[j, k] * xtilde[i, k]
+            g[i, j] = s
+        for j in range(4):
+            ng = -gam * g[i, j]
+            omega[i, j] = bounded_update(omega[i, j], ng * v_prev[i, j], dt, w_lo, w_hi, eps)
+            if params[BP_ADAPT_THETA] != 0.0:
+                for k in range(12):
+                    theta[i, j, k] = bounded_update(theta[i, j, k], ng * x[k], dt, -th, th, eps)
+            sigma[i, j] = bounded_update(sigma[i, j], ng, dt, -sg, sg, eps)
+        if params[BP_ADAPT_UNMATCHED] != 0.0:
+            for j in range(8):
+                s = 0.0
+                for k in range(12):
+                    s += gradient[4 + j, k] * xtilde[i, k]
+                sigma_u[i, j] = bounded_update(sigma_u[i, j], -gam * s, dt, -su, su, eps)
+
+
+@njit(**JIT)
+def matched(x, theta, sigma, out):
+    """theta_i x + sigma_i (M, 4) into ``out``: the matched uncertainty estimate without omega."""
+    for i in range(theta.shape[0]):
+        for j in range(4):
+            s = 0.0
+            for k in range(12):
+                s += theta[i, j, k] * x[k]
+            out[i, j] = s + sigma[i, j]
+
+
+@njit(**JIT)
+def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh, drive, xnew):
+    """Advance every predictor by dt, Eq. (14)/(23) under a zero-order hold (exact for A_m):
+
+        xhat_i <- Phi xhat_i + Gamma_d B (omega_i v_i + theta_i x + sigma_i) + Gamma_d B_u sigma_u_i
+
+    with Phi = exp(A_m dt), Gamma_d = int_0^dt exp(A_m s) ds (``zoh`` = [Phi | Gamma_d B |
+    Gamma_d B_u]), using the estimates just adapted; ``drive`` (M, 4) and ``xnew`` are scratch.
+    """
+    matched(x, theta, sigma, drive)
+    for i in range(xhat.shape[0]):
+        for j in range(4):
+            drive[i, j] = omega[i, j] * v[i, j] + drive[i, j]
+        for j in range(12):
+            s1 = 0.0
+            for k in range(12):
+                s1 += zoh[j, k] * xhat[i, k]
+            s2 = 0.0
+            for k in range(4):
+                s2 += zoh[j, 12 + k] * drive[i, k]
+            s3 = 0.0
+            for k in range(8):
+                s3 += zoh[j, 16 + k] * sigma_u[i, k]
+            xnew[j] = s1 + s2 + s3
+        for j in range(12):
+            xhat[i, j] = xnew[j]
+
+
+@njit(**JIT)
+def reset_estimates(i, omega, theta, sigma, sigma_u):
+    """Restart model i's estimates from their priors: omega = 1, theta = sigma = sigma_u = 0."""
+    omega[i, :] = 1.0
+    theta[i, :, :] = 0.0
+    sigma[i, :] = 0.0
+    sigma_u[i, :] = 0.0
+
+
+# Entry points of PredictorBank's methods (one buffer argument each).
+
+
+@njit(**JIT)
+def bank_error(x, b):
+    xhat, _, _, _, _, xtilde, _, _, _, _, _ = bank_views(b)
+    prediction_error(x, xhat, xtilde)
+
+
+@njit(**JIT)
+def bank_adapt(x, v_prev, b):
+    _, omega, theta, sigma, sigma_u, xtilde, _, gradient, params, g, _ = bank_views(b)
+    adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g)
+
+
+@njit(**JIT)
+def bank_matched(x, b, out):
+    _, _, theta, sigma, _, _, _, _, _, _, _ = bank_views(b)
+    matched(x, theta, sigma, out)
+    return out
+
+
+@njit(**JIT)
+def bank_predict(x, v, b):
+    xhat, omega, theta, sigma, sigma_u, _, zoh, _, _, g, xnew = bank_views(b)
+    predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh, g, xnew)
+
+
+@njit(**JIT)
+def bank_reset_model(i, b):
+    _, omega, theta, sigma, sigma_u, _, _, _, _, _, _ = bank_views(b)
+    reset_estimates(i, omega, theta, sigma, sigma_u)
+
+
+# --------------------------------------------------------------------------------------------
+# Adaptive controller: switching (27), control law (16)-(17)/(25)-(26), applied inputs
+# --------------------------------------------------------------------------------------------
+
+#: Fields of an AdaptiveController's packed buffer: state, constants, scratch.
+CTRL_FIELDS = ("u", "v", "cost_int", "cost", "cmd", "mode",
+               "beta", "beta_inv_t", "k_l", "k_g", "unmatched_gain", "limits", "params", "work")
+(C_U, C_V, C_COST_INT, C_COST, C_CMD, C_MODE,
+ C_BETA, C_BETA_INV_T, C_KL, C_KG, C_UG, C_LIMITS, C_PARAMS, C_WORK) = range(len(CTRL_FIELDS))
+#: Entries of the ``mode`` field (mutable): active model index, time of the last switch [s].
+M_ACTIVE, M_LAST_SWITCH = range(2)
+#: Entries of the controller's ``params`` field.
+CTRL_PARAMS = ("dt", "law_l1", "unmatched_dc", "k_filter", "c1", "c2", "decay", "dwell", "hysteresis",
+               "reset_predictor", "reset_estimates")
+(CP_DT, CP_LAW_L1, CP_DC, CP_K_FILTER, CP_C1, CP_C2, CP_DECAY, CP_DWELL, CP_HYSTERESIS,
+ CP_RESET_PREDICTOR, CP_RESET_ESTIMATES) = range(len(CTRL_PARAMS))
+
+
+def controller_shapes(m: int) -> dict[str, tuple[int, ...]]:
+    """Shapes of the adaptive controller's packed fields for m models, in :data:`CTRL_FIELDS`
+    order; limits (3, 4) = rows u_eq, u_min, u_max; work (2, 4): scratch."""
+    shapes = [(m, 4), (m, 4), (m,), (m,), (4,), (2,),
+              (m, 4, 4), (m, 4, 4), (4, 12), (4, 4), (4, 8), (3, 4), (len(CTRL_PARAMS),), (2, 4)]
+    return dict(zip(CTRL_FIELDS, shapes))
+
+
+@njit(inline="always", **JIT)
+def controller_views(c):
+    """The controller buffer's fields as arrays, in :data:`CTRL_FIELDS` order."""
+    return (field_mat(c, C_U, 4), field_mat(c, C_V, 4), field_vec(c, C_COST_INT), field_vec(c, C_COST),
+            field_vec(c, C_CMD), field_vec(c, C_MODE), field_cube(c, C_BETA, 4, 4),
+            field_cube(c, C_BETA_INV_T, 4, 4), field_mat(c, C_KL, 12), field_mat(c, C_KG, 4),
+            field_mat(c, C_UG, 8), field_mat(c, C_LIMITS, 4), field_vec(c, C_PARAMS), field_mat(c, C_WORK, 4))
+
+
+@njit(**JIT)
+def switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u):
+    """Eq. (27): J_i = c1 |xtilde_i|^2 + c2 int exp(-c3 (t - tau)) |xtilde_i|^2 dtau, the integral by
+    an exact decay per step. Past the dwell time, switch to the model with the lowest J if it beats
+    the active model's by the hysteresis factor; the new model's predictor restarts at the plant
+    state (xhat = x) and, by default, its estimates at their priors."""
+    m = xtilde.shape[0]
+    for i in range(m):
+        e2 = 0.0
+        for j in range(12):
+            e2 += xtilde[i, j] * xtilde[i, j]
+        cost_int[i] *= params[CP_DECAY]
+        cost_int[i] += params[CP_DT] * e2
+        cost[i] = params[CP_C1] * e2 + params[CP_C2] * cost_int[i]
+    best = 0  # as np.argmin: the first minimum, or the first NaN
+    for i in range(1, m):
+        if cost[i] < cost[best] or (math.isnan(cost[i]) and not math.isnan(cost[best])):
+            best = i
+    active = int(mode[M_ACTIVE])
+    if best == active or t - mode[M_LAST_SWITCH] < params[CP_DWELL]:
+        return
+    if cost[best] < params[CP_HYSTERESIS] * cost[active]:
+        mode[M_ACTIVE] = best
+        mode[M_LAST_SWITCH] = t
+        if params[CP_RESET_PREDICTOR] != 0.0:
+            xhat[best, :] = x
+        if params[CP_RESET_ESTIMATES] != 0.0:
+            reset_estimates(best, omega, theta, sigma, sigma_u)
+        # The new model's filter state is already its applied input v_best: bumpless.
+
+
+@njit(**JIT)
+def adaptive_command(t, x, r, b, c):
+    """One control step of :class:`controllers.adaptive.AdaptiveController` from the bank's
+    buffer ``b`` and the controller's ``c``; returns the command (4,) [V^2] (the ``cmd`` field).
+
+    1. prediction errors and adaptation of every model (Eq. 15/24);
+    2. with several models, the switching costs and rule (Eq. 27);
+    3. the active model a's law in its coordinates, target = K_g r - (theta_a x + sigma_a)
+       [- H_m^-1 H_um sigma_u_a at DC]: the L1 filter u_a' = K (target - omega_a u_a) advanced by
+       its exact zero-order hold per channel (Eqs. 16-17/25-26), or u_a = target / omega_a (CE);
+    4. u_cmd = clip(beta_a (u_eq + K_l x + u_a)), and every model's applied input
+       v_i = beta_i^-1 u_cmd - u_eq - K_l x; inactive models' filters follow their v_i;
+    5. every predictor advances with its v_i (Eq. 14/23).
+    """
+    xhat, omega, theta, sigma, sigma_u, xtilde, zoh, gradient, bparams, g, xnew = bank_views(b)
+    (u, v, cost_int, cost, cmd, mode, beta, beta_inv_t, k_l, k_g, ug, limits, params,
+     work) = controller_views(c)
+    base, target = work[0], work[1]
+    m = u.shape[0]
+
+    prediction_error(x, xhat, xtilde)
+    adapt(x, v, xtilde, omega, theta, sigma, sigma_u, gradient, bparams, g)
+    if m > 1:
+        switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u)
+    a = int(mode[M_ACTIVE])
+
+    # Control law of the active model (model coordinates).
+    for j in range(4):
+        kgr = 0.0
+        for k in range(4):
+            kgr += k_g[j, k] * r[k]
+        tx = 0.0
+        for k in range(12):
+            tx += theta[a, j, k] * x[k]
+        target[j] = kgr - (tx + sigma[a, j])
+    if params[CP_DC] != 0.0:
+        for j in range(4):
+            s = 0.0
+            for k in range(8):
+                s += ug[j, k] * sigma_u[a, k]
+            target[j] = target[j] - s
+    dt = params[CP_DT]
+    for j in range(4):
+        w = omega[a, j]
+        if params[CP_LAW_L1] != 0.0:
+            decay = math.exp(-(params[CP_K_FILTER] * w) * dt)
+            u[a, j] = decay * u[a, j] + (1.0 - decay) * (target[j] / w)
+        else:
+            u[a, j] = target[j] / w
+
+    # Command, saturation, and the applied input in every model's coordinates.
+    for j in range(4):
+        s = 0.0
+        for k in range(12):
+            s += k_l[j, k] * x[k]
+        base[j] = limits[U_EQ, j] + s
+    for j in range(4):
+        s = 0.0
+        for k in range(4):
+            s += beta[a, j, k] * (base[k] + u[a, k])
+        cmd[j] = clip(s, limits[U_MIN, j], limits[U_MAX, j])
+    for i in range(m):
+        for j in range(4):
+            s = 0.0
+            for k in range(4):
+                s += cmd[k] * beta_inv_t[i, k, j]
+            v[i, j] = s - base[j]
+            if i != a:
+                u[i, j] = v[i, j]  # inactive filters follow their applied input
+    predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh, g, xnew)
+    return cmd
+
+
+#: Columns of a row written by :func:`adaptive_record`.
+RECORD_ACTIVE, RECORD_PE, RECORD_OMEGA, RECORD_SIGMA, RECORD_J = 0, 1, slice(2, 6), slice(6, 10), 10
+
+
+@njit(**JIT)
+def adaptive_record(row, b, c):
+    """The controller's signals after a step into ``row`` (10 + M,): active model a, |xtilde_a|
+    (prediction error), omega_hat_a (4), sigma_hat_a (4), the costs J (M)."""
+    _, omega, _, sigma, _, xtilde, _, _, _, _, _ = bank_views(b)
+    a = int(field_vec(c, C_MODE)[M_ACTIVE])
+    cost = field_vec(c, C_COST)
+    row[RECORD_ACTIVE] = a
+    s = 0.0
+    for j in range(12):
+        s += xtilde[a, j] * xtilde[a, j]
+    row[RECORD_PE] = math.sqrt(s)
+    for j in range(4):
+        row[2 + j] = omega[a, j]
+        row[6 + j] = sigma[a, j]
+    for i in range(cost.shape[0]):
+        row[RECORD_J + i] = cost[i]

@@ -1,0 +1,219 @@
+"""``quadsim bench``: speed figures as ratios to a bare plant step, measured in one run.
+
+The floor is MuJoCo itself: the same MjModel stepped by ``mujoco.mj_step`` in a Python loop with
+constant commands (the hover keyframe), nothing else. In rounds, floor and entries are timed
+alternately (floor, entry, floor, entry, ...) and each entry's cost per control step is divided
+by the mean of the floors just before and after it, so a change in machine load hits both sides
+of the ratio alike; the report gives the median over rounds:
+
+=====================  ========================================================================
+entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim run`` does)
+=====================  ========================================================================
+``lqr`` ... ``mm-mrac``  each controller, no fault
+``NAME+fault``         the same with the paper's inversion ``invert:rotor=1,factor=0.5`` at
+                       min(13 s, half the flight) (lqr and l1 lose the vehicle: timed until then)
+``mm-l1-11models``     mm-l1 with the 11-model set (paper's 5 + the six two-rotor inversions)
+``l1-generic-loop``    l1 on the generic Python loop (what a user's own controller runs on)
+``mm-l1+rerun``        a 30 s mm-l1 flight plus saving it to an .rrd file, once, after the rounds
+=====================  ========================================================================
+
+Also the campaign's parallel efficiency (``quadsim.campaign.parallel_efficiency``), steps per
+second and the real-time factor (simulated seconds per wall second) of every entry, and the
+machine. Absolute times are noisy on a shared machine; the ratios are the figures to compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from quadsim.errors import ConfigError
+
+CONTROLLERS = ("lqr", "l1", "mrac", "mm-l1", "mm-mrac")
+#: The issue's targets: entry -> largest acceptable ratio to the floor.
+TARGETS = {"lqr": 1.5, "l1": 1.5, "mm-l1": 2.0}
+#: Growing mm-l1 from 5 to 11 models may cost at most this much more per step.
+MODELS_GROWTH_TARGET = 1.5
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="control steps per timed flight (default 10000)")
+    parser.add_argument("--rounds", type=int, default=None, help="interleaved rounds (default 5)")
+    parser.add_argument("--quick", action="store_true",
+                        help="short run (2000 steps, 3 rounds, small campaign): noisier figures")
+
+
+def _machine() -> dict[str, Any]:
+    import numba
+
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpus": os.cpu_count(), "cpu": model, "platform": platform.platform(),
+            "python": platform.python_version(), "numpy": np.__version__, "mujoco": mujoco.__version__,
+            "numba": numba.__version__}
+
+
+def _floor_us(model: mujoco.MjModel, steps: int) -> float:
+    """Bare plant loop: the same model from the hover keyframe, constant commands."""
+    data = mujoco.MjData(model)
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "hover")
+    if key >= 0:
+        mujoco.mj_resetDataKeyframe(model, data, key)
+    step = mujoco.mj_step
+    started = time.perf_counter()
+    for _ in range(steps):
+        step(model, data)
+    return (time.perf_counter() - started) / steps * 1e6
+
+
+def _flight_us(rollout, compiled: bool | None = None) -> float:
+    result = rollout.run(compiled=compiled)
+    return result.wall_time / max(1, len(result.t) - 1) * 1e6
+
+
+def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: bool = True,
+            campaign_n: int = 24, rerun_duration: float = 30.0) -> dict[str, Any]:
+    """All figures of the bench as a dict (see the module docstring)."""
+    from controllers.models import pairs_set
+    from quadsim.scenario import Scenario
+    from quadsim.sim import Rollout
+
+    if steps < 100 or rounds < 1:
+        raise ConfigError("bench needs --steps >= 100 and --rounds >= 1")
+    duration = steps / 1000.0
+    onset = min(13.0, duration / 2)
+    fault = (f"invert:rotor=1,factor=0.5@{onset:g}",)
+    started = time.perf_counter()
+    entries: dict[str, tuple[Any, bool | None]] = {}
+    for name in CONTROLLERS:
+        entries[name] = (Rollout(Scenario(controller=name, duration=duration)), None)
+        entries[name + "+fault"] = (Rollout(Scenario(controller=name, duration=duration, faults=fault)), None)
+    eleven = Rollout(Scenario(controller="mm-l1", duration=duration), models=pairs_set())
+    entries["mm-l1-11models"] = (eleven, None)
+    entries["l1-generic-loop"] = (Rollout(Scenario(controller="l1", duration=duration)), False)
+    dt = entries["lqr"][0].dt
+    # First flights load (or, in a fresh checkout, compile) the numba kernels; not timed below.
+    warm = time.perf_counter()
+    for rollout, compiled in entries.values():
+        rollout.run(compiled=compiled)
+    first_flights_s = time.perf_counter() - warm
+    floor_model = entries["lqr"][0].plant.model  # never edited by a fault
+
+    # floor, entry, floor, entry, ...: each entry is divided by the mean of the floors timed just
+    # before and just after it, so a change in machine load hits both sides of the ratio alike.
+    floors: list[float] = [_floor_us(floor_model, steps)]
+    costs: dict[str, list[float]] = {name: [] for name in entries}
+    ratios: dict[str, list[float]] = {name: [] for name in entries}
+    names = list(entries)
+    for r in range(rounds):
+        for name in names[r % len(names):] + names[: r % len(names)]:  # rotate the order each round
+            rollout, compiled = entries[name]
+            us = _flight_us(rollout, compiled)
+            floors.append(_floor_us(floor_model, steps))
+            costs[name].append(us)
+            ratios[name].append(us / (0.5 * (floors[-2] + floors[-1])))
+
+    floor_us = statistics.median(floors)
+    out: dict[str, Any] = {
+        "floor_us_per_step": floor_us,
+        "ratios": {name: statistics.median(v) for name, v in ratios.items()},
+        "us_per_step": {name: statistics.median(v) for name, v in costs.items()},
+        "ratios_by_round": ratios,
+        "notes": [],
+    }
+    if rerun:
+        try:
+            from quadsim.rerun_log import save_rrd
+        except ImportError as exc:  # another part of quadsim; the bench reports what it can
+            out["notes"].append(f"mm-l1+rerun left out: quadsim.rerun_log.save_rrd is not importable ({exc})")
+        else:
+            ro = Rollout(Scenario(controller="mm-l1", duration=rerun_duration))
+            ro.run()
+            with tempfile.TemporaryDirectory() as tmp:
+                before = _floor_us(floor_model, steps)
+                t0 = time.perf_counter()
+                result = ro.run()
+                t1 = time.perf_counter()
+                save_rrd(result, ro.vehicle, Path(tmp) / "bench.rrd")
+                t2 = time.perf_counter()
+                after = _floor_us(floor_model, steps)
+            flown = max(1, len(result.t) - 1)
+            out["us_per_step"]["mm-l1+rerun"] = (t2 - t0) / flown * 1e6
+            out["ratios"]["mm-l1+rerun"] = out["us_per_step"]["mm-l1+rerun"] / (0.5 * (before + after))
+            out["rerun"] = {"flight_s": t1 - t0, "save_s": t2 - t1, "steps": flown}
+    out["steps_per_second"] = {name: 1e6 / us for name, us in out["us_per_step"].items()}
+    out["steps_per_second"]["floor"] = 1e6 / floor_us
+    out["real_time_factor"] = {name: sps * dt for name, sps in out["steps_per_second"].items()}
+    if campaign:
+        try:
+            from quadsim.campaign import parallel_efficiency
+        except ImportError as exc:
+            out["notes"].append(
+                f"campaign left out: quadsim.campaign.parallel_efficiency is not importable ({exc})")
+        else:
+            out["campaign"] = parallel_efficiency(workers=min(2, os.cpu_count() or 1), n=campaign_n)
+    rat = out["ratios"]
+    out["targets"] = {f"{name} <= {limit:g}x floor": rat[name] <= limit for name, limit in TARGETS.items()}
+    growth = rat["mm-l1-11models"] / rat["mm-l1"]
+    out["mm_l1_11_vs_5_models"] = growth
+    out["targets"][f"mm-l1 11 vs 5 models <= {MODELS_GROWTH_TARGET:g}x"] = growth <= MODELS_GROWTH_TARGET
+    out.update(steps=steps, rounds=rounds, control_period_s=dt, first_flights_s=first_flights_s,
+               bench_s=time.perf_counter() - started, machine=_machine())
+    return out
+
+
+def _print_table(fig: dict[str, Any]) -> None:
+    m = fig["machine"]
+    print(f"quadsim bench: {fig['rounds']} interleaved rounds of {fig['steps']} steps; "
+          f"{m['cpus']} cpus, {m['cpu']}")
+    print(f"python {m['python']}, numpy {m['numpy']}, mujoco {m['mujoco']}, numba {m['numba']}")
+    print(f"floor (bare mj_step): {fig['floor_us_per_step']:.2f} us/step")
+    print(f"{'entry':18s} {'us/step':>8s} {'x floor':>8s} {'steps/s':>9s} {'x real time':>11s}")
+    for name, ratio in fig["ratios"].items():
+        us = fig["us_per_step"][name]
+        print(f"{name:18s} {us:8.2f} {ratio:8.2f} {fig['steps_per_second'][name]:9.0f} "
+              f"{fig['real_time_factor'][name]:11.1f}")
+    print(f"mm-l1, 11 vs 5 models: x{fig['mm_l1_11_vs_5_models']:.2f} per step")
+    if "rerun" in fig:
+        r = fig["rerun"]
+        print(f"rerun: {r['steps']} steps flown in {r['flight_s']:.2f} s, saved in {r['save_s']:.2f} s")
+    if "campaign" in fig:
+        c = fig["campaign"]
+        print(f"campaign: {c['rollouts']} rollouts, {c['workers']} workers: speedup {c['speedup']:.2f}, "
+              f"parallel efficiency {c['efficiency']:.2f}")
+    for target, ok in fig["targets"].items():
+        print(f"target {target}: {'met' if ok else 'NOT met'}")
+    for note in fig["notes"]:
+        print(f"note: {note}")
+
+
+def main(args: argparse.Namespace) -> int:
+    steps = args.steps if args.steps is not None else (2000 if args.quick else 10000)
+    rounds = args.rounds if args.rounds is not None else (3 if args.quick else 5)
+    fig = measure(steps=steps, rounds=rounds, campaign_n=8 if args.quick else 24,
+                  rerun_duration=5.0 if args.quick else 30.0)
+    if args.json:
+        json.dump(fig, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        _print_table(fig)
+    return 0
