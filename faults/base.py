@@ -108,6 +108,15 @@ class Fault(ABC):
             return min(1.0, (t - self.start) / self.ramp)
         return 1.0
 
+    def levels(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`level` at many times at once: (N,) levels for the times t (N,) [s]."""
+        t = np.asarray(t, dtype=float)
+        on = t >= self.start
+        if self.end is not None:
+            on &= t < self.end
+        ramp = np.minimum(1.0, (t - self.start) / self.ramp) if self.ramp > 0 else 1.0
+        return np.where(on, ramp, 0.0)
+
     def edit(self, edit: ModelEdit, level: float) -> None:  # noqa: B027 - optional hook
         """Apply this fault's change at ``level`` to the working copy (model-editing kinds)."""
 

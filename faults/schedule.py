@@ -54,6 +54,11 @@ class FaultSchedule:
         return min((f.start for f in self.faults), default=np.inf)
 
     @property
+    def next_change(self) -> float:
+        """Earliest time [s] at which :meth:`update` may change the model (inf if never again)."""
+        return self._next_change
+
+    @property
     def first_onset(self) -> float | None:
         """Start time of the earliest fault [s], or None without faults."""
         return None if not self.faults else min(f.start for f in self.faults)

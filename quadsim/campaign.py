@@ -716,6 +716,9 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def local_pool(workers: int) -> cf.ProcessPoolExecutor:
     """A process pool whose workers fork from a fresh "forkserver" that has imported quadsim:
     cheap worker starts, and safe even when the caller has threads (a fork of a threaded
@@ -724,6 +727,13 @@ def local_pool(workers: int) -> cf.ProcessPoolExecutor:
     ``if __name__ == "__main__":``, since the server imports the main module."""
     import multiprocessing
 
+    # One BLAS thread per worker process. With OpenBLAS's default (a thread per core, spinning
+    # after each call) two workers on two cores fight over the cores: measured here, 2-worker
+    # efficiency 0.67 with the default, 0.96 with one thread. The forkserver is a fresh
+    # interpreter started with this process's environment, so this takes effect there; a value
+    # the user set is kept. (Dask's nanny sets the same variables for its workers.)
+    for var in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(var, "1")
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["quadsim.campaign", "quadsim.sim", "quadsim.metrics"])
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)

@@ -22,7 +22,6 @@ import shutil
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -84,7 +83,9 @@ def main(args: argparse.Namespace) -> int:
     runs = paper_runs()
     results = {}
     summaries = {}
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+    from quadsim.campaign import local_pool
+
+    with local_pool(args.workers) as pool:
         for key, summary, result in pool.map(_fly, runs):
             summaries[key] = summary
             results[key] = result

@@ -4,7 +4,7 @@ It takes rotor commands u [V^2] (rotor order 1-4), steps the physics, and return
 the paper's frame (:mod:`quadsim.frames`). Physics runs at the model's timestep (default
 1 kHz) with MuJoCo's RK4 integrator, set in the asset: the vehicle has no joint damping or
 contacts in flight, so an explicit fourth-order scheme is both exact enough (it matches the
-analytic model to ~1e-9 m over 5 s, see ``quadsim compare``) and cheaper than implicit ones.
+analytic model to ~1e-11 m over 5 s, see ``quadsim compare``) and cheaper than implicit ones.
 """
 
 from __future__ import annotations
@@ -63,6 +63,14 @@ class Plant:
         self._contiguous_acts = bool(np.all(np.diff(self._acts) == 1))
         self._ctrl = self.data.ctrl[self._acts[0] : self._acts[-1] + 1] if self._contiguous_acts else None
         self._x = np.zeros(12)
+        root = vehicle.body_id
+        in_vehicle = np.zeros(self.model.nbody, dtype=bool)
+        for b in range(self.model.nbody):
+            parent = b
+            while parent > 0 and parent != root:
+                parent = int(self.model.body_parentid[parent])
+            in_vehicle[b] = parent == root
+        self._vehicle_geom = in_vehicle[self.model.geom_bodyid]  # (ngeom,) geom belongs to the vehicle
         #: Live view of every MuJoCo warning's counter (MjData.warning[i].number), and a copy of
         #: the counters at the last reset; indexed by mjtWarning.
         self.warning_numbers = self.data.warning.number
@@ -138,6 +146,16 @@ class Plant:
         a0, a1 = self._acts[0], self._acts[-1] + 1
         return self._qpos, self._qvel, self._ctrl, self.model.actuator_ctrlrange[a0:a1]
 
+    def vehicle_contacts(self) -> int:
+        """Number of active contacts that involve a geom of the vehicle (e.g. it hit the floor).
+
+        Cheap in flight: with no contact at all in the scene it returns at once."""
+        d = self.data
+        if d.ncon == 0:
+            return 0
+        geoms = d.contact.geom[: d.ncon]
+        return int(np.count_nonzero(self._vehicle_geom[geoms[:, 0]] | self._vehicle_geom[geoms[:, 1]]))
+
     def in_contact(self) -> bool:
-        """True if any geom of the vehicle touches something (e.g. it hit the floor)."""
-        return self.data.ncon > 0
+        """True if any geom of the vehicle touches something."""
+        return self.vehicle_contacts() > 0

@@ -368,16 +368,18 @@ def _gains_over_time(result, drawing: VehicleDrawing) -> np.ndarray:
     nominal = np.einsum("iab,ib->ia", drawing.site_rot, drawing.nominal_gear[:, 0:3])
     if not faults:
         return np.broadcast_to(nominal, (n, *nominal.shape))
-    levels = np.array([[f.level(float(t)) for f in faults] for t in result.t])
-    rows, inverse = np.unique(levels, axis=0, return_inverse=True)
-    table = np.empty((len(rows), *nominal.shape))
-    for r, row in enumerate(rows):
+    levels = np.column_stack([f.levels(result.t) for f in faults])  # (N, F)
+    # Runs of equal levels (one per abrupt fault event; every step of a ramp).
+    starts = np.flatnonzero(np.concatenate([[True], np.any(levels[1:] != levels[:-1], axis=1)]))
+    table = np.empty((len(starts), *nominal.shape))
+    for r, k in enumerate(starts):
         edit = ModelEdit(drawing.nominal_gear.copy(), np.zeros(3))
-        for f, lv in zip(faults, row):
+        for f, lv in zip(faults, levels[k]):
             if lv > 0.0:
                 f.edit(edit, float(lv))
         table[r] = np.einsum("iab,ib->ia", drawing.site_rot, edit.gear[:, 0:3])
-    return table[inverse.ravel()]
+    run = np.cumsum(np.isin(np.arange(n), starts)) - 1
+    return table[run]
 
 
 def _model_name(names: Sequence[str], i: int) -> str:

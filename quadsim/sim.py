@@ -267,7 +267,7 @@ class Rollout:
             t = t_arr[k]
             r = refs[k]
             xs[k] = x
-            code = _divergence_code(x, r, warnings_now, warnings_then, plant.data.ncon)
+            code = _divergence_code(x, r, warnings_now, warnings_then, plant.vehicle_contacts())
             if code:
                 last = k
                 break
@@ -320,12 +320,13 @@ class Rollout:
         fv["warnings_at_reset"][:] = plant.warnings_at_reset
         noise = fv["noise"]
         mj_step = mujoco.mj_step
+        contacts = plant.vehicle_contacts
         next_event = self._next_event(-1, t_arr, noise)
         code, k = 0, 0
         for k in range(n):
             if k == next_event:
                 # A fault's level may change (or noise is due): observe, update the model, control.
-                code = step(k, OBSERVE, data.ncon, qpos, qvel, warn, ctrl_view, f, b, c)
+                code = step(k, OBSERVE, contacts(), qpos, qvel, warn, ctrl_view, f, b, c)
                 if code:
                     break
                 schedule.update(t_arr[k])
@@ -334,7 +335,7 @@ class Rollout:
                 step(k, CONTROL, 0, qpos, qvel, warn, ctrl_view, f, b, c)
                 next_event = self._next_event(k, t_arr, noise)
             else:
-                code = step(k, BOTH, data.ncon, qpos, qvel, warn, ctrl_view, f, b, c)
+                code = step(k, BOTH, contacts(), qpos, qvel, warn, ctrl_view, f, b, c)
                 if code:
                     break
             mj_step(model, data, substeps)
@@ -343,7 +344,7 @@ class Rollout:
                 fv["ctrlrange"][:] = ctrlrange  # in case the observer edited the model
         else:
             k = n
-            code = step(n, OBSERVE, data.ncon, qpos, qvel, warn, ctrl_view, f, b, c)
+            code = step(n, OBSERVE, contacts(), qpos, qvel, warn, ctrl_view, f, b, c)
         xs, us, rec = fv["x"], fv["u"], fv["record"]
         if kind == "lqr":
             return k, code, xs, us, None, None, {}
@@ -359,7 +360,7 @@ class Rollout:
     def _next_event(self, k: int, t_arr: np.ndarray, noise: np.ndarray) -> int:
         """First step after k at which Python must act: the fault schedule's next possible
         change (``FaultSchedule.update`` is a no-op before it), or a new block of sensor noise."""
-        change = self.schedule._next_change
+        change = self.schedule.next_change
         fault_k = int(np.searchsorted(t_arr, change, side="left")) if math.isfinite(change) else len(t_arr)
         nxt = max(fault_k, k + 1)
         if len(noise):

@@ -270,3 +270,11 @@ def read_params_now(vehicle):
 
     return read_params(vehicle.model, vehicle.body_id, vehicle.actuator_ids, vehicle.site_ids,
                        vehicle.rotor_direction)
+
+
+@pytest.mark.parametrize("spec", ["loe:rotor=1,factor=0.5@1", "kf:rotor=2,factor=-1,ramp=0.7@0.5-2.2",
+                                  "com:dx=0.1,ramp=0.25@1.5-1.75"])
+def test_vectorised_levels_equal_the_scalar_level(spec):
+    f = parse_fault(spec)
+    t = np.arange(0.0, 3.0, 0.001)
+    np.testing.assert_array_equal(f.levels(t), [f.level(float(s)) for s in t])
