@@ -59,6 +59,38 @@ def paper_runs(duration: float = 30.0) -> list[Run]:
     return runs
 
 
+SWEEP_CONTROLLERS = ("l1", "mm-l1", "mm-mrac")
+SWEEP_FACTORS = (0.25, 0.5, 0.75, 1.0)
+SWEEP_ONSETS = (3.0, 6.0, 9.0, 12.0)
+SWEEP_DURATION = 20.0
+FAULT_KINDS = (
+    "loe:rotor=1,factor=0.5@13", "invert:rotor=1,factor=0.5@13", "invert-torque:rotor=1@13",
+    "kf:rotor=1,factor=-0.5@13", "com:dx=0.05,dy=-0.03@13", "mass:factor=1.3@13", "stuck:rotor=1@13",
+)
+
+
+def sweep_runs() -> list[Run]:
+    """Beyond the paper: inversion of every rotor x severity x onset (onsets during and after
+    the climb), 20 s flights; and one flight per fault kind for l1 and mm-l1."""
+    runs = []
+    for ctrl in SWEEP_CONTROLLERS:
+        for k in (1, 2, 3, 4):
+            for f in SWEEP_FACTORS:
+                for onset in SWEEP_ONSETS:
+                    spec = f"invert:rotor={k},factor={f:g}@{onset:g}"
+                    runs.append(Run(f"sweep/{ctrl}/{k}/{f:g}/{onset:g}",
+                                    Scenario(controller=ctrl, faults=(spec,), duration=SWEEP_DURATION)))
+    for ctrl in ("l1", "mm-l1"):
+        for spec in FAULT_KINDS:
+            runs.append(Run(f"kinds/{ctrl}/{spec.split(':')[0]}", Scenario(controller=ctrl, faults=(spec,))))
+    return runs
+
+
+def _summary_only(run: Run):
+    key, summary, _ = _fly(run)
+    return key, summary
+
+
 def _fly(run: Run):
     from quadsim.metrics import summarise
     from quadsim.sim import run_scenario
@@ -91,13 +123,15 @@ def main(args: argparse.Namespace) -> int:
             results[key] = result
             print(f"  {key:26s} {'DIVERGED' if summary['diverged'] else 'ok':8s} "
                   f"max err after fault {_m(summary['max_position_error_after_fault'])} m", file=sys.stderr)
+        sweep = dict(pool.map(_summary_only, sweep_runs(), chunksize=4))
     elapsed = time.perf_counter() - started
     # Write everything into a temporary directory, then move it in place: no half-written output.
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".paper-", dir=out.parent))
     try:
         figures = write_figures(results, tmp)
-        claims = evaluate_claims(summaries)
+        figures.update(write_sweep_figure(sweep, tmp))
+        claims = evaluate_claims(summaries) + evaluate_sweep(sweep)
         if args.save_rrd:
             from quadsim.rerun_log import save_rrd
             from quadsim.vehicle import load_vehicle
@@ -106,9 +140,9 @@ def main(args: argparse.Namespace) -> int:
             for key, res in results.items():
                 vehicle = load_vehicle(res.scenario.model, res.scenario.rotor_direction)
                 save_rrd(res, vehicle, tmp / "recordings" / (key.replace("/", "_") + ".rrd"))
-        payload = {"runs": summaries, "claims": claims, "elapsed_s": elapsed}
+        payload = {"runs": summaries, "sweep": sweep, "claims": claims, "elapsed_s": elapsed}
         (tmp / "summary.json").write_text(json.dumps(payload, indent=2) + "\n")
-        (tmp / "REPORT.md").write_text(render_report(summaries, claims, figures, elapsed))
+        (tmp / "REPORT.md").write_text(render_report(summaries, claims, figures, elapsed, sweep))
         if out.exists():
             shutil.rmtree(out)
         tmp.replace(out)
@@ -206,6 +240,79 @@ def evaluate_claims(r: dict[str, dict]) -> list[dict]:
         f"hover feasible {uni['hover_feasible']} (margin {_m(uni['hover_margin'])} V^2); {_fmt_run(uni)}",
         (not uni["hover_feasible"]) and _lost(uni), "extension")
     return claims
+
+
+def _sweep_recovered(s: dict) -> bool:
+    """The campaign's definition: not lost and mean error over the last 2 s < 0.05 m."""
+    return not s["diverged"] and s["final_position_error"] is not None and s["final_position_error"] < FINAL_ERROR_RECOVERED
+
+
+def sweep_table(sweep: dict[str, dict]) -> dict[str, dict[str, list[int]]]:
+    """controller -> factor -> [recovered, flown] over rotors and onsets."""
+    table: dict[str, dict[str, list[int]]] = {}
+    for key, s in sweep.items():
+        if not key.startswith("sweep/"):
+            continue
+        _, ctrl, _, factor, _ = key.split("/")
+        cell = table.setdefault(ctrl, {}).setdefault(factor, [0, 0])
+        cell[0] += _sweep_recovered(s)
+        cell[1] += 1
+    return table
+
+
+def evaluate_sweep(sweep: dict[str, dict]) -> list[dict]:
+    """Claims measured on the sweep (beyond the paper)."""
+    table = sweep_table(sweep)
+    claims = []
+    mm = table["mm-l1"]
+    strong = [f"{f:g}" for f in SWEEP_FACTORS if f >= 0.5]
+    rec = sum(mm[f][0] for f in strong)
+    flown = sum(mm[f][1] for f in strong)
+    claims.append({"claim": "(sweep) MM-L1 recovers from inversion with factor >= 0.5 of every rotor at every onset "
+                            f"({', '.join(f'{o:g}' for o in SWEEP_ONSETS)} s)",
+                   "measured": f"{rec}/{flown} recovered", "reproduced": rec == flown, "source": "extension"})
+    l1 = table["l1"]
+    lost = sum(c[1] - c[0] for c in l1.values())
+    total = sum(c[1] for c in l1.values())
+    claims.append({"claim": "(sweep) single-model L1 recovers from no inversion",
+                   "measured": f"{lost}/{total} lost", "reproduced": lost == total, "source": "extension"})
+    mmr = table["mm-mrac"]
+    rec_r = sum(c[0] for c in mmr.values())
+    rec_l = sum(c[0] for c in mm.values())
+    total_r = sum(c[1] for c in mmr.values())
+    claims.append({"claim": "(sweep) M-MRAC recovers from fewer inversions than MM-L1",
+                   "measured": f"M-MRAC {rec_r}/{total_r}, MM-L1 {rec_l}/{total_r}", "reproduced": rec_r < rec_l,
+                   "source": "extension"})
+    return claims
+
+
+def write_sweep_figure(sweep: dict[str, dict], out: Path) -> dict[str, str]:
+    """Recovery over onset x severity for each controller (rotors pooled: k/4 per cell)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(SWEEP_CONTROLLERS), figsize=(4 * len(SWEEP_CONTROLLERS), 3.6), squeeze=False)
+    for ax, ctrl in zip(axes[0], SWEEP_CONTROLLERS):
+        grid = np.zeros((len(SWEEP_FACTORS), len(SWEEP_ONSETS)))
+        for i, f in enumerate(SWEEP_FACTORS):
+            for j, onset in enumerate(SWEEP_ONSETS):
+                grid[i, j] = sum(_sweep_recovered(sweep[f"sweep/{ctrl}/{k}/{f:g}/{onset:g}"]) for k in (1, 2, 3, 4))
+        ax.imshow(grid / 4, cmap="RdYlGn", vmin=0, vmax=1, origin="lower", aspect="auto")
+        for i in range(len(SWEEP_FACTORS)):
+            for j in range(len(SWEEP_ONSETS)):
+                ax.text(j, i, f"{int(grid[i, j])}/4", ha="center", va="center", fontsize=8)
+        ax.set_xticks(range(len(SWEEP_ONSETS)), [f"{o:g}" for o in SWEEP_ONSETS])
+        ax.set_yticks(range(len(SWEEP_FACTORS)), [f"{f:g}" for f in SWEEP_FACTORS])
+        ax.set_xlabel("onset [s] (climb from 2 to 5 s)")
+        ax.set_ylabel("inversion factor")
+        ax.set_title(ctrl, fontsize=9)
+    fig.suptitle("Inversion of one rotor: rotors recovered out of 4 (final error < 0.05 m)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "sweep_onset_severity.png", dpi=100)
+    plt.close(fig)
+    return {"sweep_onset_severity.png": "Beyond the paper: inversion of each rotor by severity and onset, 20 s flights"}
 
 
 # ---------------------------------------------------------------------------------------- figures
@@ -319,7 +426,8 @@ def write_figures(results: dict, out: Path) -> dict[str, str]:
     return figs
 
 
-def render_report(r: dict, claims: list[dict], figures: dict[str, str], elapsed: float) -> str:
+def render_report(r: dict, claims: list[dict], figures: dict[str, str], elapsed: float,
+                  sweep: dict[str, dict] | None = None) -> str:
     lines = [
         "# Section 5 of Souanef, Whidborne & Boubakir (2023) on the MuJoCo plant",
         "",
@@ -344,6 +452,27 @@ def render_report(r: dict, claims: list[dict], figures: dict[str, str], elapsed:
             f"{'at %.2f s' % s['diverged_at'] if s['diverged'] else 'no'} | {_m(s['max_position_error_after_fault'])} | "
             f"{_m(s['final_position_error'])} | {_m(s['max_altitude_loss'])} | {sw} | {s['hover_feasible']} |"
         )
+    if sweep:
+        table = sweep_table(sweep)
+        lines += ["", "## Beyond the paper: severity x onset sweep", "",
+                  f"Inversion `invert:rotor=k,factor=f@onset` of each rotor k = 1..4, onsets "
+                  f"{', '.join(f'{o:g}' for o in SWEEP_ONSETS)} s (the climb runs from 2 to 5 s), {SWEEP_DURATION:g} s "
+                  "flights. Recovered = not lost and final error < 0.05 m; counts over rotors and onsets.", "",
+                  "| controller | " + " | ".join(f"factor {f:g}" for f in SWEEP_FACTORS) + " |",
+                  "|---|" + "---|" * len(SWEEP_FACTORS)]
+        for ctrl in SWEEP_CONTROLLERS:
+            cells = [f"{table[ctrl][f'{f:g}'][0]}/{table[ctrl][f'{f:g}'][1]}" for f in SWEEP_FACTORS]
+            lines.append(f"| {ctrl} | " + " | ".join(cells) + " |")
+        lines += ["", "## Beyond the paper: one flight per fault kind (rotor 1, at 13 s, 30 s)", "",
+                  "| fault | l1 | mm-l1 |", "|---|---|---|"]
+        for spec in FAULT_KINDS:
+            kind = spec.split(":")[0]
+            row = []
+            for ctrl in ("l1", "mm-l1"):
+                s_ = sweep[f"kinds/{ctrl}/{kind}"]
+                model = "" if s_["final_model"] is None else f", model {s_['final_model']}"
+                row.append(_fmt_run(s_) + model + f", hover feasible {s_['hover_feasible']}")
+            lines.append(f"| `{spec}` | {row[0]} | {row[1]} |")
     lines += ["", "## Figures", ""]
     for name, caption in figures.items():
         lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
