@@ -54,3 +54,27 @@ def pairs_set() -> list[ModelHypothesis]:
     """The paper's set plus the six two-rotor inversions (11 models), for scaling studies."""
     pairs = [(a, b) for a in range(1, 5) for b in range(a + 1, 5)]
     return paper_set() + [inverted(a, b) for a, b in pairs]
+
+
+def parse_model_set(text: str) -> list[ModelHypothesis]:
+    """A model set from a comma-separated list: ``nominal`` or rotor numbers joined by ``+``.
+
+    ``"nominal,1,2,3,4"`` is Section 5's set; ``"nominal,1,2,3,4,1+2"`` adds rotors 1 and 2
+    inverted together. The nominal model must come first (index 0 is what a flight starts on).
+    """
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items or items[0] != "nominal":
+        raise ConfigError(f"model set {text!r} must start with 'nominal'")
+    out = [nominal()]
+    for item in items[1:]:
+        try:
+            rotors = [int(r) for r in item.split("+")]
+        except ValueError:
+            raise ConfigError(f"model set {text!r}: {item!r} is not rotor numbers joined by '+'") from None
+        if len(set(rotors)) != len(rotors):
+            raise ConfigError(f"model set {text!r}: {item!r} repeats a rotor")
+        out.append(inverted(*rotors))
+    names = [h.name for h in out]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"model set {text!r} lists a model twice")
+    return out

@@ -32,6 +32,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--control-rate", type=float, help="controller rate [Hz] (default 1000)")
     parser.add_argument("--sensor-noise", type=float, help="std of noise on the measured state (default 0)")
     parser.add_argument("--unmatched", choices=("none", "dc"), help="L1 unmatched-term realisation")
+    parser.add_argument("--models", metavar="SET",
+                        help="model set of mm-l1/mm-mrac, e.g. nominal,1,2,3,4,1+2 (default nominal,1,2,3,4)")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -54,6 +56,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         control_rate=args.control_rate,
         sensor_noise=args.sensor_noise,
         unmatched=args.unmatched,
+        models=args.models,
     )
     import controllers
 

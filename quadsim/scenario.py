@@ -43,6 +43,9 @@ class Scenario:
             control period must be a whole number of physics steps.
         sensor_noise: standard deviation of Gaussian noise on the measured state.
         unmatched: realisation of the unmatched term in L1 laws ("none" or "dc").
+        models: model set of a multiple-model controller, e.g. "nominal,1,2,3,4,1+2" (see
+            :func:`controllers.models.parse_model_set`); "" for the controller's default
+            (Section 5's nominal + four single-rotor inversions).
     """
 
     controller: str = "l1"
@@ -57,6 +60,7 @@ class Scenario:
     control_rate: float = 1000.0
     sensor_noise: float = 0.0
     unmatched: str = "none"
+    models: str = ""
     extra: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -78,6 +82,14 @@ class Scenario:
             )
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not isinstance(self.models, str):
+            raise ConfigError(f"models must be a string like 'nominal,1,2,3,4', got {self.models!r}")
+        if self.models:
+            from controllers.models import parse_model_set
+
+            parse_model_set(self.models)
+            if self.controller not in ("mm-l1", "mm-mrac"):
+                raise ConfigError(f"models is a setting of mm-l1 and mm-mrac, not {self.controller!r}")
         if self.unmatched not in ("none", "dc"):
             raise ConfigError(f"unmatched must be 'none' or 'dc', got {self.unmatched!r}")
         object.__setattr__(self, "faults", tuple(self.faults))

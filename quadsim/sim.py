@@ -168,6 +168,10 @@ class Rollout:
         options = dict(controller_options)
         if scenario.controller in ("l1", "mm-l1", "mrac", "mm-mrac"):
             options.setdefault("unmatched", scenario.unmatched)
+        if scenario.models:
+            from controllers.models import parse_model_set
+
+            options.setdefault("models", parse_model_set(scenario.models))
         self.controller = controllers.make(scenario.controller, self.design, **options)
         self.schedule = FaultSchedule(faults, self.vehicle)
 

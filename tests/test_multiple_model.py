@@ -89,3 +89,21 @@ def test_model_sets_are_data():
     assert np.array_equal(nominal().beta, np.eye(4))
     with pytest.raises(ConfigError, match="invertible"):
         ModelHypothesis("bad", np.zeros((4, 4)))
+
+
+def test_model_set_from_the_command_line(capsys):
+    """The same two-rotor case from the CLI: the set is data, given as text."""
+    import json
+
+    from quadsim.cli import main
+
+    assert main(["run", "--controller", "mm-l1", "--models", "nominal,1,2,3,4,1+2", "--duration", "8",
+                 "--fault", "invert:rotor=1@4", "--fault", "invert:rotor=2@4", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["final_model"] == 5 and not s["diverged"]
+    for bad, needle in (("1,2", "must start with 'nominal'"), ("nominal,1+1", "repeats"),
+                        ("nominal,x", "rotor numbers"), ("nominal,5", "out of range")):
+        assert main(["run", "--controller", "mm-l1", "--models", bad]) == 2
+        assert needle in capsys.readouterr().err
+    assert main(["run", "--controller", "l1", "--models", "nominal,1"]) == 2
+    assert "setting of mm-l1" in capsys.readouterr().err
