@@ -216,7 +216,7 @@ def evaluate_claims(r: dict[str, dict]) -> list[dict]:
     add("(b) MM-L1 switches to model 1 and recovers",
         _fmt_run(b_mm) + f"; switched to {b_mm['final_model']} after {_m(delay)} s",
         ok and _recovered(b_mm, MAX_ERROR_RECOVERED))
-    ok_r, delay_r = _switched_to(b_mmr, 1)
+    _, delay_r = _switched_to(b_mmr, 1)
     add("(b) M-MRAC recovers", _fmt_run(b_mmr) + f"; switched to {b_mmr['final_model']} after {_m(delay_r)} s",
         not b_mmr["diverged"] and b_mmr["final_position_error"] < FINAL_ERROR_RECOVERED)
     add("(b) M-MRAC is poorer than MM-L1 (worst error after the fault)",
