@@ -170,7 +170,10 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
             out["notes"].append(
                 f"campaign left out: quadsim.campaign.parallel_efficiency is not importable ({exc})")
         else:
-            out["campaign"] = parallel_efficiency(workers=min(2, os.cpu_count() or 1), n=campaign_n)
+            # 6 s flights: each rollout is ~75 ms of work, so the figure measures the pool and
+            # not the fixed cost of starting and collecting a 25 ms one.
+            out["campaign"] = parallel_efficiency(workers=min(2, os.cpu_count() or 1), n=campaign_n,
+                                                  duration=6.0)
     rat = out["ratios"]
     out["targets"] = {f"{name} <= {limit:g}x floor": rat[name] <= limit for name, limit in TARGETS.items()}
     growth = rat["mm-l1-11models"] / rat["mm-l1"]
@@ -209,7 +212,7 @@ def _print_table(fig: dict[str, Any]) -> None:
 def main(args: argparse.Namespace) -> int:
     steps = args.steps if args.steps is not None else (2000 if args.quick else 10000)
     rounds = args.rounds if args.rounds is not None else (3 if args.quick else 5)
-    fig = measure(steps=steps, rounds=rounds, campaign_n=8 if args.quick else 24,
+    fig = measure(steps=steps, rounds=rounds, campaign_n=8 if args.quick else 32,
                   rerun_duration=5.0 if args.quick else 30.0)
     if args.json:
         json.dump(fig, sys.stdout)
