@@ -141,6 +141,21 @@ def euler_to_quat_mujoco(phi: float, theta: float, psi: float) -> np.ndarray:
     )
 
 
+def euler_rows_to_quat_mujoco(euler: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions (w, x, y, z) for (N, 3) ZYX Euler angles [rad]: :func:`euler_to_quat_mujoco`
+    on whole columns (one numpy pass instead of a Python call per row)."""
+    e = np.asarray(euler, dtype=float)
+    cx, sx = np.cos(e[:, 0] / 2), np.sin(e[:, 0] / 2)
+    cy, sy = np.cos(-e[:, 1] / 2), np.sin(-e[:, 1] / 2)
+    cz, sz = np.cos(-e[:, 2] / 2), np.sin(-e[:, 2] / 2)
+    return np.column_stack([
+        cz * cy * cx + sz * sy * sx,
+        cz * cy * sx - sz * sy * cx,
+        cz * sy * cx + sz * cy * sx,
+        sz * cy * cx - cz * sy * sx,
+    ])
+
+
 def paper_to_mujoco(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Free-joint ``(qpos (7,), qvel (6,))`` from a paper state ``x`` (12,); inverse of mujoco_to_paper."""
     x = np.asarray(x, dtype=float)

@@ -203,21 +203,9 @@ def _time_column(t) -> rr.TimeColumn:
 
 
 def quaternions_zup(euler: np.ndarray) -> np.ndarray:
-    """(N, 4) MuJoCo body->world quaternions (w, x, y, z) for (N, 3) ZYX Euler angles [rad].
-
-    :func:`quadsim.frames.euler_to_quat_mujoco` on whole columns (the same formula,
-    ``qz(-psi) qy(-theta) qx(phi)``): one numpy pass instead of a Python call per step.
-    """
-    e = np.asarray(euler, dtype=float)
-    cx, sx = np.cos(e[:, 0] / 2), np.sin(e[:, 0] / 2)
-    cy, sy = np.cos(-e[:, 1] / 2), np.sin(-e[:, 1] / 2)
-    cz, sz = np.cos(-e[:, 2] / 2), np.sin(-e[:, 2] / 2)
-    return np.column_stack([
-        cz * cy * cx + sz * sy * sx,
-        cz * cy * sx - sz * sy * cx,
-        cz * sy * cx + sz * cy * sx,
-        sz * cy * cx - cz * sy * sx,
-    ])
+    """(N, 4) MuJoCo body->world quaternions (w, x, y, z) for (N, 3) ZYX Euler angles [rad]
+    (:func:`quadsim.frames.euler_rows_to_quat_mujoco`)."""
+    return frames.euler_rows_to_quat_mujoco(euler)
 
 
 def _xyzw(quat_wxyz: np.ndarray) -> np.ndarray:

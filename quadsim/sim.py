@@ -111,8 +111,7 @@ class RolloutResult:
 
     def mujoco_quaternions(self) -> np.ndarray:
         """(N, 4) body->world quaternions (w, x, y, z) in MuJoCo's z-up world."""
-        e = self.x[:, frames.EULER]
-        return np.array([frames.euler_to_quat_mujoco(*row) for row in e])
+        return frames.euler_rows_to_quat_mujoco(self.x[:, frames.EULER])
 
 
 def _climb_z(z0, dz, s):
