@@ -45,6 +45,22 @@ def inverted(*rotors: int) -> ModelHypothesis:
     return ModelHypothesis("rotor " + "+".join(str(r) for r in rotors) + " inverted", np.diag(signs))
 
 
+def torque_inverted(rotor: int, mixing: np.ndarray) -> ModelHypothesis:
+    """Model with only the reaction torque of ``rotor`` (1-4) reversed (fault ``invert-torque``).
+
+    This is not a per-rotor sign: with ``mixing`` the (4, 4) map from commands to [T, L, M, N]
+    (Eq. 6), the faulty vehicle's map is ``mixing'`` = mixing with the yaw entry of the rotor
+    negated, and the command map that makes it look nominal again is
+    ``beta = mixing'^-1 mixing`` (so ``mixing' beta = mixing``), a full 4 x 4 matrix.
+    """
+    if not 1 <= rotor <= 4:
+        raise ConfigError(f"rotor {rotor} out of range 1-4")
+    mixing = np.asarray(mixing, dtype=float)
+    flipped = mixing.copy()
+    flipped[3, rotor - 1] *= -1.0
+    return ModelHypothesis(f"rotor {rotor} torque inverted", np.linalg.solve(flipped, mixing))
+
+
 def paper_set() -> list[ModelHypothesis]:
     """Section 5's set: index 0 nominal, index i = rotor i inverted (i = 1..4)."""
     return [nominal()] + [inverted(i) for i in range(1, 5)]
@@ -56,17 +72,27 @@ def pairs_set() -> list[ModelHypothesis]:
     return paper_set() + [inverted(a, b) for a, b in pairs]
 
 
-def parse_model_set(text: str) -> list[ModelHypothesis]:
-    """A model set from a comma-separated list: ``nominal`` or rotor numbers joined by ``+``.
+def parse_model_set(text: str, mixing: np.ndarray | None = None) -> list[ModelHypothesis]:
+    """A model set from a comma-separated list: ``nominal``, rotor numbers joined by ``+``
+    (those rotors inverted), or ``tK`` (only rotor K's reaction torque inverted; needs the
+    vehicle's ``mixing`` matrix, see :func:`torque_inverted`).
 
     ``"nominal,1,2,3,4"`` is Section 5's set; ``"nominal,1,2,3,4,1+2"`` adds rotors 1 and 2
-    inverted together. The nominal model must come first (index 0 is what a flight starts on).
+    inverted together; ``"nominal,1,2,3,4,t1,t2,t3,t4"`` adds the torque-only inversions. The
+    nominal model must come first (index 0 is what a flight starts on).
     """
     items = [item.strip() for item in text.split(",") if item.strip()]
     if not items or items[0] != "nominal":
         raise ConfigError(f"model set {text!r} must start with 'nominal'")
     out = [nominal()]
     for item in items[1:]:
+        if item.startswith("t"):
+            if not item[1:].isdigit():
+                raise ConfigError(f"model set {text!r}: {item!r} is not tK with K a rotor number")
+            if mixing is None:
+                raise ConfigError(f"model set {text!r}: {item!r} needs the vehicle's mixing matrix")
+            out.append(torque_inverted(int(item[1:]), mixing))
+            continue
         try:
             rotors = [int(r) for r in item.split("+")]
         except ValueError:

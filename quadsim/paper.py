@@ -69,6 +69,9 @@ FAULT_KINDS = (
 )
 
 
+TORQUE_MODEL_SET = "nominal,1,2,3,4,t1,t2,t3,t4"
+
+
 def sweep_runs() -> list[Run]:
     """Beyond the paper: inversion of every rotor x severity x onset (onsets during and after
     the climb), 20 s flights; and one flight per fault kind for l1 and mm-l1."""
@@ -83,6 +86,10 @@ def sweep_runs() -> list[Run]:
     for ctrl in ("l1", "mm-l1"):
         for spec in FAULT_KINDS:
             runs.append(Run(f"kinds/{ctrl}/{spec.split(':')[0]}", Scenario(controller=ctrl, faults=(spec,))))
+    # The paper's set has no model for a torque-only inversion; the same flight with the four
+    # torque-inversion hypotheses added (controllers.models.torque_inverted).
+    runs.append(Run("kinds/mm-l1+torque-models/invert-torque",
+                    Scenario(controller="mm-l1", faults=("invert-torque:rotor=1@13",), models=TORQUE_MODEL_SET)))
     return runs
 
 
@@ -473,6 +480,10 @@ def render_report(r: dict, claims: list[dict], figures: dict[str, str], elapsed:
                 model = "" if s_["final_model"] is None else f", model {s_['final_model']}"
                 row.append(_fmt_run(s_) + model + f", hover feasible {s_['hover_feasible']}")
             lines.append(f"| `{spec}` | {row[0]} | {row[1]} |")
+        tq = sweep["kinds/mm-l1+torque-models/invert-torque"]
+        lines += ["", f"With the torque-inversion hypotheses added (`--models {TORQUE_MODEL_SET}`), mm-l1 on "
+                  f"`invert-torque:rotor=1@13`: {_fmt_run(tq)}, final model {tq['final_model']} "
+                  f"(switches {tq['active_model']}; models 5-8 are 'rotor 1-4 torque inverted')."]
     lines += ["", "## Figures", ""]
     for name, caption in figures.items():
         lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]

@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from faults import Fault, fault_from_table, parse_fault
 from quadsim.errors import ConfigError, SpecError
 from quadsim.vehicle import ROTOR_DIRECTIONS
@@ -87,7 +89,7 @@ class Scenario:
         if self.models:
             from controllers.models import parse_model_set
 
-            parse_model_set(self.models)
+            parse_model_set(self.models, mixing=np.eye(4))  # syntax only; the vehicle's comes later
             if self.controller not in ("mm-l1", "mm-mrac"):
                 raise ConfigError(f"models is a setting of mm-l1 and mm-mrac, not {self.controller!r}")
         if self.unmatched not in ("none", "dc"):

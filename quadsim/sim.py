@@ -170,7 +170,7 @@ class Rollout:
         if scenario.models:
             from controllers.models import parse_model_set
 
-            options.setdefault("models", parse_model_set(scenario.models))
+            options.setdefault("models", parse_model_set(scenario.models, mixing=self.vehicle.params.mixing))
         self.controller = controllers.make(scenario.controller, self.design, **options)
         self.schedule = FaultSchedule(faults, self.vehicle)
 

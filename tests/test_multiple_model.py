@@ -107,3 +107,25 @@ def test_model_set_from_the_command_line(capsys):
         assert needle in capsys.readouterr().err
     assert main(["run", "--controller", "l1", "--models", "nominal,1"]) == 2
     assert "setting of mm-l1" in capsys.readouterr().err
+
+
+def test_torque_inversion_hypothesis_makes_the_faulty_mixing_nominal():
+    from controllers.models import torque_inverted
+    from quadsim.vehicle import load_vehicle
+
+    mix = load_vehicle().params.mixing
+    for k in (1, 2, 3, 4):
+        h = torque_inverted(k, mix)
+        faulty = mix.copy()
+        faulty[3, k - 1] *= -1
+        np.testing.assert_allclose(faulty @ h.beta, mix, atol=1e-15)
+
+
+def test_torque_only_inversion_needs_a_torque_model(fly):
+    """The paper's set has no model for invert-torque: MM-L1 picks a wrong rotor model and is
+    lost. With the torque hypotheses added as data it switches to one of them and recovers."""
+    s_paper, _ = fly("mm-l1", "invert-torque:rotor=1@13")
+    assert s_paper["diverged"]
+    s, _ = fly("mm-l1", "invert-torque:rotor=1@13", models="nominal,1,2,3,4,t1,t2,t3,t4")
+    assert not s["diverged"] and s["final_model"] >= 5
+    assert s["max_position_error_after_fault"] < 0.05 and s["final_position_error"] < 1e-3
