@@ -59,6 +59,11 @@ class FaultSchedule:
         return self._next_change
 
     @property
+    def stuck_commands(self) -> dict[int, float]:
+        """Rotor index (0-based) -> the command [V^2] it is stuck at, for stuck faults in force."""
+        return dict(self._stuck)
+
+    @property
     def first_onset(self) -> float | None:
         """Start time of the earliest fault [s], or None without faults."""
         return None if not self.faults else min(f.start for f in self.faults)

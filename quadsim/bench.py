@@ -25,11 +25,9 @@ machine. Absolute times are noisy on a shared machine; the ratios are the figure
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -210,13 +208,14 @@ def _print_table(fig: dict[str, Any]) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from quadsim.cli import print_json
+
     steps = args.steps if args.steps is not None else (2000 if args.quick else 10000)
     rounds = args.rounds if args.rounds is not None else (3 if args.quick else 5)
     fig = measure(steps=steps, rounds=rounds, campaign_n=8 if args.quick else 32,
                   rerun_duration=5.0 if args.quick else 30.0)
     if args.json:
-        json.dump(fig, sys.stdout)
-        sys.stdout.write("\n")
+        print_json(fig)
     else:
         _print_table(fig)
     return 0

@@ -82,6 +82,7 @@ from pathlib import Path
 from typing import Any
 
 from quadsim.errors import ConfigError, QuadsimError, SpecError
+from quadsim.cli import output_file
 from quadsim.scenario import SCENARIO_KEYS, read_toml, scenario_from_dict
 
 #: [m] a rollout recovered if not diverged and final_position_error is below this.
@@ -972,20 +973,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--heatmap-axes", metavar="X,Y", help="the two axes of each heatmap panel")
 
 
-def _output(path: str | None, suffix: str) -> Path | None:
-    if path is None:
-        return None
-    p = Path(path)
-    if p.suffix.lower() != suffix:
-        raise ConfigError(f"{path}: expected a {suffix} file")
-    if not p.parent.is_dir():
-        raise ConfigError(f"{path}: directory {p.parent} does not exist")
-    return p
-
-
 def main(args: argparse.Namespace) -> int:
-    export = _output(args.export, ".csv")
-    heatmap = _output(args.heatmap, ".png")
+    export = output_file(args.export, ".csv")
+    heatmap = output_file(args.heatmap, ".png")
     pair = None
     if args.heatmap_axes is not None:
         pair = tuple(a.strip() for a in args.heatmap_axes.split(","))

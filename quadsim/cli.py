@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
-from quadsim.errors import QuadsimError
+from quadsim.errors import ConfigError, QuadsimError
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -26,6 +29,25 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("quadsim.replay", "open or summarise a saved rerun recording (.rrd)"),
     "bench": ("quadsim.bench", "speed figures as ratios to a bare plant step"),
 }
+
+
+def output_file(path: str | None, suffix: str) -> Path | None:
+    """Check an output file flag before any work: the right suffix and an existing directory
+    (ConfigError otherwise); None passes through."""
+    if path is None:
+        return None
+    p = Path(path)
+    if p.suffix.lower() != suffix:
+        raise ConfigError(f"{path}: expected a {suffix} file")
+    if not p.parent.is_dir():
+        raise ConfigError(f"{path}: directory {p.parent} does not exist")
+    return p
+
+
+def print_json(obj: Any) -> None:
+    """One JSON object on one line of stdout (the --json contract of every command)."""
+    json.dump(obj, sys.stdout)
+    sys.stdout.write("\n")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -31,9 +31,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
-import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -536,13 +534,9 @@ def _print_text(r: dict[str, Any]) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    plot_path = None
-    if args.plot is not None:
-        plot_path = Path(args.plot)
-        if plot_path.suffix.lower() != ".png":
-            raise ConfigError(f"{args.plot}: expected a .png file")
-        if not plot_path.parent.exists():
-            raise ConfigError(f"{args.plot}: directory {plot_path.parent} does not exist")
+    from quadsim.cli import output_file, print_json
+
+    plot_path = output_file(args.plot, ".png")
     if not math.isfinite(args.duration) or args.duration <= 0:
         raise ConfigError(f"--duration must be a positive finite number of seconds, got {args.duration}")
     vehicle = load_vehicle(args.model)
@@ -551,8 +545,7 @@ def main(args: argparse.Namespace) -> int:
         plot_residuals(result, plot_path)
     result.pop("series", None)
     if args.json:
-        json.dump(result, sys.stdout)
-        sys.stdout.write("\n")
+        print_json(result)
     else:
         _print_text(result)
     return 0

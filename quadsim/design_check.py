@@ -9,8 +9,6 @@ with different designs is checked the same way.
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -50,10 +48,11 @@ def check_all(model_path: str | None = None, control_rate: float = 1000.0) -> di
 
 
 def main(args: argparse.Namespace) -> int:
+    from quadsim.cli import print_json
+
     result = check_all(args.model, args.control_rate)
     if args.json:
-        json.dump(result, sys.stdout)
-        sys.stdout.write("\n")
+        print_json(result)
         return 0
     for name, rep in result["controllers"].items():
         if "models" not in rep:

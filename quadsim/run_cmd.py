@@ -7,11 +7,10 @@ flight, diverged or not (a lost vehicle is a result); exit 2 for bad input.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
-from pathlib import Path
 
+from quadsim.cli import output_file, print_json
 from quadsim.errors import ConfigError
 from quadsim.scenario import Scenario, load_scenario
 
@@ -79,24 +78,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="FILE.png", help="plot position, attitude, commands, estimates")
 
 
-def _check_output(path: str | None, suffix: str) -> Path | None:
-    if path is None:
-        return None
-    p = Path(path)
-    if p.suffix.lower() != suffix:
-        raise ConfigError(f"{path}: expected a {suffix} file")
-    if not p.parent.exists():
-        raise ConfigError(f"{path}: directory {p.parent} does not exist")
-    return p
-
-
 def main(args: argparse.Namespace) -> int:
     from quadsim.metrics import summarise
     from quadsim.sim import Rollout
 
     scenario = scenario_from_args(args)
-    save = _check_output(args.save, ".rrd")
-    plot = _check_output(args.plot, ".png")
+    save = output_file(args.save, ".rrd")
+    plot = output_file(args.plot, ".png")
     rollout = Rollout(scenario)
     streamer = None
     if args.connect is not None or args.spawn:
@@ -119,8 +107,7 @@ def main(args: argparse.Namespace) -> int:
 
         plot_rollout(result, plot)
     if args.json:
-        json.dump(summary, sys.stdout)
-        sys.stdout.write("\n")
+        print_json(summary)
     else:
         sys.stdout.write(format_summary(summary))
     return 0

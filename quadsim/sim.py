@@ -374,7 +374,7 @@ class Rollout:
         """Hover feasibility of the plant as the faults have left it."""
         v = self.vehicle
         params = read_params(v.model, v.body_id, v.actuator_ids, v.site_ids, v.rotor_direction)
-        fixed = {i: float(last_command[i]) for i in self.schedule._stuck}
+        fixed = {i: float(last_command[i]) for i in self.schedule.stuck_commands}
         return hover_feasibility(params, fixed=fixed)
 
 
