@@ -14,7 +14,9 @@ entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim 
                        min(13 s, half the flight) (lqr and l1 lose the vehicle: timed until then)
 ``mm-l1-11models``     mm-l1 with the 11-model set (paper's 5 + the six two-rotor inversions)
 ``l1-generic-loop``    l1 on the generic Python loop (what a user's own controller runs on)
-``mm-l1+rerun``        a 30 s mm-l1 flight plus saving it to an .rrd file, once, after the rounds
+``mm-l1+rerun``        a 30 s mm-l1 flight plus saving it to an .rrd file (every control step),
+                       in 5 rounds after the others (3 with ``--quick``), each between two floors;
+                       ``rerun.save_overhead`` is the median of save time / flight time
 =====================  ========================================================================
 
 Also the campaign's parallel efficiency (``quadsim.campaign.parallel_efficiency``), steps per
@@ -43,6 +45,8 @@ CONTROLLERS = ("lqr", "l1", "mrac", "mm-l1", "mm-mrac")
 TARGETS = {"lqr": 1.5, "l1": 1.5, "mm-l1": 2.0}
 #: Growing mm-l1 from 5 to 11 models may cost at most this much more per step.
 MODELS_GROWTH_TARGET = 1.5
+#: Saving a flight to an .rrd file may add at most this fraction to the flight's wall time.
+SAVE_OVERHEAD_TARGET = 0.20
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -89,7 +93,7 @@ def _flight_us(rollout, compiled: bool | None = None) -> float:
 
 
 def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: bool = True,
-            campaign_n: int = 24, rerun_duration: float = 30.0) -> dict[str, Any]:
+            campaign_n: int = 24, rerun_duration: float = 30.0, rerun_rounds: int = 5) -> dict[str, Any]:
     """All figures of the bench as a dict (see the module docstring)."""
     from controllers.models import pairs_set
     from quadsim.scenario import Scenario
@@ -145,19 +149,28 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
             out["notes"].append(f"mm-l1+rerun left out: quadsim.rerun_log.save_rrd is not importable ({exc})")
         else:
             ro = Rollout(Scenario(controller="mm-l1", duration=rerun_duration))
-            ro.run()
+            flights, saves, per_step, overheads = [], [], [], []
             with tempfile.TemporaryDirectory() as tmp:
-                before = _floor_us(floor_model, steps)
-                t0 = time.perf_counter()
-                result = ro.run()
-                t1 = time.perf_counter()
-                save_rrd(result, ro.vehicle, Path(tmp) / "bench.rrd")
-                t2 = time.perf_counter()
-                after = _floor_us(floor_model, steps)
-            flown = max(1, len(result.t) - 1)
-            out["us_per_step"]["mm-l1+rerun"] = (t2 - t0) / flown * 1e6
-            out["ratios"]["mm-l1+rerun"] = out["us_per_step"]["mm-l1+rerun"] / (0.5 * (before + after))
-            out["rerun"] = {"flight_s": t1 - t0, "save_s": t2 - t1, "steps": flown}
+                save_rrd(ro.run(), ro.vehicle, Path(tmp) / "warm.rrd")  # first use: rerun's lazy setup
+                for r in range(rerun_rounds):
+                    before = _floor_us(floor_model, steps)
+                    t0 = time.perf_counter()
+                    result = ro.run()
+                    t1 = time.perf_counter()
+                    save_rrd(result, ro.vehicle, Path(tmp) / f"bench{r}.rrd")
+                    t2 = time.perf_counter()
+                    after = _floor_us(floor_model, steps)
+                    flown = max(1, len(result.t) - 1)
+                    flights.append(t1 - t0)
+                    saves.append(t2 - t1)
+                    overheads.append((t2 - t1) / (t1 - t0))
+                    per_step.append(((t2 - t0) / flown * 1e6, (t2 - t0) / flown * 1e6 / (0.5 * (before + after))))
+            out["us_per_step"]["mm-l1+rerun"] = statistics.median(u for u, _ in per_step)
+            out["ratios"]["mm-l1+rerun"] = statistics.median(q for _, q in per_step)
+            out["rerun"] = {"flight_s": statistics.median(flights), "save_s": statistics.median(saves),
+                            "steps": flown, "rounds": rerun_rounds,
+                            "save_overhead": statistics.median(overheads),
+                            "save_overhead_by_round": overheads}
     out["steps_per_second"] = {name: 1e6 / us for name, us in out["us_per_step"].items()}
     out["steps_per_second"]["floor"] = 1e6 / floor_us
     out["real_time_factor"] = {name: sps * dt for name, sps in out["steps_per_second"].items()}
@@ -174,6 +187,9 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
                                                   duration=6.0)
     rat = out["ratios"]
     out["targets"] = {f"{name} <= {limit:g}x floor": rat[name] <= limit for name, limit in TARGETS.items()}
+    if "rerun" in out:
+        out["targets"][f"saving a flight to .rrd <= +{SAVE_OVERHEAD_TARGET:.0%} wall time"] = (
+            out["rerun"]["save_overhead"] <= SAVE_OVERHEAD_TARGET)
     growth = rat["mm-l1-11models"] / rat["mm-l1"]
     out["mm_l1_11_vs_5_models"] = growth
     out["targets"][f"mm-l1 11 vs 5 models <= {MODELS_GROWTH_TARGET:g}x"] = growth <= MODELS_GROWTH_TARGET
@@ -196,7 +212,8 @@ def _print_table(fig: dict[str, Any]) -> None:
     print(f"mm-l1, 11 vs 5 models: x{fig['mm_l1_11_vs_5_models']:.2f} per step")
     if "rerun" in fig:
         r = fig["rerun"]
-        print(f"rerun: {r['steps']} steps flown in {r['flight_s']:.2f} s, saved in {r['save_s']:.2f} s")
+        print(f"rerun: {r['steps']} steps flown in {r['flight_s']:.3f} s, saved in {r['save_s']:.3f} s "
+              f"(medians of {r['rounds']} rounds): saving adds {r['save_overhead']:+.1%} to the flight")
     if "campaign" in fig:
         c = fig["campaign"]
         print(f"campaign: {c['rollouts']} rollouts, {c['workers']} workers: speedup {c['speedup']:.2f}, "
@@ -213,7 +230,7 @@ def main(args: argparse.Namespace) -> int:
     steps = args.steps if args.steps is not None else (2000 if args.quick else 10000)
     rounds = args.rounds if args.rounds is not None else (3 if args.quick else 5)
     fig = measure(steps=steps, rounds=rounds, campaign_n=8 if args.quick else 32,
-                  rerun_duration=5.0 if args.quick else 30.0)
+                  rerun_duration=5.0 if args.quick else 30.0, rerun_rounds=3 if args.quick else 5)
     if args.json:
         print_json(fig)
     else:

@@ -134,15 +134,18 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
         ``entities``: entity path -> {"rows": temporal rows, "static": has static data,
         "archetypes": sorted archetype names};
         ``time_range``: (first, last) time [s] on the ``time`` timeline, or None;
-        ``active_model``: {"t": (N,) [s], "index": (N,) int} or None;
+        ``active_model``: {"t": (K,) [s], "index": (K,) int} as stored: at the first step,
+        each change and the last step (:func:`quadsim.rerun_log.active_model_at` gives the
+        index at any time), or None;
         ``switches``: [[time, model index], ...] starting with the first sample (as in
         ``quadsim run --json``), empty without an active-model series;
         ``vehicle``: {"t": (N,) [s], "positions": (N, 3) float32 z-up [m],
         "quaternions": (N, 4) float32 (x, y, z, w)} or None;
         ``events``: [(time [s], level, text)] from the ``events`` text log, in time order;
         ``info``: the scenario and model names saved with the flight (dict), or None;
-        ``series``: entity path -> {"t": (N,) [s], "values": (N, k)} for every scalar
-        time series (``/plots/...``), in time order.
+        ``series``: entity path -> {"t": (N,) [s], "values": (N, k), "names": the k series
+        names saved with it, or None} for every scalar time series (``/plots/...``), in time
+        order.
 
     Raises:
         RecordingError: missing, truncated or non-rerun file.
@@ -156,6 +159,7 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
     events: list[tuple[float, str, str]] = []
     series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     info = None
+    series_names: dict[str, list[str]] = {}
     try:
         chunks = list(store.stream())
     except Exception as exc:
@@ -177,6 +181,10 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
                     info = json.loads(batch.column("TextDocument:text").to_pylist()[-1][0])
                 except (ValueError, TypeError, IndexError):
                     info = None
+            if "SeriesLines:names" in batch.schema.names:
+                rows = [r for r in batch.column("SeriesLines:names").to_pylist() if r]
+                if rows:
+                    series_names[ent] = [str(n) for n in rows[-1]]
             continue
         e["rows"] += ch.num_rows
         if "time" not in batch.schema.names or ch.num_rows == 0:
@@ -225,7 +233,10 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
             continue
         t = np.concatenate([p[0] for p in parts])
         order = np.argsort(t, kind="stable")
-        out["series"][ent] = {"t": t[order], "values": np.concatenate([p[1] for p in parts])[order]}
+        values = np.concatenate([p[1] for p in parts])[order]
+        names = series_names.get(ent)
+        out["series"][ent] = {"t": t[order], "values": values,
+                              "names": names if names is not None and len(names) == values.shape[1] else None}
     if active:
         t = np.concatenate([a[0] for a in active])
         idx = np.concatenate([a[1] for a in active])

@@ -36,15 +36,33 @@ Entities (timeline ``time``, a duration in seconds since the start of the flight
                                 event I (start or end) happened, from its time on
 ``events``                      TextLog: fault events, active-model switches, divergence
 ``info``                        static TextDocument: the scenario and model names as JSON
-``plots/position/{X,Y,Z}``      Scalars [flown, reference], NED [m]
-``plots/position_error``        Scalars ||p - r|| [m]
+``plots/position``              Scalars [X, X ref, Y, Y ref, Z, Z ref, ||p - r||], NED [m]
 ``plots/attitude``              Scalars [phi, theta, psi] [deg]
-``plots/commands``              Scalars u_1..u_4 as applied [V^2]
-``plots/thrust``                Scalars rotor thrusts along their nominal direction [N]
-``plots/active_model``          Scalars active model index (multiple-model controllers)
+``plots/rotors``                Scalars [u_1..u_4 as applied [V^2], rotor thrusts along
+                                their nominal direction [N]]
+``plots/active_model``          Scalars active model index (multiple-model controllers),
+                                stored where it changes (and at the first and last step)
 ``plots/costs``                 Scalars J_i of Eq. (27), one series per model
-``plots/signals/NAME``          Scalars each internal controller signal (estimates, ...)
+``plots/signals``               Scalars every internal controller signal (estimates, ...),
+                                concatenated in the controller's order; a series is named
+                                ``NAME`` or ``NAME[j]``
 ==============================  =====================================================
+
+Series and rows. A saved recording carries every control step of every series. Related series
+share one entity (position with its reference and error; commands with thrusts; all controller
+signals) because rerun stores a row id and a time stamp per row *per entity*: on a 30 s flight
+at 1 kHz, 14 entities of 1-8 values took 56 ms to encode, the same values in 7 entities 39 ms.
+Each panel of the layout shows its subset of an entity's series with a ``visible_series``
+override (the hidden ones stay in the legend, one click away). The active-model index is
+piecewise constant and drawn ``stepafter``, so it is stored only at its changes, which loses
+nothing: :func:`active_model_at` rebuilds the per-step series from them.
+
+Order of writing. rerun encodes (and compresses) what it is sent in a thread of its own; what
+remains of a save's cost is mostly that encoding of the float64 series. So the series go first
+(they cost little to prepare), then the poses and arrows, the geometry, and last the layout
+(blueprint): the Python work of building those overlaps the encoder instead of waiting for it.
+With the shared entities this took saving a 30 s flight from +20 % to +12-14 % of the flight's
+wall time (``quadsim bench``, entry ``mm-l1+rerun``).
 
 Thrust arrows. The result records only the commands u. The thrust rotor i produces is u_i
 times its thrust gain, the force part of its actuator gear, which faults change. For a saved
@@ -263,31 +281,62 @@ def _series_style(rec: rr.RecordingStream, path: str, names: Sequence[str], *, s
                                  interpolation_mode="stepafter" if step else None), static=True)
 
 
+#: ``plots/position`` columns, NED [m]: flown and reference per axis, then ||p - r||.
+POSITION_SERIES = ("X (north) [m]", "X reference [m]", "Y (east) [m]", "Y reference [m]",
+                   "Z (down) [m]", "Z reference [m]", "||p - r|| [m]")
+#: ``plots/rotors`` columns: commands u_i as applied [V^2], then thrusts [N].
+ROTOR_SERIES = tuple(f"u{i + 1} [V^2]" for i in range(4)) + tuple(f"rotor {i + 1} thrust [N]" for i in range(4))
+_TRACK_COLORS = [(230, 120, 30), (120, 120, 120)]
+
+
+def signal_series(signal_sizes: dict[str, int]) -> list[str]:
+    """Series names of ``plots/signals``: ``NAME`` for a scalar signal, ``NAME[j]`` otherwise."""
+    return [n for name, size in signal_sizes.items()
+            for n in ([name] if size == 1 else [f"{name}[{j}]" for j in range(size)])]
+
+
 def log_series_styles(rec: rr.RecordingStream, model_names: Sequence[str] = (),
                       signal_sizes: dict[str, int] | None = None) -> None:
     """Names and colours of the plotted series (static)."""
-    for axis, meaning in zip("XYZ", ("north", "east", "down")):
-        _series_style(rec, f"plots/position/{axis}", [f"{axis} ({meaning}) [m]", f"{axis} reference [m]"],
-                      colors=[(230, 120, 30), (120, 120, 120)])
-    _series_style(rec, "plots/position_error", ["||p - r|| [m]"])
+    _series_style(rec, "plots/position", POSITION_SERIES, colors=_TRACK_COLORS * 3 + [(40, 40, 40)])
     _series_style(rec, "plots/attitude", ["phi [deg]", "theta [deg]", "psi [deg]"])
-    _series_style(rec, "plots/commands", [f"u{i + 1} [V^2]" for i in range(4)], colors=_ROTOR_COLORS)
-    _series_style(rec, "plots/thrust", [f"rotor {i + 1} thrust [N]" for i in range(4)], colors=_ROTOR_COLORS)
+    _series_style(rec, "plots/rotors", ROTOR_SERIES, colors=_ROTOR_COLORS * 2)
     _series_style(rec, "plots/active_model", ["active model"], step=True)
     if model_names:
         _series_style(rec, "plots/costs", [f"J{i} {n}" for i, n in enumerate(model_names)])
-    for name, size in (signal_sizes or {}).items():
-        _series_style(rec, f"plots/signals/{name}",
-                      [name] if size == 1 else [f"{name}[{j}]" for j in range(size)])
+    if signal_sizes:
+        _series_style(rec, "plots/signals", signal_series(signal_sizes))
+
+
+def active_model_at(t_stored: np.ndarray, index_stored: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The active-model index at times ``t`` [s] from the points a recording stores (its
+    changes, first and last step): the value of the latest stored point at or before each t
+    (rerun's ``stepafter``); -1 before the first."""
+    t_stored, index_stored = np.asarray(t_stored, dtype=float), np.asarray(index_stored)
+    k = np.searchsorted(t_stored, np.asarray(t, dtype=float) + 1e-12, side="right") - 1
+    return np.where(k >= 0, index_stored[np.maximum(k, 0)], -1)
+
+
+def _changes(values: np.ndarray) -> np.ndarray:
+    """Rows of a piecewise-constant (N,) series to store: the first, the last, and each change."""
+    keep = np.ones(len(values), dtype=bool)
+    if len(values) > 2:
+        keep[1:-1] = values[1:-1] != values[:-2]
+    return keep
 
 
 # --------------------------------------------------------------------------------------------
 # Columns shared by saved recordings and live batches.
 
 
+def _packed(rgba8: np.ndarray) -> np.uint32:
+    """A uint8 RGBA colour as rerun's packed 0xRRGGBBAA."""
+    return np.asarray(rgba8, dtype=np.uint8).view(">u4")[0].astype(np.uint32)
+
+
 def _thrust_arrows(drawing: VehicleDrawing, u: np.ndarray, gains: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Arrow vectors (N, 4, 3) [m], colours (N, 4, 4) and signed thrusts (N, 4) [N].
+    """Arrow vectors (N, 4, 3) [m], packed 0xRRGGBBAA colours (N, 4) and signed thrusts (N, 4) [N].
 
     Args:
         u: (N, 4) applied commands [V^2].
@@ -297,52 +346,67 @@ def _thrust_arrows(drawing: VehicleDrawing, u: np.ndarray, gains: np.ndarray
     direction = drawing.nominal_thrust / np.maximum(
         np.linalg.norm(drawing.nominal_thrust, axis=1, keepdims=True), 1e-300)
     thrust = np.einsum("nij,ij->ni", force, direction)
-    colors = np.where((thrust > 0)[..., None], _GREEN, _RED)
-    colors[np.abs(u) < _ZERO_COMMAND] = _GREY
-    return force * drawing.thrust_scale, colors, thrust
+    colors = np.where(thrust > 0, _packed(_GREEN), _packed(_RED))
+    colors[np.abs(u) < _ZERO_COMMAND] = _packed(_GREY)
+    force *= drawing.thrust_scale
+    return force, colors, thrust
 
 
 def _send_frames(rec: rr.RecordingStream, drawing: VehicleDrawing, t: np.ndarray, x: np.ndarray,
-                 ref: np.ndarray, u: np.ndarray, gains: np.ndarray, pos: np.ndarray, quat_wxyz: np.ndarray,
-                 active: np.ndarray | None, costs: np.ndarray | None, signals: dict[str, np.ndarray]) -> None:
-    """Send N frames (rows) of every time-varying entity, one ``send_columns`` call each."""
+                 ref: np.ndarray, u: np.ndarray, gains: np.ndarray, pose, active: np.ndarray | None,
+                 costs: np.ndarray | None, signals: dict[str, np.ndarray]) -> None:
+    """Send N frames (rows) of every time-varying entity, one ``send_columns`` call each.
+
+    The scalar series go first: they are most of what rerun has to encode (in its own thread)
+    and cost little to prepare, so the encoder starts on them while the poses are computed.
+
+    Args:
+        t: (N,) times [s]; x: (N, 12) paper states (NED/FRD); ref: (N, >=3) reference, NED [m];
+        u: (N, 4) commands [V^2]; gains: (N, 4, 3) thrust per unit command, body FLU;
+        pose: a callable returning ((N, 3) z-up positions [m], (N, 4) body->world quaternions
+            (w, x, y, z)), called after the series are sent;
+        active: (N,) active-model index or None; costs: (N, M) J_i or None;
+        signals: name -> (N, ...) controller signal.
+    """
     n = len(t)
     if n == 0:
         return
     times = [_time_column(t)]
 
-    def scalars(path: str, values: np.ndarray) -> None:
+    def scalars(path: str, values: np.ndarray, index=times) -> None:
+        # A 2-D (rows, k) array is split into rows of k values by rerun itself.
         values = np.asarray(values, dtype=float)
-        cols = rr.Scalars.columns(scalars=values.reshape(n, -1).ravel())
-        if values.ndim == 2 and values.shape[1] > 1:
-            cols = cols.partition(np.full(n, values.shape[1]))
-        rec.send_columns(path, indexes=times, columns=cols)
+        rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=values.reshape(len(values), -1)))
+
+    if signals:
+        scalars("plots/signals", np.concatenate([np.reshape(v, (n, -1)) for v in signals.values()], axis=1))
+    if costs is not None:
+        scalars("plots/costs", costs)
+    position = np.empty((n, len(POSITION_SERIES)))
+    position[:, 0:6:2] = x[:, frames.POSITION]
+    position[:, 1:6:2] = ref[:, 0:3]
+    position[:, 6] = np.linalg.norm(x[:, frames.POSITION] - ref[:, 0:3], axis=1)
+    scalars("plots/position", position)
+    scalars("plots/attitude", np.degrees(x[:, frames.EULER]))
+    vectors, colors, thrust = _thrust_arrows(drawing, u, gains)
+    scalars("plots/rotors", np.concatenate([u, thrust], axis=1))
+    if active is not None:
+        active = np.asarray(active, dtype=float)
+        kept = _changes(active)
+        scalars("plots/active_model", active[kept], index=[_time_column(t[kept])])
 
     finite = np.all(np.isfinite(x), axis=1)
     m = int(finite.sum())
     if m:
+        pos, quat_wxyz = pose()
         keep = slice(None) if m == n else finite
         pose_times = times if m == n else [_time_column(t[finite])]
         rec.send_columns("world/vehicle", indexes=pose_times,
                          columns=rr.Transform3D.columns(translation=pos[keep],
                                                         quaternion=_xyzw(quat_wxyz[keep])))
-        vectors, colors, thrust = _thrust_arrows(drawing, u, gains)
-        vectors, colors = vectors[keep], colors[keep]
         rec.send_columns("world/vehicle/thrust", indexes=pose_times,
-                         columns=rr.Arrows3D.columns(vectors=vectors.reshape(-1, 3),
-                                                     colors=colors.reshape(-1, 4)).partition(np.full(m, 4)))
-    for j, axis in enumerate("XYZ"):
-        scalars(f"plots/position/{axis}", np.column_stack([x[:, frames.X + j], ref[:, j]]))
-    scalars("plots/position_error", np.linalg.norm(x[:, frames.POSITION] - ref[:, 0:3], axis=1))
-    scalars("plots/attitude", np.degrees(x[:, frames.EULER]))
-    scalars("plots/commands", u)
-    scalars("plots/thrust", thrust if m else _thrust_arrows(drawing, u, gains)[2])
-    if active is not None:
-        scalars("plots/active_model", active)
-    if costs is not None:
-        scalars("plots/costs", costs)
-    for name, values in signals.items():
-        scalars(f"plots/signals/{name}", values)
+                         columns=rr.Arrows3D.columns(vectors=vectors[keep].reshape(-1, 3),
+                                                     colors=colors[keep].ravel()).partition(np.full(m, 4)))
 
 
 def _gains_over_time(result, drawing: VehicleDrawing) -> np.ndarray:
@@ -386,20 +450,26 @@ def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream) -> None
     drawing = vehicle_drawing(vehicle)
     t = np.asarray(result.t, dtype=float)
     x = np.asarray(result.x, dtype=float)
-    signals = {k: np.asarray(v) for k, v in result.signals.items()}
-    log_static_scene(rec, drawing)
-    sizes = {k: v.reshape(len(t), -1).shape[1] for k, v in signals.items()}
-    log_series_styles(rec, result.model_names, sizes)
+    log_series_styles(rec, result.model_names, _signal_sizes(result))
     info = json.dumps(_info(result), indent=2)
     rec.log("info", rr.TextDocument(info, media_type="text/plain"), static=True)
 
     finite = np.all(np.isfinite(x), axis=1)
-    pos = np.where(finite[:, None], result.mujoco_positions(), 0.0)
-    quat = np.where(finite[:, None], quaternions_zup(x[:, frames.EULER]), [1.0, 0.0, 0.0, 0.0])
-    gains = _gains_over_time(result, drawing)
-    _send_frames(rec, drawing, t, x, np.asarray(result.ref, dtype=float), np.asarray(result.u, dtype=float),
-                 gains, pos, quat, result.active_model, result.costs, signals)
+    poses: list[np.ndarray] = []
 
+    def pose() -> tuple[np.ndarray, np.ndarray]:
+        if not poses:
+            pos, quat = result.mujoco_positions(), quaternions_zup(x[:, frames.EULER])
+            if not finite.all():
+                pos[~finite], quat[~finite] = 0.0, [1.0, 0.0, 0.0, 0.0]
+            poses.extend((pos, quat))
+        return poses[0], poses[1]
+
+    _send_frames(rec, drawing, t, x, np.asarray(result.ref, dtype=float), np.asarray(result.u, dtype=float),
+                 _gains_over_time(result, drawing), pose, result.active_model, result.costs,
+                 {k: np.asarray(v) for k, v in result.signals.items()})
+    log_static_scene(rec, drawing)
+    pos = pose()[0]
     rec.log("world/trajectory", rr.LineStrips3D([pos[finite]], radii=0.01, colors=[(230, 120, 30)]),
             static=True)
     ref_zup = np.asarray(result.ref, dtype=float)[:, 0:3] * np.array([1.0, -1.0, -1.0])
@@ -445,33 +515,48 @@ def _info(result) -> dict:
     }
 
 
-def blueprint(signal_names: Sequence[str] | None = None, multiple_model: bool = True) -> rrb.Blueprint:
+def _panel(entity: str, name: str, visible: Sequence[bool] | None = None) -> rrb.TimeSeriesView:
+    """A time-series panel on ``entity``, showing only the series where ``visible`` is True
+    (all of them when None); hidden series stay in the legend."""
+    overrides = None if visible is None else {entity: rr.SeriesLines(visible_series=list(visible))}
+    return rrb.TimeSeriesView(origin=entity, name=name, overrides=overrides)
+
+
+def _only(total: int, start: int, stop: int) -> list[bool]:
+    return [start <= j < stop for j in range(total)]
+
+
+def blueprint(signal_sizes: dict[str, int] | None = None, multiple_model: bool = True) -> rrb.Blueprint:
     """The layout a recording opens on: the 3D view and the event log on the left; tracking
     (Z first: the manoeuvre is a climb), attitude, rotors and the active model on the right.
 
     Args:
-        signal_names: controller signals to give a tab each; None (not yet known, as when
-            streaming live) gives one tab for all of ``plots/signals``.
+        signal_sizes: controller signal name -> number of series, each given a tab; None
+            (not yet known, as when streaming live) gives one tab for all of ``plots/signals``.
         multiple_model: include the active-model and J_i tabs (opened first).
     """
+    npos = len(POSITION_SERIES)
     position = rrb.Tabs(
-        rrb.TimeSeriesView(origin="/plots/position/Z", name="Z (down) vs reference"),
-        rrb.TimeSeriesView(origin="/plots/position/X", name="X (north) vs reference"),
-        rrb.TimeSeriesView(origin="/plots/position/Y", name="Y (east) vs reference"),
-        rrb.TimeSeriesView(origin="/plots/position_error", name="position error"),
+        _panel("/plots/position", "Z (down) vs reference", _only(npos, 4, 6)),
+        _panel("/plots/position", "X (north) vs reference", _only(npos, 0, 2)),
+        _panel("/plots/position", "Y (east) vs reference", _only(npos, 2, 4)),
+        _panel("/plots/position", "position error", _only(npos, 6, 7)),
     )
     rotors = rrb.Tabs(
-        rrb.TimeSeriesView(origin="/plots/commands", name="rotor commands"),
-        rrb.TimeSeriesView(origin="/plots/thrust", name="rotor thrust"),
+        _panel("/plots/rotors", "rotor commands", _only(8, 0, 4)),
+        _panel("/plots/rotors", "rotor thrust", _only(8, 4, 8)),
     )
     tabs = []
     if multiple_model:
-        tabs.append(rrb.TimeSeriesView(origin="/plots/active_model", name="active model"))
-        tabs.append(rrb.TimeSeriesView(origin="/plots/costs", name="switching costs J_i"))
-    if signal_names is None:
-        tabs.append(rrb.TimeSeriesView(origin="/plots/signals", name="controller signals"))
+        tabs.append(_panel("/plots/active_model", "active model"))
+        tabs.append(_panel("/plots/costs", "switching costs J_i"))
+    if signal_sizes is None:
+        tabs.append(_panel("/plots/signals", "controller signals"))
     else:
-        tabs += [rrb.TimeSeriesView(origin=f"/plots/signals/{s}", name=s) for s in signal_names]
+        total, start = sum(signal_sizes.values()), 0
+        for name, size in signal_sizes.items():
+            tabs.append(_panel("/plots/signals", name, _only(total, start, start + size)))
+            start += size
     right = [position, rrb.TimeSeriesView(origin="/plots/attitude", name="attitude (ZYX Euler)"), rotors]
     if tabs:
         right.append(rrb.Tabs(*tabs))
@@ -484,8 +569,13 @@ def blueprint(signal_names: Sequence[str] | None = None, multiple_model: bool = 
     return rrb.Blueprint(layout, collapse_panels=True)
 
 
+def _signal_sizes(result) -> dict[str, int]:
+    n = len(result.t)
+    return {k: int(np.reshape(v, (n, -1)).shape[1]) for k, v in result.signals.items()}
+
+
 def _result_blueprint(result) -> rrb.Blueprint:
-    return blueprint(list(result.signals), multiple_model=result.active_model is not None)
+    return blueprint(_signal_sizes(result), multiple_model=result.active_model is not None)
 
 
 def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike) -> Path:
@@ -515,8 +605,11 @@ def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike) -> Path:
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
         sc = result.scenario
         rec.send_recording_name(f"{sc.controller} {' '.join(sc.faults) or 'no fault'}")
-        rec.save(tmp, default_blueprint=_result_blueprint(result))
+        rec.save(tmp)
         log_rollout(result, vehicle, rec)
+        # Sent last, so building it overlaps rerun's encoding of the flight; stored in the file as
+        # the default layout, as ``save(default_blueprint=...)`` would.
+        rec.send_blueprint(_result_blueprint(result), make_active=False, make_default=True)
         rec.flush()
         rec.disconnect()  # closes the file sink: the footer is written
         _check_complete(tmp, path)
@@ -648,6 +741,7 @@ class LiveStreamer:
         self._active: int | None = None
         self._events = 0
         self._closed = False
+        self._signals_named = False
 
     @staticmethod
     def _connect(connect: str | None, spawn: bool) -> rr.RecordingStream:
@@ -740,8 +834,11 @@ class LiveStreamer:
             return
         t, x, r, u, gains, pos, quat, active, costs, sig = zip(*rows)
         signals = {name: np.array([np.ravel(s[name]) for s in sig]) for name in sig[0]}
+        if signals and not self._signals_named:  # names are known from the first frame on
+            self._signals_named = True
+            _series_style(self.rec, "plots/signals", signal_series({k: v.shape[1] for k, v in signals.items()}))
         _send_frames(self.rec, self.drawing, np.array(t), np.array(x), np.array(r), np.array(u),
-                     np.array(gains), np.array(pos), np.array(quat),
+                     np.array(gains), lambda: (np.array(pos), np.array(quat)),
                      None if active[0] is None else np.array(active, dtype=float),
                      None if costs[0] is None else np.array(costs), signals)
         tc = [_time_column([t[-1]])]

@@ -60,6 +60,14 @@ def _chunks(path, entity):
     return [c.to_record_batch() for c in store.stream() if c.entity_path == entity]
 
 
+def _series(recording, entity, *names):
+    """(N, len(names)) values of the named series of a scalar entity, looked up by the names
+    saved with it."""
+    series = recording["series"][entity]
+    cols = [series["names"].index(n) for n in names]
+    return series["values"][:, cols]
+
+
 def _rows(batch, component, width):
     col = batch.column(component)
     return np.asarray(col.flatten().flatten().to_numpy(zero_copy_only=False)).reshape(len(batch), -1, width)
@@ -75,12 +83,25 @@ def test_flight_has_a_switch(flight):
 
 
 def test_active_model_series_equals_the_rollouts(flight, recording):
+    """Stored at the first step, each change and the last step; held in between it is the
+    rollout's series at every step."""
     _, result = flight
     am = recording["active_model"]
-    np.testing.assert_array_equal(am["index"], result.active_model)
-    np.testing.assert_allclose(am["t"], result.t, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(rerun_log.active_model_at(am["t"], am["index"], result.t), result.active_model)
     k = int(np.flatnonzero(np.diff(result.active_model))[0]) + 1
+    np.testing.assert_allclose(am["t"], result.t[[0, k, -1]], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(am["index"], [0, 1, 1])
     assert recording["switches"] == [[0.0, 0], [pytest.approx(result.t[k], abs=1e-9), 1]]
+
+
+def test_active_model_hold_rebuilds_any_piecewise_series():
+    rng = np.random.default_rng(3)
+    t = np.arange(2000) * 1e-3
+    index = np.repeat(rng.integers(0, 5, size=40), 50)
+    kept = rerun_log._changes(index.astype(float))
+    assert kept[0] and kept[-1] and kept.sum() < len(t)
+    np.testing.assert_array_equal(rerun_log.active_model_at(t[kept], index[kept], t), index)
+    assert rerun_log.active_model_at([0.5], [3], [0.0, 0.4999, 0.5, 9.0]).tolist() == [-1, -1, 3, 3]
 
 
 def test_vehicle_pose_equals_the_loops_state_to_float32(flight, recording):
@@ -107,7 +128,7 @@ def test_frames_z_up_is_ned_flipped(flight, recording):
     ned = result.x[:, frames.POSITION]
     np.testing.assert_allclose(p, ned * [1, -1, -1], rtol=0, atol=1e-6)
     assert p[-1, 2] > p[0, 2] + 0.3  # the climb goes up in the 3D view
-    z = recording["series"]["/plots/position/Z"]["values"]
+    z = _series(recording, "/plots/position", "Z (down) [m]", "Z reference [m]")
     np.testing.assert_array_equal(z[:, 0], ned[:, 2])
     np.testing.assert_array_equal(z[:, 1], result.ref[:, 2])
 
@@ -115,13 +136,22 @@ def test_frames_z_up_is_ned_flipped(flight, recording):
 def test_time_series_carry_every_step(flight, recording):
     _, result = flight
     s = recording["series"]
-    np.testing.assert_array_equal(s["/plots/commands"]["values"], result.u)
+    for entity in ("/plots/position", "/plots/attitude", "/plots/rotors", "/plots/costs", "/plots/signals"):
+        np.testing.assert_allclose(s[entity]["t"], result.t, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(_series(recording, "/plots/rotors", *[f"u{i} [V^2]" for i in range(1, 5)]),
+                                  result.u)
     np.testing.assert_array_equal(s["/plots/costs"]["values"], result.costs)
     np.testing.assert_allclose(s["/plots/attitude"]["values"], np.degrees(result.x[:, frames.EULER]), rtol=0,
                                atol=1e-12)
+    ned = result.x[:, frames.POSITION]
+    np.testing.assert_array_equal(_series(recording, "/plots/position", "X (north) [m]", "Y (east) [m]",
+                                          "Z (down) [m]"), ned)
+    np.testing.assert_allclose(_series(recording, "/plots/position", "||p - r|| [m]")[:, 0], result.position_error,
+                               rtol=1e-12, atol=1e-15)
     for name, values in result.signals.items():
-        got = s[f"/plots/signals/{name}"]["values"]
-        np.testing.assert_array_equal(got, values.reshape(len(result.t), -1))
+        values = values.reshape(len(result.t), -1)
+        names = [name] if values.shape[1] == 1 else [f"{name}[{j}]" for j in range(values.shape[1])]
+        np.testing.assert_array_equal(_series(recording, "/plots/signals", *names), values)
 
 
 def test_thrust_shows_the_inverted_rotor(flight, saved, recording):
@@ -129,7 +159,7 @@ def test_thrust_shows_the_inverted_rotor(flight, saved, recording):
     exactly when that thrust is negative."""
     rollout, result = flight
     kf = rollout.vehicle.params.thrust_coefficients
-    thrust = recording["series"]["/plots/thrust"]["values"]
+    thrust = _series(recording, "/plots/rotors", *[f"rotor {i} thrust [N]" for i in range(1, 5)])
     gain = np.where(result.t >= 2.0, -0.5, 1.0)
     np.testing.assert_allclose(thrust[:, 0], gain * kf[0] * result.u[:, 0], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(thrust[:, 1:], kf[1:] * result.u[:, 1:], rtol=1e-12, atol=1e-12)
@@ -179,9 +209,8 @@ def test_recording_names_entities_events_and_layout(flight, saved, recording):
     _, result = flight
     ents = recording["entities"]
     for e in ("/world", "/world/vehicle", "/world/vehicle/thrust", "/world/trajectory", "/world/reference",
-              "/world/faults/0", "/events", "/info", "/plots/position/X", "/plots/position/Y",
-              "/plots/position/Z", "/plots/attitude", "/plots/commands", "/plots/active_model",
-              "/plots/costs"):
+              "/world/faults/0", "/events", "/info", "/plots/position", "/plots/attitude", "/plots/rotors",
+              "/plots/active_model", "/plots/costs", "/plots/signals"):
         assert e in ents, e
     assert "Transform3D" in ents["/world/vehicle"]["archetypes"]
     assert recording["time_range"] == (0.0, pytest.approx(result.t[-1], abs=1e-9))
@@ -193,6 +222,56 @@ def test_recording_names_entities_events_and_layout(flight, saved, recording):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert len(RrdReader(saved).blueprints()) == 1
+
+
+def _panels(path):
+    """Time-series panels of a recording's saved layout: display name -> (entity, names of the
+    series it shows, or None when it shows all), read from the blueprint in the file."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = RrdReader(path)
+        (entry,) = reader.blueprints()
+        chunks = [(c.entity_path, c.to_record_batch()) for c in reader.store(store=entry).stream()]
+    names, origins, visible = {}, {}, {}
+    for ent, batch in chunks:
+        parts = ent.strip("/").split("/")
+        if parts[0] != "view":
+            continue
+        view = parts[1]
+        cols = batch.schema.names
+        if len(parts) == 2 and "ViewBlueprint:display_name" in cols:
+            names[view] = batch.column("ViewBlueprint:display_name").to_pylist()[-1][0]
+        if len(parts) == 2 and "ViewBlueprint:space_origin" in cols:
+            origins[view] = batch.column("ViewBlueprint:space_origin").to_pylist()[-1][0]
+        if "SeriesLines:visible_series" in cols:
+            entity = "/" + "/".join(parts[parts.index("overrides") + 1 : parts.index("visualizers")])
+            visible[view] = (entity, batch.column("SeriesLines:visible_series").to_pylist()[-1])
+    return {names[v]: (origins[v], visible.get(v, (None, None))) for v in names if v in origins}
+
+
+def test_layout_panels_show_their_series(flight, saved, recording):
+    """Each panel on a shared entity shows exactly its own series (the others stay in its legend)."""
+    _, result = flight
+    panels = _panels(saved)
+
+    def shown(panel):
+        origin, (entity, mask) = panels[panel]
+        names = recording["series"][origin]["names"]
+        assert entity == origin and len(mask) == len(names)
+        return [n for n, v in zip(names, mask) if v]
+
+    assert shown("Z (down) vs reference") == ["Z (down) [m]", "Z reference [m]"]
+    assert shown("X (north) vs reference") == ["X (north) [m]", "X reference [m]"]
+    assert shown("Y (east) vs reference") == ["Y (east) [m]", "Y reference [m]"]
+    assert shown("position error") == ["||p - r|| [m]"]
+    assert shown("rotor commands") == [f"u{i} [V^2]" for i in range(1, 5)]
+    assert shown("rotor thrust") == [f"rotor {i} thrust [N]" for i in range(1, 5)]
+    assert shown("omega_hat") == [f"omega_hat[{j}]" for j in range(4)]
+    assert shown("prediction_error") == ["prediction_error"]
+    assert set(result.signals) <= set(panels)
+    # Panels on an entity of their own show all of it.
+    assert panels["attitude (ZYX Euler)"] == ("/plots/attitude", (None, None))
+    assert panels["active model"] == ("/plots/active_model", (None, None))
 
 
 # --- writing safely ----------------------------------------------------------------------------
@@ -300,8 +379,12 @@ def test_live_streamer_sends_decimated_frames(tmp_path):
     assert streamer.frames == len(k)
     positions = result.mujoco_positions()[k].astype(np.float32)
     np.testing.assert_array_equal(got["vehicle"]["positions"], positions)
-    np.testing.assert_array_equal(got["active_model"]["index"], result.active_model[k])
-    np.testing.assert_array_equal(got["series"]["/plots/commands"]["values"], result.u[k])
+    am = got["active_model"]
+    np.testing.assert_array_equal(rerun_log.active_model_at(am["t"], am["index"], result.t[k]),
+                                  result.active_model[k])
+    np.testing.assert_array_equal(_series(got, "/plots/rotors", *[f"u{i} [V^2]" for i in range(1, 5)]),
+                                  result.u[k])
+    assert got["series"]["/plots/signals"]["names"][0] == next(iter(result.signals))
     texts = [text for _, _, text in got["events"]]
     assert "plant change: rotor 1 thrust gain x-0.5" in texts
     assert "active model 0 -> 1" in texts
