@@ -51,6 +51,11 @@ rerunning the same command skips every configuration already present, so a kille
 resumes with nothing lost and nothing duplicated (an ``error`` row is not retried either:
 delete it to retry). Two templates that expand to the same configuration give one row.
 
+Recordings: with ``--save-rrd DIR`` each rollout flown is also saved as a rerun recording
+``DIR/KEY.rrd`` (KEY: its row's key) by the worker that flew it (:func:`run_config`), every
+rollout or, with ``--save-rrd-for not-recovered``, only those that did not recover. Skipped
+(already present) rows are not flown, so they are not recorded.
+
 Recovery (summary table and heatmap): a flown rollout (``ok`` or ``diverged``) *recovered* if it
 did not diverge and its ``final_position_error`` (mean ||p - r|| over the last 2 s) is below
 :data:`RECOVERY_TOLERANCE` = 0.05 m. The recovery rate is recovered / flown; ``error`` rows are
@@ -415,11 +420,25 @@ def _one_line(text: str) -> str:
     return lines[0] if lines else ""
 
 
-def run_config(config: dict[str, Any]) -> dict[str, Any]:
+#: Which flown rollouts ``--save-rrd`` records.
+RECORD_CHOICES = ("all", "not-recovered")
+
+
+def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> dict[str, Any]:
     """Fly one configuration (runs in a worker process or on a Dask worker).
 
+    Args:
+        config: a :attr:`Configuration.config`.
+        record: optionally ``{"dir": DIR, "when": "all" | "not-recovered"}``: save the flight
+            as the rerun recording ``DIR/KEY.rrd`` (KEY = :func:`config_key`, the row's key),
+            for every flown rollout or only for those that did not recover. DIR is a path on
+            the worker's machine.
+
     Returns ``{"status": "ok"|"diverged"|"error", "error": message or None, "summary":
-    summarise() dict or None}``. A rollout that raises is an ``error`` outcome, not an exception.
+    summarise() dict or None}``, plus ``"recording"`` (the path written) or
+    ``"recording_error"`` (one line) when a recording was asked for. A rollout that raises is
+    an ``error`` outcome, not an exception; a recording that cannot be written leaves the row
+    as flown.
     """
     try:
         from quadsim.metrics import summarise
@@ -427,10 +446,21 @@ def run_config(config: dict[str, Any]) -> dict[str, Any]:
 
         rollout = Rollout(scenario_from_dict(config["scenario"], source="campaign configuration"))
         on_step = _wind_switch(rollout, config["wind"]) if config.get("wind") else None
-        summary = summarise(rollout.run(on_step=on_step))
+        result = rollout.run(on_step=on_step)
+        summary = summarise(result)
     except Exception as exc:  # noqa: BLE001 - any failure of one rollout is recorded, not raised
         return {"status": "error", "error": f"{type(exc).__name__}: {_one_line(str(exc))}", "summary": None}
-    return {"status": "diverged" if summary["diverged"] else "ok", "error": None, "summary": summary}
+    status = "diverged" if summary["diverged"] else "ok"
+    outcome: dict[str, Any] = {"status": status, "error": None, "summary": summary}
+    if record is not None and (record["when"] == "all" or not recovered({"status": status, **summary})):
+        try:
+            from quadsim.rerun_log import save_rrd
+
+            outcome["recording"] = str(save_rrd(result, rollout.vehicle,
+                                                Path(record["dir"]) / f"{config_key(config)}.rrd"))
+        except Exception as exc:  # noqa: BLE001 - the flight is still a result
+            outcome["recording_error"] = f"{type(exc).__name__}: {_one_line(str(exc))}"
+    return outcome
 
 
 def _wind_switch(rollout: Any, wind: dict[str, Any]) -> Callable[..., None]:
@@ -621,6 +651,8 @@ class CampaignReport:
     not_run: int = 0
     elapsed: float = 0.0
     failures: list[str] = field(default_factory=list)
+    recorded: int = 0
+    recording_failures: list[str] = field(default_factory=list)
 
 
 class Progress:
@@ -660,9 +692,10 @@ class Progress:
 
 
 def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_flight: int,
-                 progress: Progress | None = None) -> CampaignReport:
+                 progress: Progress | None = None, record: dict[str, str] | None = None) -> CampaignReport:
     """Run every configuration of ``spec`` not yet in ``db`` on ``executor``; each result is
-    written as it arrives. At most ``in_flight`` rollouts are submitted at a time."""
+    written as it arrives. At most ``in_flight`` rollouts are submitted at a time. ``record``
+    is passed to :func:`run_config` (rerun recordings of the rollouts flown now)."""
     done = db.keys()
     todo = [c for c in spec.configurations if c.key not in done]
     report = CampaignReport(total=len(spec.configurations), skipped=len(spec.configurations) - len(todo))
@@ -678,7 +711,7 @@ def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_fl
             if conf is None:
                 return
             try:
-                pending[executor.submit(run_config, conf.config)] = conf
+                pending[executor.submit(run_config, conf.config, record)] = conf
             except (cf.BrokenExecutor, RuntimeError) as exc:
                 broken = True
                 report.failures.append(f"executor failed: {_one_line(str(exc)) or type(exc).__name__}")
@@ -698,6 +731,10 @@ def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_fl
                 continue
             db.insert(conf, outcome)
             report.ran += 1
+            if "recording" in outcome:
+                report.recorded += 1
+            if "recording_error" in outcome:
+                report.recording_failures.append(outcome["recording_error"])
             setattr(report, outcome["status"], getattr(report, outcome["status"]) + 1)
             if progress is not None:
                 progress.update(report)
@@ -971,6 +1008,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="only summarise an existing database (no spec, no rollouts)")
     parser.add_argument("--heatmap", metavar="FILE.png", help="recovery heatmap per template x controller")
     parser.add_argument("--heatmap-axes", metavar="X,Y", help="the two axes of each heatmap panel")
+    parser.add_argument("--save-rrd", metavar="DIR",
+                        help="save a rerun recording of each rollout flown, as DIR/KEY.rrd (KEY: its row's "
+                             "key); DIR is created if missing")
+    parser.add_argument("--save-rrd-for", choices=RECORD_CHOICES, default="all",
+                        help="which rollouts --save-rrd records (default all)")
+
+
+def _record_dir(path: str) -> Path:
+    """The --save-rrd directory, checked before anything is flown or written (created later)."""
+    d = Path(path)
+    if d.exists() and not d.is_dir():
+        raise ConfigError(f"--save-rrd {path}: exists and is not a directory")
+    parent = d if d.exists() else (d.parent if str(d.parent) else Path("."))
+    if not parent.is_dir():
+        raise ConfigError(f"--save-rrd {path}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f"--save-rrd {path}: directory {parent} is not writable")
+    return d
 
 
 def main(args: argparse.Namespace) -> int:
@@ -981,6 +1036,13 @@ def main(args: argparse.Namespace) -> int:
         pair = tuple(a.strip() for a in args.heatmap_axes.split(","))
         if len(pair) != 2 or not all(pair):
             raise ConfigError(f"--heatmap-axes takes two axis names X,Y, got {args.heatmap_axes!r}")
+    record_dir = None
+    if args.save_rrd is not None:
+        if args.summary is not None:
+            raise ConfigError("--save-rrd records rollouts as they fly; --summary flies none")
+        record_dir = _record_dir(args.save_rrd)
+    elif args.save_rrd_for != "all":
+        raise ConfigError("--save-rrd-for needs --save-rrd DIR")
     if args.summary is not None:
         if args.spec is not None or args.out is not None:
             raise ConfigError("--summary reads an existing database; give it without SPEC.toml and --out")
@@ -994,13 +1056,21 @@ def main(args: argparse.Namespace) -> int:
             raise ConfigError("--workers is for the local pool; a Dask cluster has its own workers")
         spec = load_campaign(args.spec)  # everything is validated before the database or a pool exists
         db = ResultsDB(args.out)
+        record = None
+        if record_dir is not None:
+            record_dir.mkdir(exist_ok=True)
+            record = {"dir": str(record_dir.resolve()), "when": args.save_rrd_for}
         with _Executor(args.workers, args.executor) as (executor, in_flight, where):
             done = db.keys()
             progress = Progress(sum(1 for c in spec.configurations if c.key not in done))
-            report = run_campaign(spec, db, executor, in_flight, progress)
+            report = run_campaign(spec, db, executor, in_flight, progress, record)
         print(f"campaign {args.spec}: {report.total} configurations ({spec.grid_size} in the grid), "
               f"{report.skipped} already in {args.out}; ran {report.ran} ({report.ok} ok, {report.diverged} "
               f"diverged, {report.error} error) in {report.elapsed:.1f} s on {where}")
+        if record is not None:
+            which = "" if args.save_rrd_for == "all" else " (not recovered)"
+            print(f"saved {report.recorded} rerun recordings{which} in {record_dir} as KEY.rrd "
+                  "(open one with `quadsim replay`)")
     with db:
         rows = db.rows()
         if rows:
@@ -1013,8 +1083,13 @@ def main(args: argparse.Namespace) -> int:
         if heatmap is not None and rows:
             plot_heatmap(rows, heatmap, axes=pair)  # type: ignore[arg-type]
             print(f"heatmap written to {heatmap}")
+    status = 0
+    if args.summary is None and report.recording_failures:
+        print(f"quadsim campaign: {len(report.recording_failures)} recordings not written "
+              f"({report.recording_failures[0]}); their rows are in the database", file=sys.stderr)
+        status = 1
     if args.summary is None and report.not_run:
         print(f"quadsim campaign: {report.not_run} rollouts not run ({report.failures[0]}); "
               "rerun the same command to resume", file=sys.stderr)
-        return 1
-    return 0
+        status = 1
+    return status

@@ -208,6 +208,60 @@ rotor = [1, 2, 3]
     assert raw_rows(db) == snapshot
 
 
+RECORD_SPEC = """
+duration = 2.5
+controllers = ["l1"]
+faults = ["invert:rotor=1,factor=0.5@0.75", "none"]
+"""
+
+
+def test_campaign_saves_a_recording_per_rollout_named_by_its_row_key(tmp_path, capsys):
+    """--save-rrd DIR: one .rrd per rollout flown, KEY.rrd, holding that row's scenario and
+    outcome; --save-rrd-for not-recovered keeps only the flights that did not recover."""
+    from quadsim.replay import read_recording
+
+    spec = tmp_path / "rec.toml"
+    spec.write_text(RECORD_SPEC)
+    db, every, lost_dir = tmp_path / "all.sqlite", tmp_path / "every", tmp_path / "lost"
+    assert campaign(spec, "--out", db, "--workers", 1, "--save-rrd", every) == 0
+    assert "saved 2 rerun recordings in" in capsys.readouterr().out
+    rows = rows_by_key(db, drop=())
+    assert {p.name for p in every.iterdir()} == {f"{k}.rrd" for k in rows}
+    for key, row in rows.items():
+        info = read_recording(every / f"{key}.rrd")["info"]
+        assert info["scenario"] == row["config"]["scenario"]
+        assert info["diverged"] == bool(row["diverged"])
+    lost = {k for k, r in rows.items() if not recovered(r)}
+    assert len(lost) == 1  # l1 loses the inverted rotor; the fault-free flight recovers
+
+    db2 = tmp_path / "lost.sqlite"
+    assert campaign(spec, "--out", db2, "--workers", 1, "--save-rrd", lost_dir, "--save-rrd-for",
+                    "not-recovered") == 0
+    assert "saved 1 rerun recordings (not recovered)" in capsys.readouterr().out
+    assert {p.name for p in lost_dir.iterdir()} == {f"{k}.rrd" for k in lost}
+    # Resuming flies nothing, so records nothing.
+    assert campaign(spec, "--out", db2, "--save-rrd", lost_dir) == 0
+    assert "saved 0 rerun recordings" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--save-rrd", "{file}"], "exists and is not a directory"),
+    (["--save-rrd", "{missing}/rrd"], "does not exist"),
+    (["--save-rrd-for", "not-recovered"], "--save-rrd-for needs --save-rrd DIR"),
+])
+def test_bad_recording_options_fail_before_any_rollout(args, message, tmp_path, capsys):
+    spec = tmp_path / "rec.toml"
+    spec.write_text(RECORD_SPEC)
+    (tmp_path / "a_file").write_text("x")
+    args = [a.format(file=tmp_path / "a_file", missing=tmp_path / "nope") for a in args]
+    db = tmp_path / "never.sqlite"
+    capsys.readouterr()
+    assert campaign(spec, "--out", db, *args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("quadsim campaign: error: ") and err.count("\n") == 1 and message in err, err
+    assert not db.exists() and not (tmp_path / "nope").exists()
+
+
 BAD_SPECS = {
     "unknown key": 'controllers = ["lqr"]\nfaults = ["none"]\nduraton = 2.0\n',
     "placeholder without axis": 'controllers = ["lqr"]\nfaults = ["loe:rotor={rotor},factor=0.5@1"]\n',
