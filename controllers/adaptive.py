@@ -52,7 +52,8 @@ class SwitchingRule:
     """Switching logic of Eq. (27): J_i = c1 |xtilde_i|^2 + c2 int exp(-c3 (t - tau)) |xtilde_i|^2 dtau.
 
     The model with the lowest J becomes active when, additionally, at least ``dwell`` seconds
-    have passed since the last switch and ``J_new < hysteresis * J_active``. The paper assumes
+    have passed since the last switch (the first switch may come at any time) and
+    ``J_new < hysteresis * J_active``. The paper assumes
     arbitrary switching (dwell 0, hysteresis 1); those settings chattered on the MuJoCo plant
     (paper notes), hence the defaults c1 = 0, c2 = 1, c3 = 2, dwell 1 s, hysteresis 0.5.
     At a switch the new model's predictor restarts at the plant state, x_hat(t_k) = x(t_k), as
@@ -156,7 +157,10 @@ class AdaptiveController(Controller):
         self._u[:] = self._v
         self._cost_int[:] = 0.0
         self._cost[:] = 0.0
-        self._mode[:] = 0.0  # model 0 active, last switch at t = 0
+        self._mode[kernels.M_ACTIVE] = 0.0  # model 0 active
+        # No switch has happened yet: the dwell time separates switches, it does not hold the
+        # first one back (counted from take-off, it left a fault before t = dwell unanswered).
+        self._mode[kernels.M_LAST_SWITCH] = -math.inf
 
     def compute(self, t: float, x: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Steps 1-4 of the module docstring, in :func:`controllers.kernels.adaptive_command`."""

@@ -60,6 +60,19 @@ def test_no_fault_for_60_s_never_switches(fly):
     assert np.all(res.active_model == 0)
 
 
+@pytest.mark.parametrize("onset", [0.2, 0.5])
+def test_inversion_before_the_dwell_time_is_answered(fly, onset):
+    """The dwell time separates switches; it does not hold back the first one. A fault sooner
+    after take-off than the 1 s dwell is met by a switch to the right model."""
+    from controllers.adaptive import SwitchingRule
+
+    assert SwitchingRule().dwell == 1.0 > onset
+    s, _ = fly("mm-l1", f"invert:rotor=1,factor=0.5@{onset}", duration=8.0)
+    assert not s["diverged"] and s["final_position_error"] < 0.05
+    (t0, m0), (t_switch, model) = s["active_model"]
+    assert (t0, m0, model) == (0.0, 0, 1) and onset < t_switch < 1.0
+
+
 def test_unidirectional_motors_cannot_survive_the_inversion(fly):
     s, _ = fly("mm-l1", inversion(1), rotor_direction="unidirectional")
     assert not s["hover_feasible"]

@@ -101,7 +101,7 @@ class NumpyAdaptive(Controller):
         self.u = self.v.copy()
         self.cost_int[:] = 0.0
         self.cost[:] = 0.0
-        self.active, self.last_switch = 0, 0.0
+        self.active, self.last_switch = 0, -math.inf  # the first switch may come at any time
 
     def compute(self, t, x, r):
         d, b, gam, dt = self.design, self.bounds, self.gamma, self.design.dt
