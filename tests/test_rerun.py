@@ -6,7 +6,10 @@ flown once for the module, saved, and read back with :class:`rerun.chunk.RrdRead
 
 from __future__ import annotations
 
+import signal
 import socket
+import subprocess
+import time
 import warnings
 
 import mujoco
@@ -389,6 +392,47 @@ def test_live_streamer_sends_decimated_frames(tmp_path):
     assert "plant change: rotor 1 thrust gain x-0.5" in texts
     assert "active model 0 -> 1" in texts
     assert "/world/trajectory" in got["entities"] and "/world/faults/0" in got["entities"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_run_connect_streams_to_a_listening_rerun_server(tmp_path, capsys):
+    """End to end: `quadsim run --connect` to a real rerun gRPC server (the `rerun` binary
+    shipped with rerun-sdk, saving what it receives); the stream holds the decimated frames,
+    the plant change and the switch to the right model."""
+    exe = rerun_log.viewer_executable()
+    assert exe is not None, "rerun-sdk ships the `rerun` binary"
+    port, received = _free_port(), tmp_path / "received.rrd"
+    server = subprocess.Popen([exe, "--port", str(port), "--save", str(received)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while not rerun_log._listening(f"rerun+http://127.0.0.1:{port}/proxy", timeout=0.2)[0]:
+            assert server.poll() is None and time.monotonic() < deadline, "rerun server did not start"
+            time.sleep(0.1)
+        args = ["run", "--controller", "mm-l1", "--fault", "invert:rotor=1,factor=0.5@1", "--duration", "2",
+                "--connect", f"127.0.0.1:{port}", "--live-rate", "20", "--json"]
+        assert cli.main(args) == 0
+        summary = __import__("json").loads(capsys.readouterr().out)
+    finally:
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=30)
+    # The server's file has no footer (it was streaming); rerun's own tool adds one.
+    complete = tmp_path / "complete.rrd"
+    with complete.open("wb") as out:
+        subprocess.run([exe, "rrd", "optimize", str(received)], stdout=out, stderr=subprocess.DEVNULL,
+                       check=True, timeout=60)
+    got = read_recording(complete)
+    assert len(got["vehicle"]["t"]) == 40  # 20 frames per simulated second for 2 s
+    (_, first), (t_live, model) = got["switches"]
+    (_, _), (t_switch, true_model) = summary["active_model"]
+    assert first == 0 and model == true_model == 1 and t_switch <= t_live < t_switch + 1 / 20 + 1e-9
+    texts = [text for _, _, text in got["events"]]
+    assert "plant change: rotor 1 thrust gain x-0.5" in texts and "active model 0 -> 1" in texts
 
 
 def test_live_streamer_refuses_an_absent_viewer():
