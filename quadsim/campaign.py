@@ -1011,7 +1011,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--save-rrd", metavar="DIR",
                         help="save a rerun recording of each rollout flown, as DIR/KEY.rrd (KEY: its row's "
                              "key); DIR is created if missing")
-    parser.add_argument("--save-rrd-for", choices=RECORD_CHOICES, default="all",
+    parser.add_argument("--save-rrd-for", choices=RECORD_CHOICES, default=None,
                         help="which rollouts --save-rrd records (default all)")
 
 
@@ -1041,7 +1041,11 @@ def main(args: argparse.Namespace) -> int:
         if args.summary is not None:
             raise ConfigError("--save-rrd records rollouts as they fly; --summary flies none")
         record_dir = _record_dir(args.save_rrd)
-    elif args.save_rrd_for != "all":
+        try:
+            import quadsim.rerun_log  # noqa: F401 - the workers need it; fail before flying
+        except ImportError as exc:
+            raise ConfigError(f"--save-rrd needs rerun-sdk, which does not import: {exc}") from None
+    elif args.save_rrd_for is not None:
         raise ConfigError("--save-rrd-for needs --save-rrd DIR")
     if args.summary is not None:
         if args.spec is not None or args.out is not None:
@@ -1055,12 +1059,13 @@ def main(args: argparse.Namespace) -> int:
         if args.workers is not None and args.executor is not None:
             raise ConfigError("--workers is for the local pool; a Dask cluster has its own workers")
         spec = load_campaign(args.spec)  # everything is validated before the database or a pool exists
-        db = ResultsDB(args.out)
-        record = None
-        if record_dir is not None:
-            record_dir.mkdir(exist_ok=True)
-            record = {"dir": str(record_dir.resolve()), "when": args.save_rrd_for}
+        when = args.save_rrd_for or "all"
+        record = None if record_dir is None else {"dir": str(record_dir.resolve()), "when": when}
         with _Executor(args.workers, args.executor) as (executor, in_flight, where):
+            # Made once the executor is up: a cluster that cannot be reached leaves nothing behind.
+            db = ResultsDB(args.out)
+            if record_dir is not None:
+                record_dir.mkdir(exist_ok=True)
             done = db.keys()
             progress = Progress(sum(1 for c in spec.configurations if c.key not in done))
             report = run_campaign(spec, db, executor, in_flight, progress, record)
@@ -1068,7 +1073,7 @@ def main(args: argparse.Namespace) -> int:
               f"{report.skipped} already in {args.out}; ran {report.ran} ({report.ok} ok, {report.diverged} "
               f"diverged, {report.error} error) in {report.elapsed:.1f} s on {where}")
         if record is not None:
-            which = "" if args.save_rrd_for == "all" else " (not recovered)"
+            which = "" if when == "all" else " (not recovered)"
             print(f"saved {report.recorded} rerun recordings{which} in {record_dir} as KEY.rrd "
                   "(open one with `quadsim replay`)")
     with db:

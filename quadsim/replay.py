@@ -135,8 +135,9 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
         "archetypes": sorted archetype names};
         ``time_range``: (first, last) time [s] on the ``time`` timeline, or None;
         ``active_model``: {"t": (K,) [s], "index": (K,) int} as stored: at the first step,
-        each change and the last step (:func:`quadsim.rerun_log.active_model_at` gives the
-        index at any time), or None;
+        each change and the last step (of each batch, in a live stream), so K is not the
+        number of steps (:func:`quadsim.rerun_log.active_model_at` gives the index at any
+        time), or None;
         ``switches``: [[time, model index], ...] starting with the first sample (as in
         ``quadsim run --json``), empty without an active-model series;
         ``vehicle``: {"t": (N,) [s], "positions": (N, 3) float32 z-up [m],
@@ -145,7 +146,7 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
         ``info``: the scenario and model names saved with the flight (dict), or None;
         ``series``: entity path -> {"t": (N,) [s], "values": (N, k), "names": the k series
         names saved with it, or None} for every scalar time series (``/plots/...``), in time
-        order.
+        order (``/plots/active_model`` has the K stored rows).
 
     Raises:
         RecordingError: missing, truncated or non-rerun file.

@@ -41,7 +41,8 @@ Entities (timeline ``time``, a duration in seconds since the start of the flight
 ``plots/rotors``                Scalars [u_1..u_4 as applied [V^2], rotor thrusts along
                                 their nominal direction [N]]
 ``plots/active_model``          Scalars active model index (multiple-model controllers),
-                                stored where it changes (and at the first and last step)
+                                stored where it changes and at the first and last step
+                                (of the flight; of each batch in a live stream)
 ``plots/costs``                 Scalars J_i of Eq. (27), one series per model
 ``plots/signals``               Scalars every internal controller signal (estimates, ...),
                                 concatenated in the controller's order; a series is named
@@ -61,7 +62,7 @@ Order of writing. rerun encodes (and compresses) what it is sent in a thread of 
 remains of a save's cost is mostly that encoding of the float64 series. So the series go first
 (they cost little to prepare), then the poses and arrows, the geometry, and last the layout
 (blueprint): the Python work of building those overlaps the encoder instead of waiting for it.
-With the shared entities this took saving a 30 s flight from +20 % to +12-14 % of the flight's
+With the shared entities this took saving a 30 s flight from +21-24 % to +12-14 % of the flight's
 wall time (``quadsim bench``, entry ``mm-l1+rerun``).
 
 Thrust arrows. The result records only the commands u. The thrust rotor i produces is u_i
@@ -313,6 +314,8 @@ def active_model_at(t_stored: np.ndarray, index_stored: np.ndarray, t: np.ndarra
     changes, first and last step): the value of the latest stored point at or before each t
     (rerun's ``stepafter``); -1 before the first."""
     t_stored, index_stored = np.asarray(t_stored, dtype=float), np.asarray(index_stored)
+    if t_stored.size == 0:
+        return np.full(np.shape(t), -1)
     k = np.searchsorted(t_stored, np.asarray(t, dtype=float) + 1e-12, side="right") - 1
     return np.where(k >= 0, index_stored[np.maximum(k, 0)], -1)
 

@@ -248,12 +248,19 @@ def test_campaign_saves_a_recording_per_rollout_named_by_its_row_key(tmp_path, c
     (["--save-rrd", "{file}"], "exists and is not a directory"),
     (["--save-rrd", "{missing}/rrd"], "does not exist"),
     (["--save-rrd-for", "not-recovered"], "--save-rrd-for needs --save-rrd DIR"),
+    (["--save-rrd-for", "all"], "--save-rrd-for needs --save-rrd DIR"),
+    (["--save-rrd", "{missing}", "--executor", "tcp://127.0.0.1:{closed}"], "cannot connect to the Dask scheduler"),
 ])
 def test_bad_recording_options_fail_before_any_rollout(args, message, tmp_path, capsys):
     spec = tmp_path / "rec.toml"
     spec.write_text(RECORD_SPEC)
     (tmp_path / "a_file").write_text("x")
-    args = [a.format(file=tmp_path / "a_file", missing=tmp_path / "nope") for a in args]
+    import socket
+
+    with socket.socket() as sock:  # a port nobody listens on
+        sock.bind(("127.0.0.1", 0))
+        closed = sock.getsockname()[1]
+    args = [a.format(file=tmp_path / "a_file", missing=tmp_path / "nope", closed=closed) for a in args]
     db = tmp_path / "never.sqlite"
     capsys.readouterr()
     assert campaign(spec, "--out", db, *args) == 2

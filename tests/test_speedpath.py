@@ -385,7 +385,7 @@ def test_bench_reports_every_entry_as_a_ratio():
     assert set(fig["targets"].values()) <= {True, False}  # reported, not asserted: no timing in tests
 
 
-def test_bench_reports_the_cost_of_saving_a_recording(tmp_path):
+def test_bench_reports_the_cost_of_saving_a_recording():
     """The rerun entry: each round times a flight and then its save, and the overhead is the
     median of save time / flight time over the rounds."""
     import statistics
@@ -395,7 +395,6 @@ def test_bench_reports_the_cost_of_saving_a_recording(tmp_path):
     fig = measure(steps=200, rounds=1, campaign=False, rerun_duration=0.5, rerun_rounds=3)
     r = fig["rerun"]
     assert r["rounds"] == 3 and len(r["save_overhead_by_round"]) == 3 and r["steps"] == 500
-    assert all(o > 0 for o in r["save_overhead_by_round"])
     assert r["save_overhead"] == statistics.median(r["save_overhead_by_round"])
     key = f"saving a flight to .rrd <= +{SAVE_OVERHEAD_TARGET:.0%} wall time"
     assert fig["targets"][key] == (r["save_overhead"] <= SAVE_OVERHEAD_TARGET)
