@@ -745,6 +745,7 @@ class LiveStreamer:
         self._events = 0
         self._closed = False
         self._signals_named = False
+        self._model_names: list[str] | None = None
 
     @staticmethod
     def _connect(connect: str | None, spawn: bool) -> rr.RecordingStream:
@@ -787,6 +788,9 @@ class LiveStreamer:
         quat = frames.euler_to_quat_mujoco(*x[frames.EULER].tolist()) if finite else np.array([1.0, 0, 0, 0])
         sig = controller.signals() if controller is not None else {}
         costs = sig.pop("J", None)
+        if costs is not None and self._model_names is None:
+            self._model_names = [h.name for h in getattr(controller, "models", [])]
+            _series_style(self.rec, "plots/costs", [f"J{i} {n}" for i, n in enumerate(self._model_names)])
         active = controller.active_model if controller is not None else None
         self._rows.append((t, x.copy(), np.array(r, dtype=float), np.array(u, dtype=float), gains, pos, quat,
                            active, None if costs is None else np.ravel(costs), sig))

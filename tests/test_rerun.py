@@ -388,6 +388,7 @@ def test_live_streamer_sends_decimated_frames(tmp_path):
     np.testing.assert_array_equal(_series(got, "/plots/rotors", *[f"u{i} [V^2]" for i in range(1, 5)]),
                                   result.u[k])
     assert got["series"]["/plots/signals"]["names"][0] == next(iter(result.signals))
+    assert got["series"]["/plots/costs"]["names"] == [f"J{i} {n}" for i, n in enumerate(result.model_names)]
     texts = [text for _, _, text in got["events"]]
     assert "plant change: rotor 1 thrust gain x-0.5" in texts
     assert "active model 0 -> 1" in texts
