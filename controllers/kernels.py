@@ -271,6 +271,13 @@ def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh, drive, xnew):
     Gamma_d B_u]), using the estimates just adapted; ``drive`` (M, 4) and ``xnew`` are scratch.
     """
     matched(x, theta, sigma, drive)
+    advance(v, xhat, omega, sigma_u, zoh, drive, xnew)
+
+
+@njit(**JIT)
+def advance(v, xhat, omega, sigma_u, zoh, drive, xnew):
+    """:func:`predict` with ``drive`` (M, 4) already holding theta_i x + sigma_i (:func:`matched`);
+    ``drive`` is overwritten."""
     for i in range(xhat.shape[0]):
         for j in range(4):
             drive[i, j] = omega[i, j] * v[i, j] + drive[i, j]
@@ -423,16 +430,15 @@ def adaptive_command(t, x, r, b, c):
     if m > 1:
         switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u)
     a = int(mode[M_ACTIVE])
+    # theta_i x + sigma_i of every model, once: the active one's law and every predictor use it.
+    matched(x, theta, sigma, g)
 
     # Control law of the active model (model coordinates).
     for j in range(4):
         kgr = 0.0
         for k in range(4):
             kgr += k_g[j, k] * r[k]
-        tx = 0.0
-        for k in range(12):
-            tx += theta[a, j, k] * x[k]
-        target[j] = kgr - (tx + sigma[a, j])
+        target[j] = kgr - g[a, j]
     if params[CP_DC] != 0.0:
         for j in range(4):
             s = 0.0
@@ -467,7 +473,7 @@ def adaptive_command(t, x, r, b, c):
             v[i, j] = s - base[j]
             if i != a:
                 u[i, j] = v[i, j]  # inactive filters follow their applied input
-    predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh, g, xnew)
+    advance(v, xhat, omega, sigma_u, zoh, g, xnew)
     return cmd
 
 
