@@ -86,7 +86,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from quadsim.errors import ConfigError, QuadsimError, SpecError
+from quadsim.errors import ConfigError, QuadsimError, SpecError, one_line
 from quadsim.cli import output_file
 from quadsim.scenario import SCENARIO_KEYS, read_toml, scenario_from_dict
 
@@ -290,7 +290,7 @@ class CampaignSpec:
 
 
 def _prefixed(source: str, exc: Exception) -> str:
-    text = _one_line(str(exc))
+    text = one_line(exc)
     return text if text.startswith(source) else f"{source}: {text}"
 
 
@@ -415,11 +415,6 @@ def load_campaign(path: str | Path) -> CampaignSpec:
 # --------------------------------------------------------------------------- the worker
 
 
-def _one_line(text: str) -> str:
-    lines = [ln.strip() for ln in str(text).strip().splitlines() if ln.strip()]
-    return lines[0] if lines else ""
-
-
 #: Which flown rollouts ``--save-rrd`` records.
 RECORD_CHOICES = ("all", "not-recovered")
 
@@ -449,7 +444,7 @@ def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> 
         result = rollout.run(on_step=on_step)
         summary = summarise(result)
     except Exception as exc:  # noqa: BLE001 - any failure of one rollout is recorded, not raised
-        return {"status": "error", "error": f"{type(exc).__name__}: {_one_line(str(exc))}", "summary": None}
+        return {"status": "error", "error": f"{type(exc).__name__}: {one_line(exc)}", "summary": None}
     status = "diverged" if summary["diverged"] else "ok"
     outcome: dict[str, Any] = {"status": status, "error": None, "summary": summary}
     if record is not None and (record["when"] == "all" or not recovered({"status": status, **summary})):
@@ -459,7 +454,7 @@ def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> 
             outcome["recording"] = str(save_rrd(result, rollout.vehicle,
                                                 Path(record["dir"]) / f"{config_key(config)}.rrd"))
         except Exception as exc:  # noqa: BLE001 - the flight is still a result
-            outcome["recording_error"] = f"{type(exc).__name__}: {_one_line(str(exc))}"
+            outcome["recording_error"] = f"{type(exc).__name__}: {one_line(exc)}"
     return outcome
 
 
@@ -714,7 +709,7 @@ def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_fl
                 pending[executor.submit(run_config, conf.config, record)] = conf
             except (cf.BrokenExecutor, RuntimeError) as exc:
                 broken = True
-                report.failures.append(f"executor failed: {_one_line(str(exc)) or type(exc).__name__}")
+                report.failures.append(f"executor failed: {one_line(exc) or type(exc).__name__}")
                 report.not_run += 1
 
     fill()
@@ -726,7 +721,7 @@ def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_fl
                 outcome = fut.result()
             except Exception as exc:  # noqa: BLE001 - the worker itself died; no row, rerun retries
                 report.not_run += 1
-                report.failures.append(f"{type(exc).__name__}: {_one_line(str(exc))}")
+                report.failures.append(f"{type(exc).__name__}: {one_line(exc)}")
                 broken = broken or isinstance(exc, cf.BrokenExecutor)
                 continue
             db.insert(conf, outcome)
@@ -798,7 +793,7 @@ class _Executor:
             self.client = Client(self.address, timeout="10s", set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(f"cannot connect to the Dask scheduler at {self.address}: "
-                              f"{_one_line(str(exc)) or type(exc).__name__}") from None
+                              f"{one_line(exc) or type(exc).__name__}") from None
         threads = sum(self.client.nthreads().values())
         self.executor = self.client.get_executor(pure=False)
         where = f"Dask at {self.address} ({threads} threads)"

@@ -22,3 +22,15 @@ class SpecError(QuadsimError):
 
 class ConfigError(QuadsimError):
     """A setting (controller name, duration, rate, ...) has an invalid value."""
+
+
+class RecordingError(QuadsimError):
+    """A recording cannot be written, or a file is missing, truncated or not a rerun recording."""
+
+
+def one_line(text: object) -> str:
+    """The first non-blank line of ``text`` (an exception's message, say), stripped; "" if none."""
+    for line in str(text).splitlines():
+        if line.strip():
+            return line.strip()
+    return ""

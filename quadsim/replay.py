@@ -5,7 +5,7 @@ With a display (and without ``--summary``) the file is opened in the rerun viewe
 ``--summary``, it prints the recording's entities, its time range, the active-model switches
 and the events, read back with rerun's own reader (:class:`rerun.chunk.RrdReader`).
 
-A missing, truncated or non-rerun file is a :class:`~quadsim.rerun_log.RecordingError` (one
+A missing, truncated or non-rerun file is a :class:`~quadsim.errors.RecordingError` (one
 line, exit status 2). rerun is imported only when the command runs.
 """
 
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from quadsim.errors import QuadsimError
+from quadsim.errors import QuadsimError, RecordingError, one_line
 
 #: Entities rerun adds by itself (recording properties); not shown in summaries.
 _INTERNAL = ("/__properties",)
@@ -58,23 +58,12 @@ def open_viewer(path: Path) -> int:
     try:
         return subprocess.run(cmd, check=False).returncode
     except OSError as exc:
-        raise _error()(f"cannot start the rerun viewer ({cmd[0]}): {exc.strerror}") from None
-
-
-def _error() -> type[QuadsimError]:
-    from quadsim.rerun_log import RecordingError
-
-    return RecordingError
-
-
-def _one_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
+        raise RecordingError(f"cannot start the rerun viewer ({cmd[0]}): {exc.strerror}") from None
 
 
 def _open_store(path: Path):
     """The recording store of ``path`` (rerun's LazyStore), or a one-line RecordingError."""
-    err = _error()
+    err = RecordingError
     if not path.exists():
         raise err(f"recording not found: {path}")
     if path.is_dir():
@@ -94,7 +83,7 @@ def _open_store(path: Path):
     except QuadsimError:
         raise
     except Exception as exc:  # rerun raises RuntimeError/ValueError with the reason
-        msg = _one_line(exc)
+        msg = one_line(exc) or type(exc).__name__
         prefix = f"Failed to read RRD file at {path}: "
         msg = msg[len(prefix):] if msg.startswith(prefix) else msg
         if "Not an RRD file" in msg or "too small to be an RRD" in msg:
@@ -164,7 +153,7 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
     try:
         chunks = list(store.stream())
     except Exception as exc:
-        raise _error()(f"{path} is truncated or corrupt: {_one_line(exc)}") from None
+        raise RecordingError(f"{path} is truncated or corrupt: {(one_line(exc) or type(exc).__name__)}") from None
     for ch in chunks:
         ent = ch.entity_path
         if ent in _INTERNAL:

@@ -99,7 +99,7 @@ import rerun.blueprint as rrb
 
 from faults import ModelEdit
 from quadsim import frames
-from quadsim.errors import ConfigError, QuadsimError
+from quadsim.errors import ConfigError, RecordingError, one_line  # noqa: F401 - RecordingError re-exported
 from quadsim.vehicle import Vehicle
 
 APPLICATION_ID = "quadsim"
@@ -115,10 +115,6 @@ _GREY = np.array([150, 150, 150, 255], dtype=np.uint8)
 _ROTOR_COLORS = [(220, 50, 50), (60, 120, 220), (60, 170, 80), (200, 140, 30)]
 #: Commands smaller than this [V^2] draw a grey arrow (no thrust to speak of).
 _ZERO_COMMAND = 1e-9
-
-
-class RecordingError(QuadsimError):
-    """A recording cannot be written, or a file is missing, truncated or not a rerun recording."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -632,7 +628,7 @@ def _check_complete(tmp: Path, path: Path) -> None:
             warnings.simplefilter("ignore")
             RrdReader(tmp).store()
     except Exception as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        first = one_line(exc) or type(exc).__name__
         raise RecordingError(f"writing recording {path} failed: {first}") from None
 
 
@@ -875,7 +871,7 @@ class LiveStreamer:
                 log_rollout(result, self.vehicle, self.rec)
             self.rec.flush(timeout_sec=timeout)
         except RuntimeError as exc:  # the viewer went away: the flight itself is fine
-            warnings.warn(f"rerun live stream incomplete: {str(exc).strip().splitlines()[0]}", RuntimeWarning,
+            warnings.warn(f"rerun live stream incomplete: {one_line(exc)}", RuntimeWarning,
                           stacklevel=2)
         finally:
             self.rec.disconnect()

@@ -20,7 +20,7 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from quadsim.errors import ConfigError, ModelError
+from quadsim.errors import ConfigError, ModelError, one_line
 from quadsim.frames import T_FLIP
 
 #: The Draganfly X-pro scene (vehicle + floor + light).
@@ -138,7 +138,7 @@ def load_spec(path: str | Path | None = None) -> mujoco.MjSpec:
     try:
         return mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # mujoco raises ValueError with a multi-line parser message
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        first = one_line(exc) or type(exc).__name__
         raise ModelError(f"cannot parse model {path}: {first}") from None
 
 
@@ -193,7 +193,7 @@ def _load_vehicle(
     try:
         model = spec.compile()
     except Exception as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        first = one_line(exc) or type(exc).__name__
         raise ModelError(f"cannot compile model {path}: {first}") from None
 
     free_joints = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
