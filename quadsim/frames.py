@@ -31,6 +31,13 @@ from numba import njit
 
 #: Rotation by pi about x; maps z-up world to NED and FLU body axes to FRD. Its own inverse.
 T_FLIP = np.diag([1.0, -1.0, -1.0])
+_FLIP = np.diag(T_FLIP).copy()
+
+
+def ned_to_zup(p: np.ndarray) -> np.ndarray:
+    """Positions (..., 3) from NED [m] to MuJoCo's z-up world [m]: (N, E, D) -> (N, -E, -D),
+    :data:`T_FLIP` applied to each row (a new array)."""
+    return np.asarray(p, dtype=float) * _FLIP
 
 # Indices into the paper state, named once so no code indexes x by bare numbers.
 U, V, W, P, Q, R, X, Y, Z, PHI, THETA, PSI = range(12)

@@ -14,7 +14,8 @@ Frames. rerun shows MuJoCo's z-up world: x north, y west, z up (``world`` is log
 ``RIGHT_HAND_Z_UP``). A paper/NED position (N, E, D) is drawn at (N, -E, -D); the vehicle's
 body frame in the 3D view is MuJoCo's FLU (x forward, y left, z up). Poses are
 :meth:`RolloutResult.mujoco_positions` and the quaternions of
-:meth:`RolloutResult.mujoco_quaternions` (computed column-wise by :func:`quaternions_zup`);
+:meth:`RolloutResult.mujoco_quaternions` (computed column-wise by
+:func:`quadsim.frames.euler_rows_to_quat_mujoco`);
 MuJoCo quaternions are (w, x, y, z), rerun's are (x, y, z, w) and are reordered here. The *time
 series* stay in the paper's frame: position and reference in NED [m], attitude as ZYX Euler
 roll/pitch/yaw [deg], so the plots read like the paper's figures.
@@ -215,12 +216,6 @@ def _time_column(t) -> rr.TimeColumn:
     truncate float seconds, turning 1.025 s into 1.024999999 s)."""
     ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
     return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
-
-
-def quaternions_zup(euler: np.ndarray) -> np.ndarray:
-    """(N, 4) MuJoCo body->world quaternions (w, x, y, z) for (N, 3) ZYX Euler angles [rad]
-    (:func:`quadsim.frames.euler_rows_to_quat_mujoco`)."""
-    return frames.euler_rows_to_quat_mujoco(euler)
 
 
 def _xyzw(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -458,7 +453,7 @@ def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream) -> None
 
     def pose() -> tuple[np.ndarray, np.ndarray]:
         if not poses:
-            pos, quat = result.mujoco_positions(), quaternions_zup(x[:, frames.EULER])
+            pos, quat = result.mujoco_positions(), result.mujoco_quaternions()
             if not finite.all():
                 pos[~finite], quat[~finite] = 0.0, [1.0, 0.0, 0.0, 0.0]
             poses.extend((pos, quat))
@@ -471,7 +466,7 @@ def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream) -> None
     pos = pose()[0]
     rec.log("world/trajectory", rr.LineStrips3D([pos[finite]], radii=0.01, colors=[(230, 120, 30)]),
             static=True)
-    ref_zup = np.asarray(result.ref, dtype=float)[:, 0:3] * np.array([1.0, -1.0, -1.0])
+    ref_zup = frames.ned_to_zup(np.asarray(result.ref, dtype=float)[:, 0:3])
     rec.log("world/reference", rr.LineStrips3D([ref_zup], radii=0.006, colors=[(120, 120, 120)]), static=True)
 
     # Fault events: a labelled marker where the vehicle was, and a line in the event log.
@@ -730,7 +725,6 @@ class LiveStreamer:
         self._acts = np.asarray(vehicle.actuator_ids)
         self._gear = model.actuator_gear[self._acts].copy()
         self._body = (float(model.body_mass[vehicle.body_id]), model.body_ipos[vehicle.body_id].copy())
-        self._flip = np.array([1.0, -1.0, -1.0])
         self._next_t = -math.inf
         self._last_send = time.perf_counter()
         self.frames = 0
@@ -780,7 +774,7 @@ class LiveStreamer:
         gear = self.vehicle.model.actuator_gear[self._acts]
         gains = np.einsum("iab,ib->ia", self.drawing.site_rot, gear[:, 0:3])
         finite = bool(np.all(np.isfinite(x)))
-        pos = x[frames.POSITION] * self._flip
+        pos = frames.ned_to_zup(x[frames.POSITION])
         quat = frames.euler_to_quat_mujoco(*x[frames.EULER].tolist()) if finite else np.array([1.0, 0, 0, 0])
         sig = controller.signals() if controller is not None else {}
         costs = sig.pop("J", None)
@@ -792,7 +786,7 @@ class LiveStreamer:
                            active, None if costs is None else np.ravel(costs), sig))
         if finite:
             self._path.append(pos)
-        self._ref_path.append(np.array([r[0], -r[1], -r[2]], dtype=float))
+        self._ref_path.append(frames.ned_to_zup(r[0:3]))
         self._watch_events(t, gear, pos, active)
         now = time.perf_counter()
         if now - self._last_send >= self.flush_interval:

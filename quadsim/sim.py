@@ -107,7 +107,7 @@ class RolloutResult:
 
     def mujoco_positions(self) -> np.ndarray:
         """(N, 3) positions in MuJoCo's z-up world [m] (for viewers)."""
-        return self.x[:, frames.POSITION] * np.array([1.0, -1.0, -1.0])
+        return frames.ned_to_zup(self.x[:, frames.POSITION])
 
     def mujoco_quaternions(self) -> np.ndarray:
         """(N, 4) body->world quaternions (w, x, y, z) in MuJoCo's z-up world."""

@@ -201,3 +201,10 @@ def test_forward_flight_while_yawed_is_positive_u():
     # The same eastward world velocity at zero yaw (nose north) is a slide to the right: +V.
     x_level = mujoco_to_paper(_level(), qvel)
     np.testing.assert_allclose(x_level[frames.VELOCITY], [0.0, 2.0, 0.0], atol=1e-14)
+
+
+def test_column_quaternions_match_the_scalar_conversion():
+    rng = np.random.default_rng(0)
+    euler = rng.uniform([-np.pi, -np.pi / 2, -np.pi], [np.pi, np.pi / 2, np.pi], size=(200, 3))
+    expected = np.array([frames.euler_to_quat_mujoco(*e) for e in euler])
+    np.testing.assert_allclose(frames.euler_rows_to_quat_mujoco(euler), expected, rtol=0, atol=1e-15)

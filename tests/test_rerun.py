@@ -117,13 +117,6 @@ def test_vehicle_pose_equals_the_loops_state_to_float32(flight, recording):
     np.testing.assert_array_equal(v["quaternions"], np.roll(wxyz, -1, axis=1).astype(np.float32))
 
 
-def test_column_quaternions_match_the_frames_module():
-    rng = np.random.default_rng(0)
-    euler = rng.uniform([-np.pi, -np.pi / 2, -np.pi], [np.pi, np.pi / 2, np.pi], size=(200, 3))
-    expected = np.array([frames.euler_to_quat_mujoco(*e) for e in euler])
-    np.testing.assert_allclose(rerun_log.quaternions_zup(euler), expected, rtol=0, atol=1e-15)
-
-
 def test_frames_z_up_is_ned_flipped(flight, recording):
     """The 3D world is MuJoCo's z-up: (N, E, D) is drawn at (N, -E, -D); the plots stay NED."""
     _, result = flight
