@@ -447,7 +447,7 @@ def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> 
         return {"status": "error", "error": f"{type(exc).__name__}: {one_line(exc)}", "summary": None}
     status = "diverged" if summary["diverged"] else "ok"
     outcome: dict[str, Any] = {"status": status, "error": None, "summary": summary}
-    if record is not None and (record["when"] == "all" or not recovered({"status": status, **summary})):
+    if record is not None and (record["when"] == "all" or not recovered(summary)):
         try:
             from quadsim.rerun_log import save_rrd
 
@@ -814,9 +814,10 @@ class _Executor:
 
 
 def recovered(row: dict[str, Any], tolerance: float = RECOVERY_TOLERANCE) -> bool:
-    """Flown, not diverged, and final_position_error < tolerance [m]."""
+    """Flown, not diverged, and final_position_error < tolerance [m]. ``row`` is a database row
+    or a :func:`quadsim.metrics.summarise` dict (an ``error`` row has no final error)."""
     fpe = row.get("final_position_error")
-    return row["status"] == "ok" and not row.get("diverged") and fpe is not None and fpe < tolerance
+    return not row.get("diverged") and fpe is not None and fpe < tolerance
 
 
 def summary_table(rows: Sequence[dict[str, Any]], tolerance: float = RECOVERY_TOLERANCE

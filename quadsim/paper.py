@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quadsim.campaign import RECOVERY_TOLERANCE, recovered
 from quadsim.errors import ConfigError
 from quadsim.scenario import Scenario
 
@@ -35,7 +36,7 @@ INVERSION = "invert:rotor={k},factor=0.5@13"
 ONSET = 13.0
 SWITCH_DEADLINE = 0.2  # [s] mm-l1 must switch to the right model within this of the fault
 MAX_ERROR_RECOVERED = 0.25  # [m] worst error after the fault for mm-l1 on an inversion
-FINAL_ERROR_RECOVERED = 0.05  # [m]
+FINAL_ERROR_RECOVERED = RECOVERY_TOLERANCE  # [m], the campaign's
 LOST_ERROR = 1.0  # [m] a single-model controller "loses the vehicle" if diverged or worse than this
 
 
@@ -130,7 +131,12 @@ def main(args: argparse.Namespace) -> int:
             results[key] = result
             print(f"  {key:26s} {'DIVERGED' if summary['diverged'] else 'ok':8s} "
                   f"max err after fault {_m(summary['max_position_error_after_fault'])} m", file=sys.stderr)
-        sweep = dict(pool.map(_summary_only, sweep_runs(), chunksize=4))
+        # A sweep flight identical to a paper run (the 30 s loss and inversion of the fault
+        # kinds) is not flown again.
+        flown = {run.scenario: summaries[run.key] for run in runs}
+        extra = sweep_runs()
+        new = dict(pool.map(_summary_only, [r for r in extra if r.scenario not in flown], chunksize=4))
+        sweep = {r.key: flown[r.scenario] if r.scenario in flown else new[r.key] for r in extra}
     elapsed = time.perf_counter() - started
     # Write everything into a temporary directory, then move it in place: no half-written output.
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -183,7 +189,7 @@ def _switched_to(s: dict, model: int) -> tuple[bool, float | None]:
         return False, None
     t_first, first = after[0]
     stayed = first == model and len(after) == 1 and s["final_model"] == model
-    delay = t_first - ONSET
+    delay = s["first_switch_delay"]
     return stayed and delay <= SWITCH_DEADLINE, delay
 
 
@@ -225,7 +231,7 @@ def evaluate_claims(r: dict[str, dict]) -> list[dict]:
         ok and _recovered(b_mm, MAX_ERROR_RECOVERED))
     _, delay_r = _switched_to(b_mmr, 1)
     add("(b) M-MRAC recovers", _fmt_run(b_mmr) + f"; switched to {b_mmr['final_model']} after {_m(delay_r)} s",
-        not b_mmr["diverged"] and b_mmr["final_position_error"] < FINAL_ERROR_RECOVERED)
+        recovered(b_mmr))
     add("(b) M-MRAC is poorer than MM-L1 (worst error after the fault)",
         f"M-MRAC {_m(b_mmr['max_position_error_after_fault'])} m vs MM-L1 {_m(b_mm['max_position_error_after_fault'])} m",
         (b_mmr["max_position_error_after_fault"] or np.inf) > (b_mm["max_position_error_after_fault"] or np.inf))
@@ -249,11 +255,6 @@ def evaluate_claims(r: dict[str, dict]) -> list[dict]:
     return claims
 
 
-def _sweep_recovered(s: dict) -> bool:
-    """The campaign's definition: not lost and mean error over the last 2 s < 0.05 m."""
-    return not s["diverged"] and s["final_position_error"] is not None and s["final_position_error"] < FINAL_ERROR_RECOVERED
-
-
 def sweep_table(sweep: dict[str, dict]) -> dict[str, dict[str, list[int]]]:
     """controller -> factor -> [recovered, flown] over rotors and onsets."""
     table: dict[str, dict[str, list[int]]] = {}
@@ -262,7 +263,7 @@ def sweep_table(sweep: dict[str, dict]) -> dict[str, dict[str, list[int]]]:
             continue
         _, ctrl, _, factor, _ = key.split("/")
         cell = table.setdefault(ctrl, {}).setdefault(factor, [0, 0])
-        cell[0] += _sweep_recovered(s)
+        cell[0] += recovered(s)
         cell[1] += 1
     return table
 
@@ -305,7 +306,7 @@ def write_sweep_figure(sweep: dict[str, dict], out: Path) -> dict[str, str]:
         grid = np.zeros((len(SWEEP_FACTORS), len(SWEEP_ONSETS)))
         for i, f in enumerate(SWEEP_FACTORS):
             for j, onset in enumerate(SWEEP_ONSETS):
-                grid[i, j] = sum(_sweep_recovered(sweep[f"sweep/{ctrl}/{k}/{f:g}/{onset:g}"]) for k in (1, 2, 3, 4))
+                grid[i, j] = sum(recovered(sweep[f"sweep/{ctrl}/{k}/{f:g}/{onset:g}"]) for k in (1, 2, 3, 4))
         ax.imshow(grid / 4, cmap="RdYlGn", vmin=0, vmax=1, origin="lower", aspect="auto")
         for i in range(len(SWEEP_FACTORS)):
             for j in range(len(SWEEP_ONSETS)):
