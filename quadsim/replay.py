@@ -144,7 +144,6 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
     _reader, entry, store = _open_store(path)
     entities: dict[str, dict[str, Any]] = {}
     t_min, t_max = np.inf, -np.inf
-    active: list[tuple[np.ndarray, np.ndarray]] = []
     pose: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     events: list[tuple[float, str, str]] = []
     series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
@@ -190,10 +189,7 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
                 values = np.asarray(col.flatten().to_numpy(zero_copy_only=False), dtype=float)
                 values = values.reshape(-1, width)
                 series.setdefault(ent, []).append((t, values))
-        if ent == "/plots/active_model" and "Scalars:scalars" in names:
-            one, v = _values(batch, "Scalars:scalars", 1)
-            active.append((t[one], v[:, 0]))
-        elif ent == "/world/vehicle" and {"Transform3D:translation", "Transform3D:quaternion"} <= set(names):
+        if ent == "/world/vehicle" and {"Transform3D:translation", "Transform3D:quaternion"} <= set(names):
             one_p, p = _values(batch, "Transform3D:translation", 3)
             one_q, q = _values(batch, "Transform3D:quaternion", 4)
             if np.array_equal(one_p, one_q):
@@ -227,11 +223,9 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
         names = series_names.get(ent)
         out["series"][ent] = {"t": t[order], "values": values,
                               "names": names if names is not None and len(names) == values.shape[1] else None}
-    if active:
-        t = np.concatenate([a[0] for a in active])
-        idx = np.concatenate([a[1] for a in active])
-        order = np.argsort(t, kind="stable")
-        t, idx = t[order], np.round(idx[order]).astype(int)
+    active = out["series"].get("/plots/active_model")
+    if active is not None and active["values"].shape[1] == 1:
+        t, idx = active["t"], np.round(active["values"][:, 0]).astype(int)
         out["active_model"] = {"t": t, "index": idx}
         keep = np.concatenate([[True], np.diff(idx) != 0])
         out["switches"] = [[float(tt), int(i)] for tt, i in zip(t[keep], idx[keep])]
