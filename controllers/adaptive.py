@@ -98,8 +98,7 @@ class AdaptiveController(Controller):
 
     def __init__(self, design: Design, models: list[ModelHypothesis], law: str, gamma: float,
                  bounds: AdaptationBounds | None = None, k_filter: float = 160.0,
-                 unmatched: str = "none", switching: SwitchingRule | None = None,
-                 adapt_theta: bool = True):
+                 unmatched: str = "none", switching: SwitchingRule | None = None):
         super().__init__(design)
         if law not in ("l1", "ce"):
             raise ConfigError(f"unknown control law {law!r}")
@@ -115,7 +114,7 @@ class AdaptiveController(Controller):
         self.unmatched = unmatched
         self.switching = switching or SwitchingRule()
         m = len(self.models)
-        self.bank = PredictorBank(design, m, gamma, bounds or AdaptationBounds(), adapt_theta=adapt_theta)
+        self.bank = PredictorBank(design, m, gamma, bounds or AdaptationBounds())
         # All arrays of the step live in one packed buffer (views below), see controllers.kernels.
         self.packed = kernels.PackedArrays(kernels.controller_shapes(m))
         f = self.packed.views
@@ -136,7 +135,6 @@ class AdaptiveController(Controller):
         self._cost_int = f["cost_int"]
         self._cost = f["cost"]
         self._mode = f["mode"]  # [active model, time of the last switch]
-        self._cmd = f["cmd"]
 
     @property
     def n_models(self) -> int:

@@ -59,27 +59,24 @@ class PredictorBank:
         sigma_u: (M, 8) unmatched disturbance estimates.
         xtilde: (M, 12) last prediction error xhat - x.
 
-    ``gamma``, ``bounds`` and the ``adapt_*`` switches are fixed at construction. The methods run
+    ``gamma`` and ``bounds`` are fixed at construction. The methods run
     the kernels of :mod:`controllers.kernels`; :class:`~controllers.adaptive.AdaptiveController`'s
     step calls those kernels on the bank's buffer directly (overriding a method here does not
     change it).
     """
 
-    def __init__(self, design: Design, n_models: int, gamma: float, bounds: AdaptationBounds,
-                 adapt_theta: bool = True, adapt_unmatched: bool = True):
+    def __init__(self, design: Design, n_models: int, gamma: float, bounds: AdaptationBounds):
         self.design = design
         self.m = n_models
         self.gamma = float(gamma)
         self.bounds = bounds
-        self.adapt_theta = adapt_theta
-        self.adapt_unmatched = adapt_unmatched
         d = design
         self.packed = kernels.PackedArrays(kernels.bank_shapes(n_models))
         f = self.packed.views
         f["zoh"][:] = np.hstack([d.phi, d.gam @ d.b, d.gam @ d.b_u])  # [Phi | Gamma_d B | Gamma_d B_u]
         f["gradient"][:] = np.vstack([(d.p @ d.b).T, (d.p @ d.b_u).T])  # [B^T P; B_u^T P]
         f["params"][:] = [self.gamma, d.dt, bounds.omega[0], bounds.omega[1], bounds.theta, bounds.sigma,
-                          bounds.sigma_u, kernels.PROJECTION_EPS, float(adapt_theta), float(adapt_unmatched)]
+                          bounds.sigma_u, kernels.PROJECTION_EPS]
         self.xhat = f["xhat"]
         self.omega = f["omega"]
         self.theta = f["theta"]

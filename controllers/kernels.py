@@ -179,10 +179,8 @@ BANK_FIELDS = ("xhat", "omega", "theta", "sigma", "sigma_u", "xtilde",
 (B_XHAT, B_OMEGA, B_THETA, B_SIGMA, B_SIGMA_U, B_XTILDE,
  B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW) = range(len(BANK_FIELDS))
 #: Entries of the bank's ``params`` field.
-BANK_PARAMS = ("gamma", "dt", "omega_lo", "omega_hi", "theta_max", "sigma_max", "sigma_u_max",
-               "eps", "adapt_theta", "adapt_unmatched")
-(BP_GAMMA, BP_DT, BP_OMEGA_LO, BP_OMEGA_HI, BP_THETA, BP_SIGMA, BP_SIGMA_U,
- BP_EPS, BP_ADAPT_THETA, BP_ADAPT_UNMATCHED) = range(len(BANK_PARAMS))
+BANK_PARAMS = ("gamma", "dt", "omega_lo", "omega_hi", "theta_max", "sigma_max", "sigma_u_max", "eps")
+(BP_GAMMA, BP_DT, BP_OMEGA_LO, BP_OMEGA_HI, BP_THETA, BP_SIGMA, BP_SIGMA_U, BP_EPS) = range(len(BANK_PARAMS))
 
 
 def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
@@ -238,16 +236,14 @@ def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
         for j in range(4):
             ng = -gam * g[i, j]
             omega[i, j] = bounded_update(omega[i, j], ng * v_prev[i, j], dt, w_lo, w_hi, eps)
-            if params[BP_ADAPT_THETA] != 0.0:
-                for k in range(12):
-                    theta[i, j, k] = bounded_update(theta[i, j, k], ng * x[k], dt, -th, th, eps)
+            for k in range(12):
+                theta[i, j, k] = bounded_update(theta[i, j, k], ng * x[k], dt, -th, th, eps)
             sigma[i, j] = bounded_update(sigma[i, j], ng, dt, -sg, sg, eps)
-        if params[BP_ADAPT_UNMATCHED] != 0.0:
-            for j in range(8):
-                s = 0.0
-                for k in range(12):
-                    s += gradient[4 + j, k] * xtilde[i, k]
-                sigma_u[i, j] = bounded_update(sigma_u[i, j], -gam * s, dt, -su, su, eps)
+        for j in range(8):
+            s = 0.0
+            for k in range(12):
+                s += gradient[4 + j, k] * xtilde[i, k]
+            sigma_u[i, j] = bounded_update(sigma_u[i, j], -gam * s, dt, -su, su, eps)
 
 
 @njit(**JIT)

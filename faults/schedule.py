@@ -63,11 +63,6 @@ class FaultSchedule:
         """Rotor index (0-based) -> the command [V^2] it is stuck at, for stuck faults in force."""
         return dict(self._stuck)
 
-    @property
-    def first_onset(self) -> float | None:
-        """Start time of the earliest fault [s], or None without faults."""
-        return None if not self.faults else min(f.start for f in self.faults)
-
     def reset(self) -> None:
         """Restore the pristine model and forget stuck values."""
         self._levels[:] = 0.0
@@ -122,7 +117,3 @@ class FaultSchedule:
             else:
                 self._stuck.pop(i, None)
         return u
-
-    def active(self, t: float) -> list[Fault]:
-        """Faults with a nonzero level at time t."""
-        return [f for f in self.faults if f.level(t) > 0.0]

@@ -33,10 +33,6 @@ class AnalyticModel:
         object.__setattr__(self, "_inertia_inv", np.linalg.inv(self.params.inertia))
 
     @property
-    def n_states(self) -> int:
-        return 12
-
-    @property
     def n_inputs(self) -> int:
         return self.params.wrench.shape[1]
 
