@@ -8,11 +8,7 @@ At level l the scale moves linearly from 1 to its full value: 1 + (full - 1) l.
 
 from __future__ import annotations
 
-from faults.base import ROTOR, Fault, Key, ModelEdit, register
-
-
-def _scale(level: float, full: float) -> float:
-    return 1.0 + (full - 1.0) * level
+from faults.base import ROTOR, Fault, Key, ModelEdit, register, scaled
 
 
 @register
@@ -23,7 +19,7 @@ class LossOfEffectiveness(Fault):
     keys = {"rotor": ROTOR, "factor": Key(lambda f: 0.0 <= f <= 1.0, "a factor in [0, 1]")}
 
     def edit(self, edit: ModelEdit, level: float) -> None:
-        edit.gear[self.rotor_index, :] *= _scale(level, self.values["factor"])
+        edit.gear[self.rotor_index, :] *= scaled(level, self.values["factor"])
 
 
 @register
@@ -37,7 +33,7 @@ class Inversion(Fault):
     keys = {"rotor": ROTOR, "factor": Key(lambda f: f > 0.0, "a factor > 0", default=1.0)}
 
     def edit(self, edit: ModelEdit, level: float) -> None:
-        edit.gear[self.rotor_index, :] *= _scale(level, -self.values["factor"])
+        edit.gear[self.rotor_index, :] *= scaled(level, -self.values["factor"])
 
 
 @register
@@ -48,7 +44,7 @@ class TorqueInversion(Fault):
     keys = {"rotor": ROTOR}
 
     def edit(self, edit: ModelEdit, level: float) -> None:
-        edit.gear[self.rotor_index, 3:6] *= _scale(level, -1.0)
+        edit.gear[self.rotor_index, 3:6] *= scaled(level, -1.0)
 
 
 @register
@@ -60,7 +56,7 @@ class ThrustCoefficient(Fault):
     keys = {"rotor": ROTOR, "factor": Key(lambda f: True, "a finite factor")}
 
     def edit(self, edit: ModelEdit, level: float) -> None:
-        edit.gear[self.rotor_index, 0:3] *= _scale(level, self.values["factor"])
+        edit.gear[self.rotor_index, 0:3] *= scaled(level, self.values["factor"])
 
 
 @register

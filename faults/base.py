@@ -137,6 +137,11 @@ class Fault(ABC):
         return f"<{type(self).__name__} {self.spec()}>"
 
 
+def scaled(level: float, full: float) -> float:
+    """A factor at fault level ``level`` in [0, 1]: 1 at level 0, ``full`` at 1, linear between."""
+    return 1.0 + (full - 1.0) * level
+
+
 def _fmt(v: float) -> str:
     return str(int(v)) if float(v).is_integer() else repr(float(v))
 

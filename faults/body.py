@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from faults.base import Fault, Key, ModelEdit, register
+from faults.base import Fault, Key, ModelEdit, register, scaled
 from quadsim.frames import T_FLIP
 
 _ANY = Key(lambda v: True, "a finite distance in metres", default=0.0)
@@ -36,4 +36,4 @@ class MassChange(Fault):
     keys = {"factor": Key(lambda f: f > 0 and math.isfinite(f), "a factor > 0")}
 
     def edit(self, edit: ModelEdit, level: float) -> None:
-        edit.mass_factor *= 1.0 + (self.values["factor"] - 1.0) * level
+        edit.mass_factor *= scaled(level, self.values["factor"])

@@ -14,7 +14,7 @@ import numpy as np
 
 from quadsim.errors import ConfigError
 from quadsim.frames import mujoco_to_paper, paper_to_mujoco
-from quadsim.vehicle import Vehicle
+from quadsim.vehicle import Vehicle, is_descendant
 
 INTEGRATORS = {
     "rk4": mujoco.mjtIntegrator.mjINT_RK4,
@@ -63,13 +63,7 @@ class Plant:
         self._contiguous_acts = bool(np.all(np.diff(self._acts) == 1))
         self._ctrl = self.data.ctrl[self._acts[0] : self._acts[-1] + 1] if self._contiguous_acts else None
         self._x = np.zeros(12)
-        root = vehicle.body_id
-        in_vehicle = np.zeros(self.model.nbody, dtype=bool)
-        for b in range(self.model.nbody):
-            parent = b
-            while parent > 0 and parent != root:
-                parent = int(self.model.body_parentid[parent])
-            in_vehicle[b] = parent == root
+        in_vehicle = np.array([is_descendant(self.model, b, vehicle.body_id) for b in range(self.model.nbody)])
         self._vehicle_geom = in_vehicle[self.model.geom_bodyid]  # (ngeom,) geom belongs to the vehicle
         #: Live view of every MuJoCo warning's counter (MjData.warning[i].number), and a copy of
         #: the counters at the last reset; indexed by mjtWarning.

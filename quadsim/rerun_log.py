@@ -101,7 +101,7 @@ import rerun.blueprint as rrb
 from faults import ModelEdit
 from quadsim import frames
 from quadsim.errors import ConfigError, RecordingError, one_line  # noqa: F401 - RecordingError re-exported
-from quadsim.vehicle import Vehicle
+from quadsim.vehicle import Vehicle, is_descendant
 
 APPLICATION_ID = "quadsim"
 TIMELINE = "time"
@@ -178,10 +178,7 @@ def vehicle_drawing(vehicle: Vehicle) -> VehicleDrawing:
     body_pos = data.xpos[vehicle.body_id].copy()
     body_rot = data.xmat[vehicle.body_id].reshape(3, 3).copy()
 
-    subtree = {vehicle.body_id}
-    for b in range(vehicle.body_id + 1, model.nbody):  # MuJoCo orders children after parents
-        if int(model.body_parentid[b]) in subtree:
-            subtree.add(b)
+    subtree = {b for b in range(model.nbody) if is_descendant(model, b, vehicle.body_id)}
     default_rgba = np.array([0.5, 0.5, 0.5, 1.0])
     geoms = []
     for g in range(model.ngeom):

@@ -258,7 +258,7 @@ def read_params(
 
     origin = data.xpos[body_id].copy()
     # All bodies in the vehicle's subtree (rotor bodies of a user's model included).
-    subtree = [b for b in range(model.nbody) if _is_descendant(model, b, body_id)]
+    subtree = [b for b in range(model.nbody) if is_descendant(model, b, body_id)]
     masses = model.body_mass[subtree]
     mass = float(masses.sum())
     if mass <= 0:
@@ -298,7 +298,8 @@ def read_params(
     return params
 
 
-def _is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:
+def is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:
+    """Whether ``body`` is ``root`` or lies in its subtree (every body does when root is the world, 0)."""
     while body > 0:
         if body == root:
             return True
