@@ -1016,7 +1016,7 @@ def _record_dir(path: str) -> Path:
     d = Path(path)
     if d.exists() and not d.is_dir():
         raise ConfigError(f"--save-rrd {path}: exists and is not a directory")
-    parent = d if d.exists() else (d.parent if str(d.parent) else Path("."))
+    parent = d if d.exists() else d.parent
     if not parent.is_dir():
         raise ConfigError(f"--save-rrd {path}: directory {parent} does not exist")
     if not os.access(parent, os.W_OK):

@@ -582,7 +582,7 @@ def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike) -> Path:
         RecordingError: the directory does not exist or the file cannot be written.
     """
     path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
+    parent = path.parent
     if path.is_dir():
         raise RecordingError(f"cannot save recording to {path}: it is a directory")
     if not parent.is_dir():
