@@ -33,7 +33,7 @@ models); this class validates the settings, owns the arrays and resets them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -58,6 +58,12 @@ class SwitchingRule:
     (paper notes), hence the defaults c1 = 0, c2 = 1, c3 = 2, dwell 1 s, hysteresis 0.5.
     At a switch the new model's predictor restarts at the plant state, x_hat(t_k) = x(t_k), as
     Section 4.1 states, and (by default) its estimates restart from their priors.
+
+    ``warmup`` [s of flight time] holds every switch back until the costs have integrated that
+    long (default 0: the paper's rule). At take-off each J_i is a few steps' prediction error, so
+    on measured states (``--sensors mocap``) the ratio of two costs is noise, and one seed in four
+    switched to a wrong model in the first millisecond and fell (docs/sensing.md). A warm-up of
+    1/c3 = 0.5 s lets the integral fill; a fault before it is answered at t = warmup.
     """
 
     c1: float = 0.0
@@ -71,13 +77,41 @@ class SwitchingRule:
     # from those estimates left omega_hat at a bound and the loop chattering (measured: 5 V^2
     # per step after inverting rotor 1; with the reset, 0.002).
     reset_estimates: bool = True
+    warmup: float = 0.0
 
     def __post_init__(self) -> None:
-        for key in ("c1", "c2", "c3", "dwell"):
+        for key in ("c1", "c2", "c3", "dwell", "warmup"):
             if not math.isfinite(getattr(self, key)) or getattr(self, key) < 0:
                 raise ConfigError(f"switching {key} must be a finite number >= 0")
         if not 0 < self.hysteresis <= 1:
             raise ConfigError("switching hysteresis must be in (0, 1]")
+
+    @classmethod
+    def of(cls, value: object, default: SwitchingRule | None = None) -> SwitchingRule:
+        """The rule a controller option names: a SwitchingRule as it is; None the ``default``
+        (else the class defaults); a table of fields (a ``switching = {warmup = 0.5}`` table of
+        a scenario file, as a dict or as the sorted (key, value) pairs a Scenario keeps) replaces
+        those fields of the default. ConfigError for anything else or an unknown field."""
+        base = default if default is not None else cls()
+        if value is None:
+            return base
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, tuple) and all(isinstance(p, tuple) and len(p) == 2 for p in value):
+            value = dict(value)
+        if not isinstance(value, dict):
+            raise ConfigError(f"switching must be a table of {', '.join(f.name for f in fields(cls))}, "
+                              f"got {type(value).__name__}")
+        names = {f.name: f.type for f in fields(cls)}
+        for key, v in value.items():
+            if key not in names:
+                raise ConfigError(f"switching has no field {key!r} (fields: {', '.join(names)})")
+            kind = bool if key.startswith("reset_") else float
+            if kind is bool and not isinstance(v, bool):
+                raise ConfigError(f"switching {key} must be true or false, got {v!r}")
+            if kind is float and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                raise ConfigError(f"switching {key} must be a number, got {v!r}")
+        return replace(base, **{k: (float(v) if not isinstance(v, bool) else v) for k, v in value.items()})
 
 
 class AdaptiveController(Controller):
@@ -112,7 +146,7 @@ class AdaptiveController(Controller):
         self.law = law
         self.k_filter = float(k_filter)
         self.unmatched = unmatched
-        self.switching = switching or SwitchingRule()
+        self.switching = SwitchingRule.of(switching)
         m = len(self.models)
         self.bank = PredictorBank(design, m, gamma, bounds or AdaptationBounds())
         # All arrays of the step live in one packed buffer (views below), see controllers.kernels.
@@ -128,7 +162,7 @@ class AdaptiveController(Controller):
         f["unmatched_gain"][:] = np.linalg.solve(design.c @ cam_inv @ design.b, design.c @ cam_inv @ design.b_u)
         f["params"][:] = [design.dt, float(law == "l1"), float(unmatched == "dc"), self.k_filter, rule.c1,
                           rule.c2, math.exp(-rule.c3 * design.dt), rule.dwell, rule.hysteresis,
-                          float(rule.reset_predictor), float(rule.reset_estimates)]
+                          float(rule.reset_predictor), float(rule.reset_estimates), rule.warmup]
         self._beta_inv_t = f["beta_inv_t"]
         self._u = f["u"]  # filter state (L1) / last law output (CE), model coordinates
         self._v = f["v"]  # applied adaptive input, model coordinates

@@ -354,9 +354,9 @@ CTRL_FIELDS = ("u", "v", "cost_int", "cost", "cmd", "mode",
 M_ACTIVE, M_LAST_SWITCH = range(2)
 #: Entries of the controller's ``params`` field.
 CTRL_PARAMS = ("dt", "law_l1", "unmatched_dc", "k_filter", "c1", "c2", "decay", "dwell", "hysteresis",
-               "reset_predictor", "reset_estimates")
+               "reset_predictor", "reset_estimates", "warmup")
 (CP_DT, CP_LAW_L1, CP_DC, CP_K_FILTER, CP_C1, CP_C2, CP_DECAY, CP_DWELL, CP_HYSTERESIS,
- CP_RESET_PREDICTOR, CP_RESET_ESTIMATES) = range(len(CTRL_PARAMS))
+ CP_RESET_PREDICTOR, CP_RESET_ESTIMATES, CP_WARMUP) = range(len(CTRL_PARAMS))
 
 
 def controller_shapes(m: int) -> dict[str, tuple[int, ...]]:
@@ -379,7 +379,7 @@ def controller_views(c):
 @njit(**JIT)
 def switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u):
     """Eq. (27): J_i = c1 |xtilde_i|^2 + c2 int exp(-c3 (t - tau)) |xtilde_i|^2 dtau, the integral by
-    an exact decay per step. Past the dwell time, switch to the model with the lowest J if it beats
+    an exact decay per step. From the warm-up time t >= warmup [s] on and past the dwell time, switch to the model with the lowest J if it beats
     the active model's by the hysteresis factor; the new model's predictor restarts at the plant
     state (xhat = x) and, by default, its estimates at their priors."""
     m = xtilde.shape[0]
@@ -395,7 +395,7 @@ def switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma
         if cost[i] < cost[best] or (math.isnan(cost[i]) and not math.isnan(cost[best])):
             best = i
     active = int(mode[M_ACTIVE])
-    if best == active or t - mode[M_LAST_SWITCH] < params[CP_DWELL]:
+    if best == active or t - mode[M_LAST_SWITCH] < params[CP_DWELL] or t < params[CP_WARMUP]:
         return
     if cost[best] < params[CP_HYSTERESIS] * cost[active]:
         mode[M_ACTIVE] = best

@@ -202,7 +202,7 @@ def make_mm_l1_motor(design: Design, models: list[ModelHypothesis] | None = None
                      rotor_inertia_ratio: float = DEFAULT_INERTIA_RATIO,
                      detector: str = "residual") -> MotorAwareController:
     ctrl = MotorAwareController(design, models or paper_set(), law="l1", gamma=_gamma(design, gamma), bounds=bounds,
-                                k_filter=k_filter, unmatched=unmatched, switching=switching or MOTOR_SWITCHING,
+                                k_filter=k_filter, unmatched=unmatched, switching=SwitchingRule.of(switching, MOTOR_SWITCHING),
                                 motor_tau_up=motor_tau_up, motor_tau_down=motor_tau_down, motor_delay=motor_delay,
                                 rotor_inertia_ratio=rotor_inertia_ratio, detector=detector)
     ctrl.name = "mm-l1-motor"

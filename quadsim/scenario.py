@@ -145,6 +145,9 @@ class Scenario:
             params = getattr(self, key)
             if isinstance(params, dict):
                 params = tuple(sorted(params.items()))
+            # A nested table (``switching = {warmup = 0.5}``) is kept as sorted (key, value)
+            # pairs too, so the scenario stays hashable (campaign keys, the envelope's dedup).
+            params = tuple((k, tuple(sorted(v.items())) if isinstance(v, dict) else v) for k, v in params)
             object.__setattr__(self, key, tuple(params))
         for key in ("plant", "sensors"):
             if not isinstance(getattr(self, key), str) and not (key == "plant" and self.plant is None):
@@ -182,7 +185,7 @@ class Scenario:
         d.pop("extra")
         for key in ("controller_params", "plugins", "plant_params", "sensor_params"):
             if d[key]:
-                d[key] = list(d[key]) if key == "plugins" else dict(d[key])
+                d[key] = list(d[key]) if key == "plugins" else {k: _table(v) for k, v in d[key]}
             else:
                 d.pop(key)
         for key, default in (("plant", None), ("sensors", "ideal")):
@@ -290,3 +293,12 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file (SpecError with one line if unreadable or malformed)."""
     return scenario_from_dict(read_toml(path, "scenario"), source=str(path), base_dir=Path(path).resolve().parent)
+
+
+def _table(value: Any) -> Any:
+    """A nested table kept as sorted (key, value) pairs (``Scenario.__post_init__``) as a dict
+    again, for :meth:`Scenario.to_dict`; any other value as it is."""
+    if isinstance(value, (tuple, list)) and value and all(
+            isinstance(p, (tuple, list)) and len(p) == 2 and isinstance(p[0], str) for p in value):
+        return {k: _table(v) for k, v in value}
+    return value

@@ -142,3 +142,50 @@ def test_torque_only_inversion_needs_a_torque_model(fly):
     s, _ = fly("mm-l1", "invert-torque:rotor=1@13", models="nominal,1,2,3,4,t1,t2,t3,t4")
     assert not s["diverged"] and s["final_model"] >= 5
     assert s["max_position_error_after_fault"] < 0.05 and s["final_position_error"] < 1e-3
+
+
+# --- switching warm-up on measured states (issue #15) ----------------------------------------
+
+def _switches(res) -> list[tuple[float, int]]:
+    am = res.active_model
+    return [(float(res.t[i + 1]), int(am[i + 1])) for i in np.flatnonzero(np.diff(am))]
+
+
+def test_a_warm_up_stops_the_noise_switch_at_take_off_on_mocap_sensing():
+    """With the mocap preset at seed 0 the paper's rule switches at the first step: every J_i is
+    one step's prediction error, so their ratio is noise (docs/sensing.md). Holding switches for
+    a warm-up of 1/c3 = 0.5 s lets the integrals fill: the same flight stays on model 0 until the
+    inversion at 1 s, then picks model 1. A fault inside the warm-up is answered at its end."""
+    from quadsim.scenario import Scenario
+    from quadsim.sim import Rollout
+
+    def flight(warmup: float, onset: float):
+        sc = Scenario(controller="mm-l1", faults=(f"invert:rotor=1,factor=0.5@{onset:g}",), duration=1.6,
+                      sensors="mocap", seed=0, controller_params={"switching": {"warmup": warmup}})
+        return Rollout(sc).run()
+
+    paper = flight(0.0, 1.0)
+    assert _switches(paper)[0] == (pytest.approx(0.001), 4)  # the wrong model, before any fault
+    held = flight(0.5, 1.0)
+    first = _switches(held)[0]
+    assert first[1] == 1 and 1.0 < first[0] < 1.2
+    early = flight(0.5, 0.2)
+    assert _switches(early)[0] == (pytest.approx(0.5), 1)
+
+
+def test_switching_tables_from_a_scenario_file_are_checked(tmp_path, capsys):
+    from controllers.adaptive import SwitchingRule
+    from controllers.motor_l1 import MOTOR_SWITCHING
+    from quadsim.cli import main
+
+    # A partial table replaces only its fields, of the controller's own default rule.
+    assert SwitchingRule.of({"warmup": 0.5}) == SwitchingRule(warmup=0.5)
+    assert SwitchingRule.of((("dwell", 2),), MOTOR_SWITCHING) == SwitchingRule(c3=100.0, dwell=2.0)
+    for table, words in (("{dwel = 0.5}", "no field 'dwel'"), ("3", "must be a table"),
+                         ("{warmup = -1}", "warmup must be a finite number >= 0"),
+                         ("{reset_predictor = 1}", "must be true or false")):
+        path = tmp_path / "sw.toml"
+        path.write_text(f'[controller]\nname = "mm-l1"\nswitching = {table}\n')
+        assert main(["run", str(path), "--duration", "0.1"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert words in err and "\n" not in err and "Traceback" not in err
