@@ -22,7 +22,9 @@ the paper's switching bank needs that long after take-off to settle (docs/result
 8-13 s give the same worst error, 6 s twice it).
 
 **Entries** (``summary.json`` key ``envelope``, design.md): one per flight, exactly
-``{controller, case, motor_tau, delay, recovered, max_error, final_error, chatter}``:
+``{variant, controller, case, motor_tau, delay, recovered, max_error, final_error, chatter}``:
+
+- ``variant``: the plant variant's label (e.g. "tau=40ms,delay=0ms", "realistic");
 
 - ``motor_tau`` [s]: the plant's motor time constant, or ``[tau_up, tau_down]`` when they differ
   (the realistic preset: ``[0.06, 0.12]``); ``delay`` [s]; both as the flight resolved them
@@ -62,6 +64,7 @@ import time
 from dataclasses import replace
 from typing import Any
 
+from quadsim import envelope_air
 from quadsim.campaign import recovered
 from quadsim.envelope_report import (  # noqa: F401  (the figure and report, importable from here)
     STATES,
@@ -129,7 +132,7 @@ def entry(run: EnvelopeRun, summary: dict) -> dict:
     s = plant_settings_of(run.scenario)
     tau: float | list[float] = s.motor_tau if s.motor_tau is not None else [s.tau_up, s.tau_down]
     max_error = summary["max_error_from_onset"] if run.case == "none" else summary["max_position_error_after_fault"]
-    return {"controller": run.controller, "case": run.case, "motor_tau": tau, "delay": s.delay,
+    return {"variant": run.variant, "controller": run.controller, "case": run.case, "motor_tau": tau, "delay": s.delay,
             "recovered": bool(recovered(summary)), "max_error": max_error,
             "final_error": summary["final_position_error"], "chatter": summary["command_chatter"]}
 
@@ -162,13 +165,16 @@ def _meets(s: dict) -> bool:
 
 def fly(pool, model: str | None = None, variants: list[tuple[str, dict[str, Any]]] | None = None,
         designs: tuple[Design, ...] = BEYOND_DESIGNS, duration: float = DURATION, onset: float = ONSET,
-        claims: bool = True) -> EnvelopeResults:
+        claims: bool = True, sensing_air: tuple[envelope_air.Variant, ...] | None = None,
+        seeds: tuple[int, ...] = envelope_air.SEEDS) -> EnvelopeResults:
     """Fly the envelope (``variants``, default :data:`PLANT_VARIANTS`; flights of ``duration`` [s]
-    with faults at ``onset`` [s]), with ``claims`` the paper's runs at the realistic preset, and
-    the ``designs`` beyond the paper, on ``pool`` (a concurrent.futures executor, e.g. quadsim
-    paper's). ``model`` None is the X-pro (anything else: skipped, with the reason). Identical
-    scenarios are flown once; the longest flights are submitted first so the workers finish
-    together."""
+    with faults at ``onset`` [s]), with ``claims`` the paper's runs at the realistic preset, the
+    ``designs`` beyond the paper, and the measured-state and air rows of
+    :mod:`quadsim.envelope_air` (``sensing_air``, default its VARIANTS, ``()`` none; each design
+    for each of ``seeds``; with ``claims`` also the paper's runs on each), on ``pool`` (a
+    concurrent.futures executor, e.g. quadsim paper's). ``model`` None is the X-pro (anything
+    else: skipped, with the reason). Identical scenarios are flown once; the longest flights are
+    submitted first so the workers finish together."""
     if model is not None:
         return EnvelopeResults(skipped="the envelope is flown for the Draganfly X-pro only (the realistic preset "
                                        "is its motor); it was not flown for --model")
@@ -182,7 +188,10 @@ def fly(pool, model: str | None = None, variants: list[tuple[str, dict[str, Any]
                  for r in (paper_runs(CLAIM_DURATION) if claims else [])]
     beyond = beyond_runs(designs)
     others = other_plant_runs(designs[-1]) if designs else []
-    every = env + realistic + beyond + others
+    air_variants = envelope_air.VARIANTS if sensing_air is None else sensing_air
+    air = envelope_air.air_runs(air_variants, seeds=seeds, duration=duration, onset=onset)
+    air_claims = envelope_air.claim_runs(air_variants) if claims else []
+    every = env + realistic + beyond + others + [a.run for a in air] + air_claims
     unique: dict[Scenario, EnvelopeRun] = {}
     for r in every:
         unique.setdefault(r.scenario, r)
@@ -196,16 +205,18 @@ def fly(pool, model: str | None = None, variants: list[tuple[str, dict[str, Any]
         realistic_claims=evaluate_claims(real) if claims else [], beyond=beyond_rows(beyond, summaries, designs),
         other_plants=[{"plant": label, "flights": {r.case: summaries[r.key] for r in others if r.variant == label}}
                       for label, _ in (OTHER_PLANTS if designs else ())],
+        sensing_air=envelope_air.results(air, air_claims, summaries, air_variants) if air else {},
         wall_time=time.perf_counter() - started, flights=len(unique))
 
 
 def summary_keys(res: EnvelopeResults) -> dict[str, Any]:
     """The keys ``quadsim paper`` adds to summary.json: ``envelope`` (the entries),
     ``envelope_realistic`` (the paper's runs at the realistic preset and their claims),
-    ``beyond_the_paper`` (the designs' rows, and the proposed design on other plants) and
-    ``envelope_wall_time_s``."""
+    ``envelope_sensing_air`` (:func:`quadsim.envelope_air.results`), ``beyond_the_paper`` (the
+    designs' rows, and the proposed design on other plants) and ``envelope_wall_time_s``."""
     return {"envelope": res.entries,
             "envelope_realistic": {"runs": res.realistic_runs, "claims": res.realistic_claims},
+            "envelope_sensing_air": res.sensing_air,
             "beyond_the_paper": {"designs": res.beyond, "other_plants": res.other_plants},
             "envelope_wall_time_s": res.wall_time,
             **({"envelope_skipped": res.skipped} if res.skipped else {})}

@@ -145,8 +145,10 @@ def _largest_ok(line: list[dict], key: str) -> float | None:
     return best
 
 
-def render_section(res: EnvelopeResults, figures: dict[str, str]) -> str:
-    """The REPORT.md sections: the envelope, the claims at the realistic preset, beyond the paper."""
+def render_section(res: EnvelopeResults, figures: dict[str, str], ideal_claims: list[dict] | None = None) -> str:
+    """The REPORT.md sections: the envelope, the claims at the realistic preset, the measured-state
+    and air rows with the claims that survive each (``ideal_claims``: Section 5's, for
+    comparison), beyond the paper."""
     lines = ["", "## Robustness: a motor that lags and commands that arrive late", ""]
     if res.skipped:
         return "\n".join(lines + [res.skipped + ".", ""])
@@ -177,7 +179,10 @@ def render_section(res: EnvelopeResults, figures: dict[str, str]) -> str:
               f"with chatter < {CHATTER_LIMIT:g} V^2/step.", ""]
     for name, caption in figures.items():
         lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
-    lines += _claims_lines(res) + _beyond_lines(res)
+    from quadsim.envelope_air import render as render_sensing_air
+
+    lines += (_claims_lines(res) + render_sensing_air(res.sensing_air, res.realistic_claims, ideal_claims)
+              + _beyond_lines(res))
     return "\n".join(lines)
 
 

@@ -27,7 +27,7 @@ CONTROLLER_CASES = (("l1", CASES), ("mrac", CASES), ("mm-l1", CASES), ("mm-mrac"
 #: [V^2 per control step] a fault-free flight "chatters" at or above this (issue #14 item 7).
 CHATTER_LIMIT = 0.5
 
-ENTRY_KEYS = ("controller", "case", "motor_tau", "delay", "recovered", "max_error", "final_error", "chatter")
+ENTRY_KEYS = ("variant", "controller", "case", "motor_tau", "delay", "recovered", "max_error", "final_error", "chatter")
 
 
 def full_grid(taus: tuple[float, ...] = MOTOR_TAUS, delays: tuple[float, ...] = DELAYS
@@ -200,6 +200,7 @@ class EnvelopeResults:
     realistic_claims: list[dict] = field(default_factory=list)
     beyond: list[dict] = field(default_factory=list)
     other_plants: list[dict] = field(default_factory=list)
+    sensing_air: dict = field(default_factory=dict)  # quadsim.envelope_air.results
     wall_time: float = 0.0
     flights: int = 0
     skipped: str | None = None

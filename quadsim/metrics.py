@@ -49,14 +49,33 @@ def command_chatter(result: RolloutResult, window: float = CHATTER_WINDOW) -> fl
     return float(np.max(np.sqrt(np.mean(du * du, axis=0))))
 
 
+def fault_onset(result: RolloutResult) -> float | None:
+    """The time [s] "after the fault" is measured from: the first start of a fault of the
+    vehicle (model, command or sensing hooks: a rotor loss, an inversion, a CoM shift, a noisy
+    sensor). Environment faults (``wind``, ``gust``) are disturbances the vehicle flies in: they
+    set the onset only in a flight that has nothing else (a 3 m/s wind from take-off and an
+    inversion at 13 s measure from 13 s). None without faults. Falls back to the specs' start
+    times when no start event was reached."""
+    from faults import parse_fault
+
+    starts = [(e["time"], parse_fault(e["spec"]).hook) for e in result.fault_events if e["event"] == "start"]
+    parsed = [(f.start, f.hook) for f in result.scenario.parsed_faults()]
+    for pairs in (starts, parsed):
+        vehicle = [t for t, hook in pairs if hook != "environment"]
+        if vehicle:
+            return min(vehicle)
+    for pairs in (starts, parsed):
+        if pairs:
+            return min(t for t, _ in pairs)
+    return None
+
+
 def summarise(result: RolloutResult) -> dict[str, Any]:
     """The JSON object of ``quadsim run --json`` (all keys of the design contract, plus more)."""
     sc = result.scenario
     t = result.t
     err = result.position_error
-    onset = min((e["time"] for e in result.fault_events if e["event"] == "start"), default=None)
-    if onset is None and sc.faults:
-        onset = min(f.start for f in sc.parsed_faults())
+    onset = fault_onset(result)
     after = t >= onset if onset is not None else None
     max_after = _f(float(err[after].max())) if after is not None and after.any() else None
     final = _f(float(err[t >= t[-1] - FINAL_WINDOW].mean()))

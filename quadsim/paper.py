@@ -246,7 +246,7 @@ def main(args: argparse.Namespace) -> int:
                    **envelope.summary_keys(env)}
         (tmp / "summary.json").write_text(json.dumps(payload, indent=2) + "\n")
         (tmp / "REPORT.md").write_text(render_report(summaries, claims, figures, elapsed, sweep, vehicle_facts)
-                                       + envelope.render_section(env, env_figures))
+                                       + envelope.render_section(env, env_figures, evaluate_claims(summaries)))
         place_outputs(tmp, out, previous)
     except ConfigError:
         raise  # the results stay in tmp, as the message says

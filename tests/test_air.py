@@ -408,6 +408,32 @@ def test_hovering_l1_holds_position_in_a_north_wind_and_leans_into_it():
     assert math.tan(-theta) == pytest.approx(-(r_ned @ drag[0:3])[0] / v.params.weight, rel=0.02)
 
 
+def test_the_papers_l1_keeps_the_closed_form_offset_downwind():
+    """With the unmatched term dropped (the default), L1 cancels only the matched part of the
+    drag: split the drag acceleration f (12, paper state) as f = B s_m + B_u s_u (B_u spans
+    null(B^T)); the loop settles where A_m dx + B_u s_u = 0, so dx = -A_m^-1 B_u s_u. In a 3 m/s
+    wind from the north that is about 0.24 m south (X < 0), leaning north (theta < 0): the
+    issue's "holds position within 0.05 m" needs ``unmatched = "dc"`` (test above)."""
+    sc = Scenario(controller="l1", faults=(NORTH_WIND,), duration=20.0, climb=0.0, plant_params=AIR)
+    ro = Rollout(sc)
+    res = ro.run()
+    assert not res.diverged
+    d, v = ro.controller.design, load_vehicle()
+    x = res.x[-1]
+    terms = air.AnalyticAir.of(v, air.AirSettings(*[val for _, val in AIR]))
+    wrench = air.air_wrench(x, res.u[-2], np.array([-3.0, 0.0, 0.0]), terms)  # body FRD [N, N m]
+    f = np.zeros(12)
+    f[0:3] = wrench[0:3] / v.params.mass
+    f[3:6] = np.linalg.solve(v.params.inertia, wrench[3:6])
+    s = np.linalg.solve(np.hstack([d.b, d.b_u]), f)
+    dx = -np.linalg.solve(d.a_m, d.b_u @ s[4:])
+    offset = x[frames.POSITION] - res.ref[-1, 0:3]
+    assert offset[0] < -0.2 and dx[frames.X] < -0.2  # pushed south
+    assert offset[0] == pytest.approx(dx[frames.X], rel=0.02)
+    assert x[frames.THETA] == pytest.approx(dx[frames.THETA], rel=0.02)
+    assert abs(offset[1]) < 1e-6 and abs(offset[2]) < 1e-3
+
+
 # --- compare and rerun ---------------------------------------------------------------------------
 
 
@@ -451,3 +477,16 @@ def test_saved_recording_draws_the_wind_at_the_vehicle(tmp_path):
     calm = Rollout(Scenario(controller="lqr", duration=0.2, climb=0.0)).run()
     save_rrd(calm, ro.vehicle, tmp_path / "calm.rrd")
     assert len(arrows(tmp_path / "calm.rrd")) == 0
+
+
+def test_after_the_fault_means_after_the_vehicle_fault_and_wind_only_flights_measure_from_the_wind():
+    from quadsim.metrics import fault_onset, summarise
+
+    both = Rollout(Scenario(controller="l1", faults=("wind:vx=-3,vy=0,vz=0@0.2", "loe:rotor=1,factor=0.5@0.6"),
+                            duration=1.0, climb=0.0, plant_params=AIR)).run()
+    assert fault_onset(both) == pytest.approx(0.6)
+    assert summarise(both)["max_position_error_after_fault"] == float(both.position_error[both.t >= 0.6].max())
+    wind = Rollout(Scenario(controller="l1", faults=("wind:vx=-3,vy=0,vz=0@0.2",), duration=1.0, climb=0.0,
+                            plant_params=AIR)).run()
+    assert fault_onset(wind) == pytest.approx(0.2)
+    assert fault_onset(Rollout(Scenario(controller="l1", duration=0.1)).run()) is None

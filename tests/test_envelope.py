@@ -7,16 +7,18 @@ Structure tests fly short flights; the physics tests fly the realistic preset on
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 import controllers
 from controllers.adaptive import SwitchingRule
-from quadsim import envelope
+from quadsim import envelope, envelope_air
 from quadsim.campaign import RECOVERY_TOLERANCE, local_pool
 from quadsim.errors import ConfigError
 from quadsim.metrics import summarise
+from quadsim.paper_runs import paper_runs
 from quadsim.scenario import Scenario
 from quadsim.sim import Rollout
 
@@ -76,16 +78,22 @@ def test_a_variant_is_a_label_and_scenario_overrides_that_anyone_can_add():
 @pytest.fixture(scope="module")
 def short_envelope():
     """The envelope on a 2 x 2 grid and the realistic preset, hovering (no climb) 4 s with faults
-    at 1.5 s, flown on quadsim paper's pool machinery (2 workers)."""
+    at 1.5 s, and the measured-state and air rows on mocap and wind (seed 0), flown on quadsim
+    paper's pool machinery (2 workers)."""
     variants = envelope.grid_variants(envelope.full_grid((0.0, 0.04), (0.0, 0.01))) + [("realistic", {"plant": "realistic"})]
     variants = [(label, {**overrides, "climb": 0.0}) for label, overrides in variants]
+    air_rows = tuple(replace(v, overrides=(*v.overrides, ("climb", 0.0))) for v in envelope_air.VARIANTS
+                     if v.label in ("mocap", "wind + turbulence"))
     with local_pool(2) as pool:
-        return envelope.fly(pool, variants=variants, duration=4.0, onset=1.5, claims=False, designs=())
+        return envelope.fly(pool, variants=variants, duration=4.0, onset=1.5, claims=False, designs=(),
+                            sensing_air=air_rows, seeds=(0,))
 
 
 def test_every_entry_has_exactly_the_contract_keys_and_the_grid_is_complete(short_envelope):
     res = short_envelope
-    assert len(res.entries) == 5 * 14 and res.flights == 5 * 14
+    air = res.sensing_air["entries"]
+    assert len(res.entries) == 5 * 14 and len(air) == 2 * len(envelope_air.DESIGNS) * 3
+    assert res.flights == 5 * 14 + len(air)
     for e in res.entries:
         assert tuple(e) == envelope.ENTRY_KEYS
         assert e["case"] in ("none", "a", "b") and isinstance(e["recovered"], bool)
@@ -248,3 +256,56 @@ def test_motor_options_are_checked_with_one_line_errors():
     assert controllers.make("mm-l1-motor", design).delay_steps == 2
     slow = make_design(AnalyticModel(load_vehicle(None).params), 1e-2)
     assert controllers.make("mm-l1-motor", slow).delay_steps == 0
+
+
+# --- measured states and air (issue #15 item 4) ----------------------------------------------
+
+
+def test_the_sensing_and_air_rows_fly_each_design_on_each_variant_and_seed():
+    runs = envelope_air.air_runs()
+    n = len(envelope_air.VARIANTS) * len(envelope_air.DESIGNS) * 3 * len(envelope_air.SEEDS)
+    assert len(runs) == n == len({a.run.key for a in runs}) == len({a.run.scenario for a in runs})
+    wind = [a.run.scenario for a in runs if a.run.variant == "wind + turbulence"]
+    assert all(sc.faults[:2] == envelope_air.WIND_FAULTS and sc.sensors == "ideal"
+               and dict(sc.plant_params) == {"density": 1.204, "rotor_drag": 0.138} for sc in wind)
+    mocap_b = [a for a in runs if a.run.variant == "mocap" and a.run.case == "b"]
+    assert {a.run.scenario.faults for a in mocap_b} == {("invert:rotor=1,factor=0.5@8",)}
+    assert {a.seed for a in mocap_b} == set(envelope_air.SEEDS)
+    claims = envelope_air.claim_runs()
+    assert len(claims) == len(envelope_air.VARIANTS) * len(paper_runs())
+
+
+def test_a_sensing_and_air_entry_is_what_its_flight_measures(short_envelope):
+    """Entries carry exactly their keys; a wind flight measures "after the fault" from the rotor
+    fault, not from the wind at take-off; the numbers are those of the same flight flown alone."""
+    res = short_envelope
+    entries = res.sensing_air["entries"]
+    assert all(tuple(e) == envelope_air.ENTRY_KEYS for e in entries)
+    e = next(e for e in entries if e["variant"] == "wind + turbulence" and e["controller"] == "mm-l1"
+             and e["options"] == "" and e["case"] == "b")
+    sc = replace(Scenario(controller="mm-l1", faults=(*envelope_air.WIND_FAULTS, "invert:rotor=1,factor=0.5@1.5"),
+                          duration=4.0, seed=0, climb=0.0), plant_params=envelope_air.AIR)
+    result = Rollout(sc).run()
+    s = summarise(result)
+    assert e["max_error"] == s["max_position_error_after_fault"] == float(result.position_error[result.t >= 1.5].max())
+    assert e["final_error"] == s["final_position_error"] and e["final_model"] == s["final_model"]
+    assert s["first_switch_delay"] is None or s["first_switch_delay"] < 1.0  # from 1.5 s, not from 0
+    text = "\n".join(envelope_air.render(res.sensing_air, [], None))
+    for label in ("mocap", "wind + turbulence"):
+        for ctrl, _, shown in envelope_air.DESIGNS:
+            assert f"| {label} | `{ctrl}`{' (' + shown + ')' if shown else ''} |" in text
+    json.dumps(envelope.summary_keys(res)["envelope_sensing_air"], allow_nan=False)
+
+
+def test_the_survival_table_puts_each_variants_claims_in_its_column():
+    def claims(*ok):
+        return [{"claim": f"c{i}", "measured": "m", "reproduced": v, "source": "paper"} for i, v in enumerate(ok)]
+
+    data = {"entries": [{"variant": "gnss", "controller": "l1", "options": "", "case": c, "seed": 0,
+                         "recovered": False, "max_error": 0.3, "final_error": 0.14, "chatter": 5.0,
+                         "final_model": None, "first_switch_delay": None} for c in ("none", "a", "b")],
+            "variants": {"gnss": {"runs": {}, "claims": claims(False, True)}}}
+    text = "\n".join(envelope_air.render(data, claims(True, False), claims(True, True)))
+    assert "| c0 | paper | yes | yes | **no** |" in text and "| c1 | paper | yes | **no** | yes |" in text
+    assert "- **gnss**: 1 of the paper's 2 claims hold." in text
+    assert "| gnss | `l1` | 0/4 rec." not in text and "| gnss | `l1` | 0/1 rec.; 0.3 / 0.14 m |" in text
