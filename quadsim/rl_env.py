@@ -12,33 +12,54 @@
 
 The physics is a :class:`dm_control.mujoco.Physics` wrapping the very ``MjModel`` that
 :func:`quadsim.vehicle.load_vehicle` compiles (no second copy of the XML), so the
-:class:`~faults.FaultSchedule` edits what the agent flies. Per control step (``before_step``)
-the task brings the faults up to date for the current time, lets stuck-rotor faults freeze
-their commands, and writes the commands to the rotor actuators; MuJoCo clamps them to the
-actuators' ``ctrlrange``.
+:class:`~faults.FaultSchedule` edits what the agent flies.
+
+**Plant components.** ``plant``, ``plant_params``, ``sensors``, ``sensor_params`` and ``seed``
+are the :class:`~quadsim.scenario.Scenario` keys of the same names, and the components they ask
+for are built by the loop's own builder (:func:`quadsim.components.scenario_components`): the
+motor lag, command delay and rotor inertia (:mod:`quadsim.actuators`), the air (:mod:`quadsim.air`:
+body and rotor drag, the ``wind``/``gust`` faults' air velocity) and the sensors and estimator
+(:mod:`quadsim.sensors`). When any is built, the environment is ``quadsim run``'s generic loop
+run at the physics rate with the agent's action as the controller's output, held over the
+agent period (:class:`PlantSteps`): every physics step, events (the fault schedule's included),
+environment, sensing, command, actuator, one ``mujoco.mj_step``. The agent's ``state`` is then
+what a controller would measure (the estimate with ``sensors`` other than ``ideal``, which
+also adds a ``true_state`` observation); reward and termination stay on the truth.
+
+**Without plant components** (the defaults, or ``plant="paper"``) the environment is what it
+always was, bit for bit: per agent step (``before_step``) the task brings the faults up to date
+for the current time, lets stuck-rotor faults freeze their commands, and writes the commands to
+the rotor actuators; dm_control steps the physics; MuJoCo clamps the commands to the
+actuators' ``ctrlrange``. (So a fault that starts between two agent steps acts from the next
+agent step here, and from the next physics step with plant components, as in ``quadsim run``.)
 
 Observations (float64): ``state`` (12,) the paper-frame state
 ``x = [U V W P Q R X Y Z phi theta psi]`` (body FRD velocity [m/s] and rates [rad/s], NED
-position [m], ZYX Euler angles [rad]); ``reference`` (4,) ``[X Y Z psi]`` (NED [m], [rad]):
-the initial hover pose held, or the paper's climb if ``climb`` is given.
+position [m], ZYX Euler angles [rad]) as measured; ``reference`` (4,) ``[X Y Z psi]`` (NED [m],
+[rad]): the initial hover pose held, or the paper's climb if ``climb`` is given; with
+``sensors`` other than ``ideal``, ``true_state`` (12,), the plant's state in the same frame.
 Actions: rotor commands u (4,) [V^2] in rotor order 1-4, bounds from the ctrlrange
 (``[-u_max, u_max]`` bidirectional, ``[0, u_max]`` unidirectional).
-Reward: ``-||p - r||`` [m], the position error. An episode ends at ``time_limit`` (discount 1)
-or when the flight is lost by the loop's own test (:func:`quadsim.sim.divergence_code`:
-non-finite state, MuJoCo instability warning, position error > 10 m, tilt > 90 deg, the
-vehicle touching something), with discount 0. The fault schedule is the loop's: model and
-environment faults (wind included) edit the physics, command faults filter the action, and
-sensing faults act on the observed ``state``.
+Reward: ``-||p - r||`` [m], the true position error. An episode ends at ``time_limit`` (discount
+1) or when the flight is lost by the loop's own test on the true state
+(:func:`quadsim.sim.divergence_code`: non-finite state, MuJoCo instability warning, position
+error > 10 m, tilt > 90 deg, the vehicle touching something), with discount 0. The fault
+schedule is the loop's: model and environment faults (wind included) edit the physics, command
+faults filter the action, and sensing faults act on the observed ``state``.
 Randomness: the initial position is offset uniformly in ``[-initial_offset, initial_offset]``
 per NED axis from the ``random`` generator (seed or ``numpy.random.RandomState``), as in
-dm_control's suite: the same seed gives the same episode.
+dm_control's suite. The plant components draw from their own generator (sensor noise, gusts):
+episode 0 from ``numpy.random.default_rng(seed)``, the loop's generator for ``quadsim run
+--seed``, episode e >= 1 from ``default_rng(SeedSequence(seed, spawn_key=(e,)))``. The same
+``random`` and ``seed`` give the same episodes.
 """
 
 from __future__ import annotations
 
 import collections
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -49,27 +70,52 @@ from dm_env import specs
 
 from faults import FaultSchedule, parse_fault
 from quadsim import frames
+from quadsim.components import scenario_components
 from quadsim.errors import ConfigError
-from quadsim.scenario import Scenario
+from quadsim.hooks import HOOKS, Component, FlightContext
 from quadsim.loop_kernels import POSITION_LIMIT
 from quadsim.plant import vehicle_contacts, vehicle_geom_mask
 from quadsim.result import climb_reference
+from quadsim.scenario import Scenario
 from quadsim.vehicle import Vehicle, load_vehicle
 
 
 class QuadrotorPhysics(dm_mujoco.Physics):
     """dm_control Physics of one quadsim vehicle, with paper-frame read-outs.
 
-    Build with :meth:`from_vehicle`; the Physics shares the vehicle's ``MjModel``.
+    Build with :meth:`from_vehicle`; the Physics shares the vehicle's ``MjModel``. With
+    :attr:`plant_steps` set (the task does it when the scenario has plant components),
+    :meth:`step` runs the loop's cycle of hooks at every physics step instead of dm_control's
+    plain step.
     """
 
     vehicle: Vehicle
+    #: The plant components stepped at every physics step, or None (MuJoCo's step alone).
+    plant_steps: PlantSteps | None = None
 
     @classmethod
     def from_vehicle(cls, vehicle: Vehicle) -> QuadrotorPhysics:
         physics = cls.from_model(MjModel(vehicle.model))
         physics.vehicle = vehicle
         return physics
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` physics steps (dm_control's Environment calls this once per agent
+        step with its ``n_sub_steps``).
+
+        Without :attr:`plant_steps`, dm_control's own step (``mj_step`` n times, then
+        ``mj_step1`` to bring position-dependent fields up to date). With it, n times the loop's
+        cycle (:meth:`PlantSteps.step`), each ending in one ``mujoco.mj_step`` and no ``mj_step1``:
+        as in ``quadsim run``, ``data.sensordata`` then holds the readings MuJoCo computed at the
+        start of the last physics step, which is what the IMU model expects. MuJoCo warnings raise
+        dm_control's PhysicsError either way."""
+        steps = self.plant_steps
+        if steps is None:
+            super().step(nstep)
+            return
+        with self.check_invalid_state():
+            for _ in range(nstep):
+                steps.step(self)
 
     def paper_state(self) -> np.ndarray:
         """(12,) state x in the paper frame (see :mod:`quadsim.frames`)."""
@@ -81,14 +127,129 @@ class QuadrotorPhysics(dm_mujoco.Physics):
         self.data.ctrl[self.vehicle.actuator_ids] = u
 
     def rotor_commands(self) -> np.ndarray:
-        """(4,) the rotor commands as MuJoCo applies them (clamped to the ctrlrange) [V^2]."""
+        """(4,) the rotor controls as MuJoCo applies them (clamped to the ctrlrange) [V^2]: the
+        commands, or with a motor model the motor's output s|s| of the last physics step."""
         acts = self.vehicle.actuator_ids
         rng = self.model.actuator_ctrlrange[acts]
         return np.clip(self.data.ctrl[acts], rng[:, 0], rng[:, 1])
 
+    def rotor_thrusts(self) -> np.ndarray:
+        """(4,) rotor thrusts [N] MuJoCo applied over the last physics step: gear x actuator
+        force, after gear faults and the motor (the loop's ``thrust`` record, ``f1..f4``)."""
+        acts = self.vehicle.actuator_ids
+        return self.model.actuator_gear[acts, 2] * self.data.actuator_force[acts]
+
     def hover_keyframe(self) -> int | None:
         key = mujoco.mj_name2id(self.model.ptr, mujoco.mjtObj.mjOBJ_KEY, "hover")
         return key if key >= 0 else None
+
+
+class PlantSteps:
+    """A flight's components run at every physics step as :mod:`quadsim.sim`'s generic loop runs
+    them, with the control period equal to the physics step h and the agent's action in place of
+    the controller's output (held until the next action).
+
+    Physics step k, at t_k = k h, is two halves:
+
+    * :meth:`observe`: every component whose event is due at t_k acts (hook order: the fault
+      schedule before the actuator components, which re-assert their air after it), environment
+      components write the air's velocity, and the sensing components turn the true state x_k
+      into the measurement (the estimate, with sensors);
+    * :meth:`step`: command components filter the held action (the delay line, then stuck
+      rotors), the result goes to MuJoCo's controls, actuator components edit those controls
+      and the free joint's applied forces (motor, rotor inertia, rotor drag), one ``mj_step``.
+
+    The task runs the observe half of the step an agent action ends on when it ends
+    (``after_step``), so the agent's observation is the measurement at that time; the next
+    :meth:`step` does not run it again. Each component's own Python method is called (they call
+    its compiled kernel), so the values are the loop's.
+
+    Args:
+        components: the flight's components (any order; sorted into hook order, stable).
+        vehicle: the flown vehicle (actuator ids, free joint addresses).
+        h: the physics step [s].
+    """
+
+    def __init__(self, components: Sequence[Component], vehicle: Vehicle, h: float):
+        self.components: list[Component] = sorted(components, key=lambda c: HOOKS.index(c.hook))
+        hooked = {hook: [c for c in self.components if c.hook == hook] for hook in HOOKS}
+        # As the loop's _stepped(): environment components act every step only through a kernel.
+        self._environment = [c for c in hooked["environment"] if c.kernel() is not None]
+        self._sensing, self._command, self._actuator = hooked["sensing"], hooked["command"], hooked["actuator"]
+        self._vehicle = vehicle
+        self.h = float(h)
+        #: Index of the physics step the plant is at (its state is x_k).
+        self.k = 0
+        self._observed = -1
+        self._measured = np.zeros(12)
+        self._action = np.zeros(len(vehicle.actuator_ids))
+
+    def reset(self, physics: QuadrotorPhysics, rng: np.random.Generator) -> None:
+        """Prepare for an episode from the physics' present state (the loop's reset): derived
+        quantities computed with the rotors on (``mj_forward``), every component bound and reset
+        with this episode's generator, the held command the reset's controls (the hover trim)."""
+        model, data = physics.model.ptr, physics.data.ptr
+        mujoco.mj_forward(model, data)
+        ctx = FlightContext(model, data, self._vehicle, self.h, self.h, rng)
+        for c in self.components:
+            c.bind(ctx)
+            c.reset(ctx)
+        self.k, self._observed = 0, -1
+        self._action[:] = data.ctrl[self._vehicle.actuator_ids]
+
+    def hold(self, action: np.ndarray) -> None:
+        """The agent's rotor commands (4,) [V^2], held from the next physics step on."""
+        self._action[:] = np.asarray(action, dtype=float)
+
+    def observe(self, physics: QuadrotorPhysics) -> np.ndarray:
+        """The first half of physics step k (once per k): events, environment, sensing. Returns
+        the measured state (12,) (paper frame) at t_k; an internal array, copy what you keep."""
+        if self._observed == self.k:
+            return self._measured
+        k, t = self.k, self.k * self.h
+        for c in self.components:
+            if t >= c.next_change():
+                c.update(t)
+        wind = physics.model.ptr.opt.wind
+        for c in self._environment:
+            c.environment(k, t, wind)
+        x = physics.paper_state()
+        for c in self._sensing:
+            x = c.sense(k, t, x)
+        self._measured = np.array(x, dtype=float)
+        self._observed = k
+        return self._measured
+
+    def step(self, physics: QuadrotorPhysics) -> None:
+        """Physics step k with the held action (its observe half first, if not yet run)."""
+        self.observe(physics)
+        k, t = self.k, self.k * self.h
+        u = self._action.copy()
+        for c in self._command:
+            c.filter(k, t, u)
+        model, data = physics.model.ptr, physics.data.ptr
+        acts = self._vehicle.actuator_ids
+        data.ctrl[acts] = u
+        if self._actuator:
+            v = self._vehicle.qvel_adr
+            qvel, qfrc = data.qvel[v : v + 6], data.qfrc_applied[v : v + 6]
+            qfrc[:] = 0.0  # actuator components add to the free joint's applied forces
+            ctrl4 = data.ctrl[acts]
+            for c in self._actuator:
+                c.actuate(k, t, ctrl4, qvel, qfrc)
+            data.ctrl[acts] = ctrl4
+        mujoco.mj_step(model, data)
+        self.k += 1
+
+
+def _pairs(key: str, params: Mapping[str, Any] | Sequence[tuple[str, Any]]) -> tuple[tuple[str, Any], ...]:
+    """A settings table as the Scenario's sorted (key, value) pairs; ConfigError unless it is a
+    mapping or a sequence of (name, value) pairs."""
+    items = params.items() if isinstance(params, Mapping) else params
+    if isinstance(items, str) or not all(isinstance(p, (tuple, list)) and len(p) == 2 and isinstance(p[0], str)
+                                         for p in items):
+        raise ConfigError(f"{key} must be a mapping of setting names to values, got {params!r}")
+    return tuple(sorted((name, value) for name, value in items))
 
 
 class FaultyHover(control.Task):
@@ -100,23 +261,44 @@ class FaultyHover(control.Task):
         climb: altitude gain of the reference [m] (the paper's quintic climb), 0 = hover.
         initial_offset: half-width of the uniform initial position offset [m].
         random: seed or ``numpy.random.RandomState`` (dm_control convention).
+        plant, plant_params, sensors, sensor_params, seed: the Scenario keys of the plant
+            components (see :func:`make_env`); ConfigError for a bad preset, key or value.
     """
 
     def __init__(self, faults: Sequence[str], vehicle: Vehicle, climb: float = 0.0,
-                 initial_offset: float = 0.1, random: int | np.random.RandomState | None = None):
+                 initial_offset: float = 0.1, random: int | np.random.RandomState | None = None, *,
+                 plant: str | None = None, plant_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
+                 sensors: str = "ideal", sensor_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
+                 seed: int = 0):
         if not math.isfinite(initial_offset) or initial_offset < 0:
             raise ConfigError(f"initial_offset must be a finite distance >= 0 m, got {initial_offset}")
         self.random = random if isinstance(random, np.random.RandomState) else np.random.RandomState(random)
         self.fault_specs = tuple(faults)
         self.schedule = FaultSchedule([parse_fault(s) for s in self.fault_specs], vehicle)
-        self.scenario = Scenario(faults=self.fault_specs, climb=climb,
-                                 rotor_direction=vehicle.rotor_direction)
+        self.scenario = Scenario(faults=self.fault_specs, climb=climb, rotor_direction=vehicle.rotor_direction,
+                                 plant=plant, plant_params=_pairs("plant_params", plant_params), sensors=sensors,
+                                 sensor_params=_pairs("sensor_params", sensor_params), seed=seed)
         self.initial_offset = initial_offset
         self._vehicle = vehicle
         self._reference = None
         self._vehicle_geom = vehicle_geom_mask(vehicle.model, vehicle.body_id)
         self._warnings_at_reset = None
         self._sensing = [f for f in self.schedule.components() if f.hook == "sensing"]
+        # The loop's builder, with the control period the physics step (the loop at the physics
+        # rate): the same components, with the same checks, as `quadsim run` builds.
+        h = float(vehicle.model.opt.timestep)
+        built = scenario_components(self.scenario, vehicle, h, h)
+        #: The plant components of the scenario (empty: the plain environment) and PlantSteps.
+        self.plant_steps = PlantSteps([*built, self.schedule, *self.schedule.components()], vehicle, h) if built else None
+        self.components: list[Component] = self.plant_steps.components if built else []
+        self._true_state = self.scenario.sensors != "ideal"
+        self._episode = 0
+
+    def flight_rng(self, episode: int) -> np.random.Generator:
+        """The plant components' generator of episode ``episode`` (0-based): the loop's
+        ``default_rng(seed)`` first, then independent children of the same seed."""
+        return np.random.default_rng(np.random.SeedSequence(self.scenario.seed,
+                                                            spawn_key=(episode,) if episode else ()))
 
     def initialize_episode(self, physics: QuadrotorPhysics) -> None:
         self.schedule.reset()  # pristine model: the previous episode's faults are gone
@@ -128,27 +310,48 @@ class FaultyHover(control.Task):
         q = self._vehicle.qpos_adr
         physics.data.qpos[q : q + 3] += frames.T_FLIP @ offset_ned  # NED -> MuJoCo z-up world
         self._warnings_at_reset = physics.data.warning.number.copy()
+        if self.plant_steps is not None:
+            physics.plant_steps = self.plant_steps
+            self.plant_steps.reset(physics, self.flight_rng(self._episode))
+            self.plant_steps.observe(physics)  # step 0's events and measurement, on the actuated reset
+        self._episode += 1
 
     def before_step(self, action: np.ndarray, physics: QuadrotorPhysics) -> None:
+        if self.plant_steps is not None:
+            self.plant_steps.hold(action)  # the components run in physics.step, every physics step
+            return
         t = physics.data.time
         self.schedule.update(t)
         u = self.schedule.apply_command(t, np.array(action, dtype=float, copy=True))
         physics.set_rotor_commands(u)
+
+    def after_step(self, physics: QuadrotorPhysics) -> None:
+        if self.plant_steps is not None:
+            self.plant_steps.observe(physics)
 
     def reference(self, physics: QuadrotorPhysics) -> np.ndarray:
         """(4,) reference [X Y Z psi] at the physics time (NED [m], [rad])."""
         return self._reference(physics.data.time).copy()
 
     def get_observation(self, physics: QuadrotorPhysics) -> collections.OrderedDict:
-        t = physics.data.time
-        x = physics.paper_state().copy()
-        for f in self._sensing:  # what the agent measures
-            x = np.array(f.sense(0, t, x), dtype=float)
-        return collections.OrderedDict(state=x, reference=self.reference(physics))
+        if self.plant_steps is not None:
+            x = self.plant_steps.observe(physics).copy()  # sensing faults are among its components
+        else:
+            t = physics.data.time
+            x = physics.paper_state().copy()
+            for f in self._sensing:  # what the agent measures
+                x = np.array(f.sense(0, t, x), dtype=float)
+        obs = collections.OrderedDict(state=x, reference=self.reference(physics))
+        if self._true_state:
+            obs["true_state"] = physics.paper_state().copy()
+        return obs
 
     def observation_spec(self, physics: QuadrotorPhysics) -> collections.OrderedDict:
-        return collections.OrderedDict(state=specs.Array((12,), np.float64, name="state"),
-                                       reference=specs.Array((4,), np.float64, name="reference"))
+        out = collections.OrderedDict(state=specs.Array((12,), np.float64, name="state"),
+                                      reference=specs.Array((4,), np.float64, name="reference"))
+        if self._true_state:
+            out["true_state"] = specs.Array((12,), np.float64, name="true_state")
+        return out
 
     def action_spec(self, physics: QuadrotorPhysics) -> specs.BoundedArray:
         rng = physics.model.actuator_ctrlrange[self._vehicle.actuator_ids]
@@ -175,9 +378,11 @@ class FaultyHover(control.Task):
 
 def make_env(faults: Sequence[str] = (), rotor_direction: str = "bidirectional", time_limit: float = 10.0,
              control_timestep: float = 0.01, climb: float = 0.0, initial_offset: float = 0.1,
-             model: str | None = None, random: int | np.random.RandomState | None = None
-             ) -> control.Environment:
-    """A dm_control Environment of the quadsim vehicle with a fault schedule.
+             model: str | None = None, random: int | np.random.RandomState | None = None, *,
+             plant: str | None = None, plant_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
+             sensors: str = "ideal", sensor_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
+             seed: int = 0) -> control.Environment:
+    """A dm_control Environment of the quadsim vehicle with a fault schedule and plant components.
 
     Args:
         faults: fault specs, e.g. ``["invert:rotor=1,factor=0.5@2"]`` (SpecError if malformed).
@@ -187,13 +392,25 @@ def make_env(faults: Sequence[str] = (), rotor_direction: str = "bidirectional",
         climb: altitude gain of the reference [m] (0 = hold the hover pose).
         initial_offset: half-width of the random initial position offset [m].
         model: MJCF file (default the Draganfly X-pro).
-        random: seed or RandomState of the episode randomness.
+        random: seed or RandomState of the episode randomness (initial offset).
+        plant: plant preset, "paper" (the ideal actuator) or "realistic" (motor lag, delay, rotor
+            inertia), or None: the model file's own numerics (the X-pro has none).
+        plant_params: ``[plant]`` table: motor_tau, motor_tau_up, motor_tau_down, delay [s],
+            rotor_inertia [kg m^2], rotor_speed_constant [rad/s per V]; the air's density
+            [kg/m^3] and rotor_drag [N per m/s] (a mapping or (key, value) pairs).
+        sensors: sensing preset, "ideal" (the true state), "mocap" or "gnss".
+        sensor_params: ``[sensors]`` table overrides (keys of :data:`quadsim.sensors.KEYS`).
+        seed: seed of the plant components' generator (sensor noise, gusts), an int >= 0.
+
+    Raises:
+        ConfigError: one line, for a bad time limit, agent period, preset, key or value.
     """
     if not math.isfinite(time_limit) or time_limit <= 0:
         raise ConfigError(f"time_limit must be a positive number of seconds, got {time_limit}")
     vehicle = load_vehicle(model, rotor_direction)
     physics = QuadrotorPhysics.from_vehicle(vehicle)
-    task = FaultyHover(faults, vehicle, climb=climb, initial_offset=initial_offset, random=random)
+    task = FaultyHover(faults, vehicle, climb=climb, initial_offset=initial_offset, random=random, plant=plant,
+                       plant_params=plant_params, sensors=sensors, sensor_params=sensor_params, seed=seed)
     try:
         return control.Environment(physics, task, time_limit=time_limit, control_timestep=control_timestep)
     except ValueError as exc:
