@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from quadsim import frames
-from quadsim.errors import SpecError
+from quadsim.errors import ConfigError, SpecError
 from quadsim.rl_env import make_env
 
 DT = 0.01  # [s] control timestep used below
@@ -160,3 +160,213 @@ def test_the_environment_ends_an_episode_by_the_loops_own_divergence_test():
     assert DIVERGENCE_REASONS[code] == "tilt > 90 deg"
     step = env.step(np.full(4, 52.5))
     assert step.last() and step.discount == 0.0
+
+
+# ------------------------------------------------------------------ the plant components
+
+
+H = 0.001  # [s] the X-pro's physics step
+N_SUB = int(round(DT / H))  # physics steps per agent step
+
+
+def flown(env, actions):
+    """Reset, then one env step per action: the observations (len(actions) + 1 rows each, by
+    key) and the rotor thrusts [N] MuJoCo applied over the last physics step of each agent step."""
+    ts = env.reset()
+    obs = {k: [v] for k, v in ts.observation.items()}
+    thrust = []
+    for a in actions:
+        ts = env.step(a)
+        for k, v in ts.observation.items():
+            obs[k].append(v)
+        thrust.append(env.physics.rotor_thrusts().copy())
+    return {k: np.array(v) for k, v in obs.items()}, np.array(thrust)
+
+
+def loop_flight(monkeypatch, actions, faults=(), **scenario_keys):
+    """quadsim.sim.Rollout at the physics rate with an open-loop controller that sends action K
+    over physics steps [K N_SUB, (K + 1) N_SUB): the loop's own flight of the same commands."""
+    from controllers.base import _REGISTRY, Controller
+    from quadsim.scenario import Scenario
+    from quadsim.sim import Rollout
+
+    class OpenLoop(Controller):
+        def reset(self, x0):
+            pass
+
+        def compute(self, t, x, r):
+            return np.array(actions[min(int(round(t / H)) // N_SUB, len(actions) - 1)], dtype=float)
+
+    monkeypatch.setitem(_REGISTRY, "test-open-loop", OpenLoop)
+    scenario = Scenario(controller="test-open-loop", faults=tuple(faults), duration=len(actions) * DT,
+                        control_rate=1.0 / H, **scenario_keys)
+    return Rollout(scenario).run()
+
+
+def random_actions(n, seed=0):
+    gen = np.random.default_rng(seed)
+    return [np.full(4, 52.5) + gen.uniform(-5, 5, 4) for _ in range(n)]
+
+
+def test_the_default_environment_builds_no_plant_component():
+    for env in (make_env(random=0), make_env(random=0, plant="paper")):
+        assert env.task.components == [] and env.task.plant_steps is None
+        assert env.physics.plant_steps is None
+    actions = random_actions(10)
+    a, _ = flown(make_env(random=4, control_timestep=DT), actions)
+    b, _ = flown(make_env(random=4, control_timestep=DT, plant="paper"), actions)
+    np.testing.assert_array_equal(a["state"], b["state"])  # the paper preset is today's plant
+
+
+def test_motor_lag_follows_the_closed_form_after_a_step_in_the_action():
+    """Motor law (quadsim/motor.py): s(t) = v + (s0 - v) e^(-t/tau), tau_up while |s| grows toward
+    |v|, tau_down while it falls; thrust k_f s|s| over each physics step from s at its end. After
+    a step in the action at an agent step, the thrust at the end of each later agent step is that
+    closed form at m agent periods, to rounding; without the motor it jumps at once."""
+    tau_up, tau_down = 0.03, 0.06
+    env = make_env(random=0, initial_offset=0.0, control_timestep=DT,
+                   plant_params={"motor_tau_up": tau_up, "motor_tau_down": tau_down})
+    ideal = make_env(random=0, initial_offset=0.0, control_timestep=DT)
+    p = env.physics.vehicle.params
+    k_f, u_h = np.asarray(p.thrust_coefficients, dtype=float), hover_command(env)
+    stepped = u_h * np.array([1.5, 0.6, 1.0, 1.0])  # rotor 1 spins up, rotor 2 down
+    actions = [u_h] * 3 + [stepped] * 6
+    _, thrust = flown(env, actions)
+    _, thrust_ideal = flown(ideal, actions)
+    np.testing.assert_allclose(thrust[:3], np.tile(k_f * u_h, (3, 1)), rtol=1e-14)  # at trim the motor is the ideal plant
+    np.testing.assert_allclose(thrust_ideal[3:], np.tile(k_f * stepped, (6, 1)), rtol=1e-14)
+    s0, v = np.sqrt(u_h), np.sqrt(stepped)
+    tau = np.array([tau_up, tau_down, tau_up, tau_down])
+    for m in range(1, 7):
+        s = v + (s0 - v) * np.exp(-m * DT / tau)
+        np.testing.assert_allclose(thrust[2 + m], k_f * s * np.abs(s), rtol=1e-12, atol=1e-12)
+    assert thrust[3, 0] < 0.5 * (k_f[0] * stepped[0] + k_f[0] * u_h[0])  # less than half-way after 10 ms
+    motor = next(c for c in env.task.components if c.hook == "actuator")
+    np.testing.assert_allclose(motor.state()[:2], v[:2] + (s0[:2] - v[:2]) * np.exp(-6 * DT / tau[:2]), rtol=1e-12)
+
+
+@pytest.mark.parametrize("keys, faults", [
+    ({"plant": "realistic"}, ()),
+    ({"plant_params": {"density": 1.204, "rotor_drag": 0.138}}, ("wind:vx=3,vy=-2@0", "gust:intensity=7.7@0.05")),
+    ({"sensors": "mocap", "seed": 3}, ()),
+    ({"sensors": "gnss", "plant": "realistic", "plant_params": {"rotor_drag": 0.138}, "seed": 5},
+     ("wind:vx=3,vy=-2,ramp=0.05@0.013", "invert:rotor=1,factor=0.5@0.045", "stuck:rotor=3@0.07")),
+], ids=["realistic", "air+wind+gust", "mocap", "gnss+realistic+faults-between-agent-steps"])
+def test_the_environment_flies_the_loops_plant_bit_for_bit(monkeypatch, keys, faults):
+    """The env and quadsim.sim.Rollout (the loop at the physics rate, an open-loop controller
+    holding each action over the agent period) fly the same commands: the same true states,
+    rotor thrusts and measured states, bit for bit (motor, delay, rotor inertia, drag, wind,
+    gusts and sensor noise from the same seed; faults at physics steps between agent steps)."""
+    actions = random_actions(12, seed=1)
+    env = make_env(faults=list(faults), random=0, initial_offset=0.0, control_timestep=DT, **keys)
+    obs, thrust = flown(env, actions)
+    result = loop_flight(monkeypatch, actions, faults, **keys)
+    rows = np.arange(len(actions) + 1) * N_SUB
+    truth = obs.get("true_state", obs["state"])
+    np.testing.assert_array_equal(truth, result.x[rows])
+    np.testing.assert_array_equal(thrust, result.thrust[rows[1:] - 1])
+    np.testing.assert_array_equal(obs["state"][:-1], result.measured[rows[:-1]])
+
+
+def test_a_steady_wind_drags_the_vehicle_as_the_analytic_air_says():
+    """A 3.6 m/s wind (NED (3, -2, 0)) with the air on: over the first agent period from hover at
+    rest, the NED horizontal velocity gained is the analytic body plus rotor drag
+    (quadsim.air_terms.air_wrench at the hover state and command) over the mass, to 1 % (the drag
+    falls by ~0.3 % as the vehicle picks up speed), and it points downwind."""
+    from quadsim.air import AirSettings
+    from quadsim.air_terms import AnalyticAir, air_wrench
+    from quadsim.vehicle import load_vehicle
+
+    wind = np.array([3.0, -2.0, 0.0])
+    env = make_env(faults=["wind:vx=3,vy=-2@0"], random=0, initial_offset=0.0, control_timestep=DT,
+                   plant_params={"density": 1.204, "rotor_drag": 0.138})
+    u_h = hover_command(env)
+    obs, _ = flown(env, [u_h])
+    x0, x1 = obs["state"]
+    air = AnalyticAir.of(load_vehicle(), AirSettings(1.204, 0.138))
+    force_frd = air_wrench(x0, u_h, wind, air)[0:3]
+    r = frames.euler_to_rotation_ned(*x0[frames.PHI:frames.PSI + 1])
+    accel_ned = r @ force_frd / env.physics.vehicle.params.mass
+    gained = (frames.euler_to_rotation_ned(*x1[9:12]) @ x1[frames.U:frames.W + 1])[0:2] / DT
+    np.testing.assert_allclose(gained, accel_ned[0:2], rtol=1e-2)
+    assert gained @ wind[0:2] > 0.9 * np.linalg.norm(gained) * np.linalg.norm(wind[0:2])  # downwind
+    still, _ = flown(make_env(random=0, initial_offset=0.0, control_timestep=DT,
+                              plant_params={"density": 1.204, "rotor_drag": 0.138}), [u_h])
+    assert np.max(np.abs(still["state"][1][frames.U:frames.W + 1])) < 1e-9  # no wind, no drag at rest
+
+
+def test_mocap_observations_carry_noise_of_the_configured_size_and_the_seed_fixes_them():
+    """sensors="mocap": the motion-capture position samples the estimator is given differ from the
+    true position by white noise of the preset's 1 mm (heading 5 mrad), the observed state is the
+    estimate (within a few mm of the truth, never equal to it), the truth is in ``true_state``,
+    and the same seeds give the same observations while another sensor seed does not."""
+    from quadsim.sensors import PRESETS, Sensing
+
+    n = 100
+    env = make_env(random=0, initial_offset=0.0, control_timestep=DT, sensors="mocap", seed=3)
+    sensing = next(c for c in env.task.components if isinstance(c, Sensing))
+    u_h = hover_command(env)
+    env.reset()
+    pos_err, head_err, est_err = [], [], []
+    for _ in range(n):
+        ts = env.step(u_h)
+        x_true = ts.observation["true_state"]
+        np.testing.assert_array_equal(x_true, env.physics.paper_state())
+        pos_err.append(sensing.measurement("position") - x_true[frames.POSITION])
+        head_err.append(sensing.measurement("heading")[0] - x_true[frames.PSI])
+        est_err.append(ts.observation["state"][frames.POSITION] - x_true[frames.POSITION])
+    preset = PRESETS["mocap"]
+    # The open-loop hover stays put, so the samples' error is the noise alone (300 and 100 draws).
+    assert np.std(pos_err) == pytest.approx(preset.position_noise[0], rel=0.15)
+    assert np.abs(np.mean(pos_err)) < 3 * preset.position_noise[0] / np.sqrt(3 * n)
+    assert np.std(head_err) == pytest.approx(preset.heading_noise, rel=0.25)
+    est_rms = np.sqrt(np.mean(np.square(est_err)))
+    assert 1e-5 < est_rms < 3 * preset.position_noise[0]
+
+    actions = [u_h] * 20
+    first, _ = flown(make_env(random=0, control_timestep=DT, sensors="mocap", seed=3), actions)
+    again, _ = flown(make_env(random=0, control_timestep=DT, sensors="mocap", seed=3), actions)
+    other, _ = flown(make_env(random=0, control_timestep=DT, sensors="mocap", seed=4), actions)
+    for key in ("state", "true_state"):
+        np.testing.assert_array_equal(first[key], again[key])
+    np.testing.assert_array_equal(first["true_state"], other["true_state"])  # open loop: same truth
+    assert not np.array_equal(first["state"], other["state"])  # other noise
+
+
+def test_each_episode_draws_new_sensor_noise_the_same_way_every_time():
+    actions = [np.full(4, 52.5)] * 5
+    a = make_env(random=0, control_timestep=DT, sensors="mocap", seed=2)
+    b = make_env(random=0, control_timestep=DT, sensors="mocap", seed=2)
+    a1, a2 = flown(a, actions)[0], flown(a, actions)[0]
+    b1, b2 = flown(b, actions)[0], flown(b, actions)[0]
+    np.testing.assert_array_equal(a2["state"], b2["state"])
+    np.testing.assert_array_equal(a1["state"], b1["state"])
+    assert not np.array_equal(a1["state"] - a1["true_state"], a2["state"] - a2["true_state"])
+
+
+def test_with_sensors_the_specs_name_the_true_state():
+    env = make_env(random=0, time_limit=0.03, control_timestep=DT, sensors="gnss")
+    spec = env.observation_spec()
+    assert list(spec) == ["state", "reference", "true_state"]
+    obs, _ = flown(env, [hover_command(env)] * 3)
+    for name, s in spec.items():
+        for row in obs[name]:
+            s.validate(row)
+
+
+@pytest.mark.parametrize("keys, match", [
+    ({"plant": "fast"}, "unknown plant preset 'fast'"),
+    ({"plant_params": {"motor_tau": -0.1}}, "motor_tau must be a finite number >= 0"),
+    ({"plant_params": {"warp": 1.0}}, "unknown plant setting 'warp'"),
+    ({"plant_params": {"delay": 0.0015}}, "not a whole number of physics steps"),
+    ({"plant_params": "motor_tau=0.1"}, "plant_params must be a mapping"),
+    ({"sensors": "lidar"}, "unknown sensors preset 'lidar'"),
+    ({"sensors": "mocap", "sensor_params": {"position_noise": -1.0}}, "position_noise must be >= 0"),
+    ({"sensors": "mocap", "sensor_params": {"position_rate": 300.0}}, "does not divide"),
+    ({"sensor_params": {"position_noise": 0.01}}, "no effect with sensors = 'ideal'"),
+    ({"seed": -1}, "seed must be an integer"),
+])
+def test_bad_plant_and_sensor_settings_are_one_line_config_errors(keys, match):
+    with pytest.raises(ConfigError, match=match) as info:
+        make_env(**keys)
+    assert "\n" not in str(info.value)
