@@ -161,8 +161,8 @@ class PlantSteps:
 
     The task runs the observe half of the step an agent action ends on when it ends
     (``after_step``), so the agent's observation is the measurement at that time; the next
-    :meth:`step` does not run it again. Each component's own Python method is called (they call
-    its compiled kernel), so the values are the loop's.
+    :meth:`step` does not run it again. Each component's own Python method is called (which
+    calls its compiled kernel), so the values are the loop's.
 
     Args:
         components: the flight's components (any order; sorted into hook order, stable).
@@ -175,7 +175,8 @@ class PlantSteps:
         hooked = {hook: [c for c in self.components if c.hook == hook] for hook in HOOKS}
         # As the loop's _stepped(): environment components act every step only through a kernel.
         self._environment = [c for c in hooked["environment"] if c.kernel() is not None]
-        self._sensing, self._command, self._actuator = hooked["sensing"], hooked["command"], hooked["actuator"]
+        self._sensing, self._command = hooked["sensing"], hooked["command"]
+        self._actuator = hooked["actuator"]
         self._vehicle = vehicle
         self.h = float(h)
         #: Index of the physics step the plant is at (its state is x_k).
@@ -246,10 +247,13 @@ def _pairs(key: str, params: Mapping[str, Any] | Sequence[tuple[str, Any]]) -> t
     """A settings table as the Scenario's sorted (key, value) pairs; ConfigError unless it is a
     mapping or a sequence of (name, value) pairs."""
     items = params.items() if isinstance(params, Mapping) else params
-    if isinstance(items, str) or not all(isinstance(p, (tuple, list)) and len(p) == 2 and isinstance(p[0], str)
-                                         for p in items):
+
+    def pair(p: Any) -> bool:
+        return isinstance(p, (tuple, list)) and len(p) == 2 and isinstance(p[0], str)
+
+    if isinstance(items, str) or not all(pair(p) for p in items):
         raise ConfigError(f"{key} must be a mapping of setting names to values, got {params!r}")
-    return tuple(sorted((name, value) for name, value in items))
+    return tuple(sorted(((name, value) for name, value in items), key=lambda p: p[0]))
 
 
 class FaultyHover(control.Task):
@@ -275,9 +279,10 @@ class FaultyHover(control.Task):
         self.random = random if isinstance(random, np.random.RandomState) else np.random.RandomState(random)
         self.fault_specs = tuple(faults)
         self.schedule = FaultSchedule([parse_fault(s) for s in self.fault_specs], vehicle)
-        self.scenario = Scenario(faults=self.fault_specs, climb=climb, rotor_direction=vehicle.rotor_direction,
-                                 plant=plant, plant_params=_pairs("plant_params", plant_params), sensors=sensors,
-                                 sensor_params=_pairs("sensor_params", sensor_params), seed=seed)
+        self.scenario = Scenario(
+            faults=self.fault_specs, climb=climb, rotor_direction=vehicle.rotor_direction, plant=plant,
+            plant_params=_pairs("plant_params", plant_params), sensors=sensors,
+            sensor_params=_pairs("sensor_params", sensor_params), seed=seed)
         self.initial_offset = initial_offset
         self._vehicle = vehicle
         self._reference = None
@@ -288,8 +293,11 @@ class FaultyHover(control.Task):
         # rate): the same components, with the same checks, as `quadsim run` builds.
         h = float(vehicle.model.opt.timestep)
         built = scenario_components(self.scenario, vehicle, h, h)
-        #: The plant components of the scenario (empty: the plain environment) and PlantSteps.
-        self.plant_steps = PlantSteps([*built, self.schedule, *self.schedule.components()], vehicle, h) if built else None
+        #: The flight's components in hook order (the built ones, the schedule and its faults)
+        #: and their runner; empty and None when the scenario builds no plant component.
+        self.plant_steps: PlantSteps | None = None
+        if built:
+            self.plant_steps = PlantSteps([*built, self.schedule, *self.schedule.components()], vehicle, h)
         self.components: list[Component] = self.plant_steps.components if built else []
         self._true_state = self.scenario.sensors != "ideal"
         self._episode = 0
@@ -409,8 +417,9 @@ def make_env(faults: Sequence[str] = (), rotor_direction: str = "bidirectional",
         raise ConfigError(f"time_limit must be a positive number of seconds, got {time_limit}")
     vehicle = load_vehicle(model, rotor_direction)
     physics = QuadrotorPhysics.from_vehicle(vehicle)
-    task = FaultyHover(faults, vehicle, climb=climb, initial_offset=initial_offset, random=random, plant=plant,
-                       plant_params=plant_params, sensors=sensors, sensor_params=sensor_params, seed=seed)
+    task = FaultyHover(faults, vehicle, climb=climb, initial_offset=initial_offset, random=random,
+                       plant=plant, plant_params=plant_params, sensors=sensors, sensor_params=sensor_params,
+                       seed=seed)
     try:
         return control.Environment(physics, task, time_limit=time_limit, control_timestep=control_timestep)
     except ValueError as exc:

@@ -233,7 +233,8 @@ def test_motor_lag_follows_the_closed_form_after_a_step_in_the_action():
     actions = [u_h] * 3 + [stepped] * 6
     _, thrust = flown(env, actions)
     _, thrust_ideal = flown(ideal, actions)
-    np.testing.assert_allclose(thrust[:3], np.tile(k_f * u_h, (3, 1)), rtol=1e-14)  # at trim the motor is the ideal plant
+    # At trim the motor is the ideal plant.
+    np.testing.assert_allclose(thrust[:3], np.tile(k_f * u_h, (3, 1)), rtol=1e-14)
     np.testing.assert_allclose(thrust_ideal[3:], np.tile(k_f * stepped, (6, 1)), rtol=1e-14)
     s0, v = np.sqrt(u_h), np.sqrt(stepped)
     tau = np.array([tau_up, tau_down, tau_up, tau_down])
@@ -242,12 +243,14 @@ def test_motor_lag_follows_the_closed_form_after_a_step_in_the_action():
         np.testing.assert_allclose(thrust[2 + m], k_f * s * np.abs(s), rtol=1e-12, atol=1e-12)
     assert thrust[3, 0] < 0.5 * (k_f[0] * stepped[0] + k_f[0] * u_h[0])  # less than half-way after 10 ms
     motor = next(c for c in env.task.components if c.hook == "actuator")
-    np.testing.assert_allclose(motor.state()[:2], v[:2] + (s0[:2] - v[:2]) * np.exp(-6 * DT / tau[:2]), rtol=1e-12)
+    s6 = v + (s0 - v) * np.exp(-6 * DT / tau)
+    np.testing.assert_allclose(motor.state(), s6, rtol=1e-12)
 
 
 @pytest.mark.parametrize("keys, faults", [
     ({"plant": "realistic"}, ()),
-    ({"plant_params": {"density": 1.204, "rotor_drag": 0.138}}, ("wind:vx=3,vy=-2@0", "gust:intensity=7.7@0.05")),
+    ({"plant_params": {"density": 1.204, "rotor_drag": 0.138}},
+     ("wind:vx=3,vy=-2@0", "gust:intensity=7.7@0.05")),
     ({"sensors": "mocap", "seed": 3}, ()),
     ({"sensors": "gnss", "plant": "realistic", "plant_params": {"rotor_drag": 0.138}, "seed": 5},
      ("wind:vx=3,vy=-2,ramp=0.05@0.013", "invert:rotor=1,factor=0.5@0.045", "stuck:rotor=3@0.07")),
