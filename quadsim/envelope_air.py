@@ -240,7 +240,14 @@ def _survival_lines(per_variant: dict[str, dict], realistic_claims: list[dict],
              "position the hover error itself is about 0.1 m, see the no-fault column above).", ""]
     for label, claims in columns:
         paper = [c for c in claims if c["source"] == "paper"]
-        lines.append(f"- **{label}**: {sum(c['reproduced'] for c in paper)} of the paper's {len(paper)} claims hold.")
+        early = _lost_before_fault(per_variant.get(label, {}).get("runs", {}))
+        lines.append(f"- **{label}**: {sum(c['reproduced'] for c in paper)} of the paper's {len(paper)} claims hold."
+                     + (f" Lost before any fault: {early}." if early else ""))
+    if any(_lost_before_fault(data.get("runs", {})) for data in per_variant.values()):
+        lines += ["", "A multiple-model run lost before any fault switched on sensor noise at take-off: the paper's "
+                  "switching rule compares costs that are a few steps' prediction errors there (docs/sensing.md). "
+                  "`switching = {warmup = 0.5}` holds switches until the costs have filled (with K = 10, the last design "
+                  "of the table above, no seed is lost on mocap)."]
     lines += ["", "| claim | source | " + " | ".join(label for label, _ in columns) + " |",
               "|---|---|" + "---|" * len(columns)]
     for i, name in enumerate(names):
@@ -252,3 +259,13 @@ def _survival_lines(per_variant: dict[str, dict], realistic_claims: list[dict],
         lines.append(f"| {name} | {source} | " + " | ".join(cells) + " |")
     lines += ["", "What each run measured is in `summary.json` (`envelope_sensing_air.variants.LABEL.claims`).", ""]
     return lines
+
+
+def _lost_before_fault(runs: dict[str, dict]) -> str:
+    """The runs (paper keys) lost before their fault, or without one, with the time [s]: e.g.
+    MM-L1 switching on sensor noise at take-off ("" if none)."""
+    from quadsim.paper_runs import ONSET as PAPER_ONSET
+
+    lost = [(key, s["diverged_at"]) for key, s in runs.items()
+            if s["diverged"] and s["diverged_at"] is not None and s["diverged_at"] < PAPER_ONSET]
+    return ", ".join(f"`{key}` at {t:.2f} s" for key, t in lost)
