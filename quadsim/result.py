@@ -34,6 +34,11 @@ class RolloutResult:
         measured: (N, 12) the paper-frame state the controller was given at each step (after
             the sensing hook: the true state with ideal sensing, else a measurement or an
             estimate); the last row repeats the previous one.
+        position_samples: (M, 4) the position sensor's samples the estimator received (a
+            sensing preset), in order: the time each was taken [s] (a step's t_j; it arrived its
+            latency later), then its NED position [m] (noise and bias included); None with ideal
+            sensing or when not recorded (:func:`quadsim.sensors.position_samples` reads them
+            from the rollout).
         active_model: (N,) active model index of a multiple-model controller, else None.
         costs: (N, M) switching costs J_i of Eq. (27), else None.
         signals: name -> (N, k) internal controller signals (estimates, prediction error).
@@ -64,6 +69,7 @@ class RolloutResult:
     design_warnings: list[str] = field(default_factory=list)
     vehicle_warnings: list[str] = field(default_factory=list)
     rotor_direction: str | None = None  # as flown (the scenario's may be None: the file's)
+    position_samples: np.ndarray | None = None
 
     @property
     def position_error(self) -> np.ndarray:

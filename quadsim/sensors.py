@@ -22,6 +22,12 @@ of each physics step, so the IMU's reading at step k is of the state one physics
 the estimator integrates it over that step (explicit Euler), which is where it belongs. The
 external sensors (position, heading, barometer) measure the true state x_k of the loop.
 
+Record. Every position sample the estimator receives is logged (the step it was taken at and
+its NED position, bias and noise included) in the component's buffer, sized for the flight;
+nothing in the flight reads the log, so it changes no result. :func:`position_samples` reads it
+after a flight (for :attr:`quadsim.result.RolloutResult.position_samples` and the recording's
+``world/sensors/position``).
+
 Randomness. Every noise value is a standard normal drawn from the flight's generator
 (``ctx.rng``) in blocks of :data:`NOISE_BLOCK` control steps (white and random-walk draws of each
 sensor, in the order IMU, position, heading, barometer), refilled at events, so the same seed
@@ -73,7 +79,10 @@ P_RG, P_RA = 2, 11  # (3, 3) site frame -> body FRD of each, row-major
 P_GROUPS = 20  # offsets of the groups imu, position, heading, baro (4), then their lengths (4)
 P_EST, P_EST_LEN = 28, 29  # offset and length of the estimator buffer
 P_TRUTH = 30  # scratch (6,): the true value a sensor measures
-P_HEADER = 36
+P_LOG, P_LOG_CAP, P_LOG_N = 36, 37, 38  # the position samples' log: offset, capacity [rows], rows written
+P_HEADER = 39
+#: Values per row of the position samples' log: the step j the sample was taken at, NED position (3,).
+LOG_WIDTH = 4
 IMU, POSITION, HEADING, BARO = range(4)
 GROUP_NAMES = ("imu", "position", "heading", "baro")
 
@@ -118,10 +127,25 @@ def _out(p, group):
 
 
 @njit(cache=True, nogil=True)
+def log_sample(j, pos, p):
+    """Append the position sample taken at step j (NED position pos[0:3] [m]) to the log of p, if
+    it has room (it is sized for the flight: one row per sample the flight can deliver)."""
+    n = int(p[P_LOG_N])
+    if n >= int(p[P_LOG_CAP]):
+        return
+    row = int(p[P_LOG]) + LOG_WIDTH * n
+    p[row] = j
+    for i in range(3):
+        p[row + 1 + i] = pos[i]
+    p[P_LOG_N] = n + 1
+
+
+@njit(cache=True, nogil=True)
 def sense(k, x, sd, p):
     """Sensing kernel: the sensors' samples at step k from the true state x (12,) (paper frame)
     and MuJoCo's sensordata sd, then the estimator's step; returns the estimate (12,), a view
-    into p."""
+    into p. Each position sample the estimator receives is also appended to p's log
+    (:func:`log_sample`), which nothing in the flight reads."""
     t = p[P_TRUTH:P_TRUTH + 6]
     ga, aa = int(p[P_GYRO]), int(p[P_ACC])
     for i in range(3):
@@ -140,6 +164,8 @@ def sense(k, x, sd, p):
     t[5] = -st * u + sf * ct * v + cf * ct * w
     g, pos = _out(p, POSITION)
     new_pos = sample(k, t, g)
+    if new_pos:
+        log_sample(k - int(g[G_L]), pos, p)
     g, head = _out(p, HEADING)
     new_head = sample(k, x[11:12], g)
     g, baro = _out(p, BARO)
@@ -178,11 +204,13 @@ class Sensing(Component):
             name here, so a missing one is an error before the flight).
         dt: control period [s]; every rate must divide 1 / dt and every latency be a whole
             number of steps (ConfigError otherwise).
+        steps: control steps of the flight, which size the log of position samples
+            (:meth:`position_samples`; 0: no log).
     """
 
     hook = "sensing"
 
-    def __init__(self, settings: SensorSettings, vehicle, dt: float):
+    def __init__(self, settings: SensorSettings, vehicle, dt: float, steps: int = 0):
         self.settings = s = settings
         self.dt = float(dt)
         model = vehicle.model
@@ -219,10 +247,15 @@ class Sensing(Component):
         sizes = [_group_size(d, lat) for d, lat in zip(self.dims, self.latencies)]
         self._offsets = [P_HEADER + sum(sizes[:i]) for i in range(4)]
         self._est = P_HEADER + sum(sizes)
-        self._p = np.zeros(self._est + self.layout.size)
+        # One log row per position sample a flight of ``steps`` steps can deliver (taken at
+        # j = 0, n, 2n, ... and received L steps later, before the last controlled step).
+        self._log = self._est + self.layout.size
+        log_rows = int(steps) // self.divisors[POSITION] + 1 if steps > 0 else 0
+        self._p = np.zeros(self._log + LOG_WIDTH * log_rows)
         self._p[P_GROUPS:P_GROUPS + 4] = self._offsets
         self._p[P_GROUPS + 4:P_GROUPS + 8] = sizes
         self._p[P_EST], self._p[P_EST_LEN] = self._est, self.layout.size
+        self._p[P_LOG], self._p[P_LOG_CAP] = self._log, log_rows
         self._rng: np.random.Generator | None = None
         self._next = 0
 
@@ -267,6 +300,7 @@ class Sensing(Component):
             g[G_DATA + 4 * d:G_DATA + 4 * d + (lat + 1) * d] = np.tile(reading, lat + 1)
         gravity_ned = T_FLIP @ model.opt.gravity
         self.layout.write(self._estimator(), x0, gravity_ned)
+        self._p[P_LOG_N] = 0.0
         self._rng, self._next = ctx.rng, 0
 
     def next_change(self) -> float:
@@ -293,6 +327,15 @@ class Sensing(Component):
         i = GROUP_NAMES.index(name)
         g, d = self._group(i), self.dims[i]
         return g[G_DATA + 3 * d:G_DATA + 4 * d].copy()
+
+    def position_samples(self) -> np.ndarray:
+        """(M, 4) the position sensor's samples the estimator received this flight, in order:
+        the time each was taken t_j = j dt [s] (its arrival is L steps later), then its NED
+        position [m] (bias and noise included); as many as the flight's ``steps`` allow."""
+        n = int(self._p[P_LOG_N])
+        rows = self._p[self._log:self._log + LOG_WIDTH * n].reshape(n, LOG_WIDTH).copy()
+        rows[:, 0] *= self.dt  # a whole step j (exact as a float) times dt: bit for bit the loop's t_j
+        return rows
 
     def sensor_bias(self, name: str) -> np.ndarray:
         """The true bias of sensor ``name`` now (the IMU's random walk included)."""
@@ -326,4 +369,14 @@ def _build(ctx: BuildContext) -> list[Component]:
     if settings is None:
         return []
     settings.check_rates(1.0 / ctx.physics_dt)
-    return [Sensing(settings, ctx.vehicle, ctx.dt)]
+    return [Sensing(settings, ctx.vehicle, ctx.dt, steps=int(round(ctx.scenario.duration / ctx.dt)))]
+
+
+def position_samples(rollout) -> np.ndarray | None:
+    """(M, 4) the position samples of a rollout's last flight (:meth:`Sensing.position_samples`:
+    time taken [s], NED position [m]), for :attr:`quadsim.result.RolloutResult.position_samples`;
+    None when it flew without the sensing component (ideal sensing)."""
+    for c in rollout.components:
+        if isinstance(c, Sensing):
+            return c.position_samples()
+    return None
