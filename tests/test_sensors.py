@@ -22,7 +22,7 @@ from quadsim.errors import ConfigError
 from quadsim.hooks import FlightContext
 from quadsim.plant import Plant
 from quadsim.scenario import Scenario, scenario_from_dict
-from quadsim.sensors import NOISE_BLOCK, PRESETS, Sensing, SensorSettings, sensor_settings
+from quadsim.sensors import NOISE_BLOCK, PRESETS, Sensing, SensorSettings, position_samples, sensor_settings
 from quadsim.sim import Rollout
 from quadsim.vehicle import load_vehicle
 
@@ -310,3 +310,57 @@ def test_estimate_columns_for_the_per_step_table():
     assert list(cols) == [f"est_{n}" for n in ("x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r")]
     np.testing.assert_array_equal(cols["est_z"], r.measured[:, 8])  # NED down [m]
     np.testing.assert_array_equal(cols["est_p"], r.measured[:, 3])  # body FRD roll rate [rad/s]
+
+
+# --------------------------------------------------------------------------- the samples' record
+
+
+@pytest.mark.parametrize("compiled", [None, False])
+def test_position_samples_are_the_truth_at_their_rate_and_latency(compiled):
+    """A noise-free position sensor at 100 Hz with a 20 ms latency, on a climb: the log holds the
+    samples the estimator received, taken at t_j = j dt with j = 0, 10, 20, ... up to the last one
+    that arrived (j + 20 < 500 control steps), each exactly the true position at t_j; on both loops."""
+    params = dict(NOISELESS, position_rate=100.0, position_latency=0.02)
+    ro = Rollout(Scenario(controller="lqr", duration=0.5, climb_start=0.0, climb_time=0.5, sensors="mocap",
+                          sensor_params=params))
+    r = ro.run(compiled=compiled)
+    samples = position_samples(ro)
+    j = np.arange(0, 500 - 20, 10)
+    assert samples.shape == (len(j), 4) == (48, 4)
+    assert samples[:, 0].tobytes() == r.t[j].tobytes()  # times taken, as the loop's t_k
+    np.testing.assert_array_equal(samples[:, 1:], r.x[j, 6:9])  # (-0.0 + 0.0 bias = 0.0: equal, not same bytes)
+    assert samples[-1, 3] < samples[0, 3] - 1e-3  # it climbed (NED down decreased)
+
+
+def test_the_samples_log_changes_nothing_and_fills_only_as_sized():
+    """The same sensor with and without a log (steps = 0) gives the same estimates and
+    measurements bit for bit; a log sized for fewer steps than flown keeps the first samples."""
+    settings = SensorSettings(position_rate=200.0, position_latency=0.005, position_noise=(0.01,) * 3)
+    plain, x0 = standalone(settings, seed=3)
+    ctx = plain._ctx
+    logged = Sensing(settings, ctx.vehicle, DT, steps=100)
+    logged.bind(ctx)  # the same plant data, its own generator of the same seed
+    logged.reset(FlightContext(ctx.model, ctx.data, ctx.vehicle, DT, ctx.physics_dt, np.random.default_rng(3)))
+    out = {}
+    for name, comp in (("plain", plain), ("logged", logged)):
+        rows = []
+        for k in range(300):
+            if k * DT >= comp.next_change():
+                comp.update(k * DT)
+            x = x0.copy()
+            x[6] = 0.002 * k  # moving north 2 m/s
+            rows.append(np.concatenate([comp.sense(k, k * DT, x), comp.measurement("position")]))
+        out[name] = np.array(rows)
+    assert out["plain"].tobytes() == out["logged"].tobytes()
+    assert plain.position_samples().shape == (0, 4)
+    got = logged.position_samples()
+    assert got.shape == (100 // 5 + 1, 4)  # room for 100 steps' samples, no more
+    j = np.arange(len(got)) * 5
+    assert got[:, 0].tobytes() == (j * DT).tobytes()
+    assert 0.003 < np.std(got[:, 1] - 0.002 * j) < 0.03  # the truth at t_j plus the noise (0.01 m)
+
+
+def test_ideal_flights_have_no_position_samples():
+    ro = Rollout(Scenario(controller="lqr", duration=0.05))
+    ro.run()
+    assert position_samples(ro) is None
