@@ -9,8 +9,9 @@ and the events, read back with rerun's own reader (:class:`rerun.chunk.RrdReader
 With ``--export`` it writes the same table as ``quadsim run --export`` (:mod:`quadsim.export`)
 from what the recording holds (:func:`recording_table`), bit for bit: the states and reference
 from ``plots/position`` and ``plots/state``, commands and thrusts from ``plots/rotors``, the
-active model rebuilt from its stored changes, and the times as flown from the recording's control
-period. A recording saved before quadsim recorded those series is refused with a one-line error.
+active model rebuilt from its stored changes, the estimate from ``plots/estimate`` and the wind
+from ``plots/wind`` (float64; the 3D wind arrow is float32), and the times as flown from the
+recording's control period. A recording saved before quadsim recorded those series is refused with a one-line error.
 
 A missing, truncated or non-rerun file is a :class:`~quadsim.errors.RecordingError` (one
 line, exit status 2). rerun is imported only when the command runs.
@@ -55,9 +56,13 @@ def main(args: argparse.Namespace) -> int:
         out = check_path(output_file(args.export, SUFFIXES))
         if out.resolve() == path.resolve():
             raise RecordingError(f"--export {args.export} would overwrite the recording it reads")
-        cols = recording_table(read_recording(path))
+        info = read_recording(path)
+        cols = recording_table(info)
         write_table(cols, out)
         print(f"wrote {len(cols['t'])} rows x {len(cols)} columns to {out}")
+        if missing_wind(info):
+            print("note: the flight had wind but the recording holds no per-step wind (gusts saved without "
+                  "it): the table has no wind_x wind_y wind_z columns")
         return 0
     if args.summary or not display_available():
         info = read_recording(path)
@@ -152,6 +157,9 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
         ``quadsim run --json``), empty without an active-model series;
         ``vehicle``: {"t": (N,) [s], "positions": (N, 3) float32 z-up [m],
         "quaternions": (N, 4) float32 (x, y, z, w)} or None;
+        ``position_samples``: {"t": (M,) [s], "positions": (M, 3) float32 z-up [m]}, the
+        position sensor's samples at the times they were taken (``world/sensors/position``), or
+        None (ideal sensing);
         ``events``: [(time [s], level, text)] from the ``events`` text log, in time order;
         ``info``: the scenario and model names saved with the flight (dict), or None;
         ``series``: entity path -> {"t": (N,) [s], "values": (N, k), "names": the k series
@@ -166,6 +174,7 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
     entities: dict[str, dict[str, Any]] = {}
     t_min, t_max = np.inf, -np.inf
     pose: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    samples: list[tuple[np.ndarray, np.ndarray]] = []
     events: list[tuple[float, str, str]] = []
     series: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     info = None
@@ -215,6 +224,9 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
             one_q, q = _values(batch, "Transform3D:quaternion", 4)
             if np.array_equal(one_p, one_q):
                 pose.append((t[one_p], p, q))
+        elif ent == "/world/sensors/position" and "Points3D:positions" in names:
+            one, p = _values(batch, "Points3D:positions", 3)
+            samples.append((t[one], p))
         elif ent == "/events" and "TextLog:text" in names:
             texts = [row[0] if row else "" for row in batch.column("TextLog:text").to_pylist()]
             levels = [None] * len(t)
@@ -231,6 +243,7 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
         "active_model": None,
         "switches": [],
         "vehicle": None,
+        "position_samples": None,
         "events": sorted(events, key=lambda e: e[0]),
         "info": info,
         "series": {},
@@ -258,7 +271,18 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
             "positions": np.concatenate([p[1] for p in pose])[order].astype(np.float32),
             "quaternions": np.concatenate([p[2] for p in pose])[order].astype(np.float32),
         }
+    if samples:
+        t = np.concatenate([p[0] for p in samples])
+        order = np.argsort(t, kind="stable")
+        out["position_samples"] = {"t": t[order],
+                                   "positions": np.concatenate([p[1] for p in samples])[order].astype(np.float32)}
     return out
+
+
+def _had_wind(info: dict[str, Any]) -> bool:
+    """Whether the flight of a recording had a wind or gust fault (from its saved scenario)."""
+    faults = ((info.get("info") or {}).get("scenario") or {}).get("faults") or []
+    return any(str(f).split("@", 1)[0].split(":", 1)[0].strip() in ("wind", "gust") for f in faults)
 
 
 def recording_table(info: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -268,7 +292,10 @@ def recording_table(info: dict[str, Any]) -> dict[str, np.ndarray]:
     Every value is the one the flight recorded, bit for bit: the series are float64 and the
     times are ``arange(steps) * control_period`` (the ``info`` document's), checked against the
     timeline's whole nanoseconds; the active model is rebuilt at every step from its stored
-    changes (:func:`quadsim.rerun_log.active_model_at`).
+    changes (:func:`quadsim.rerun_log.active_model_at`). The estimate columns come from
+    ``plots/estimate`` and the wind columns ``wind_x wind_y wind_z`` [m/s, NED] from
+    ``plots/wind`` when the recording has them (a gust flight saved without its wind has none:
+    :func:`missing_wind` says so).
 
     Raises:
         RecordingError: the recording lacks a series the table needs (one saved before quadsim
@@ -276,7 +303,7 @@ def recording_table(info: dict[str, Any]) -> dict[str, np.ndarray]:
     """
     from quadsim.export import table
     from quadsim.frames import POSITION
-    from quadsim.rerun_log import ROTOR_SERIES, STATE_INDEX, STATE_TABLE_SERIES, active_model_at
+    from quadsim.rerun_log import ROTOR_SERIES, STATE_INDEX, STATE_TABLE_SERIES, WIND_SERIES, active_model_at
 
     path = info["path"]
     series = info["series"]
@@ -321,7 +348,19 @@ def recording_table(info: dict[str, Any]) -> dict[str, np.ndarray]:
         if len(t_est) != steps:
             raise RecordingError(f"{path}: its estimate does not hold one row per control step")
         cols.update({name: np.ascontiguousarray(values[:, i]) for i, name in enumerate(est["names"])})
+    if "/plots/wind" in series:  # the flight's whole wind, float64 (quadsim.rerun_log.WIND_SERIES)
+        t_wind, wind = named("/plots/wind", WIND_SERIES)
+        if len(t_wind) != steps or not np.array_equal(np.round(t_wind * 1e9).astype(np.int64), ns):
+            raise RecordingError(f"{path}: its wind does not hold one row per control step")
+        cols.update({f"wind_{axis}": np.ascontiguousarray(wind[:, j]) for j, axis in enumerate("xyz")})
     return cols
+
+
+def missing_wind(info: dict[str, Any]) -> bool:
+    """Whether a recording read by :func:`read_recording` is of a flight with wind whose per-step
+    wind it does not hold (a gust flight saved without ``wind_ned``): its table then lacks the
+    wind columns that ``quadsim run --export`` writes."""
+    return _had_wind(info) and "/plots/wind" not in info["series"]
 
 
 def format_summary(info: dict[str, Any]) -> str:

@@ -22,7 +22,7 @@ def _only(total: int, start: int, stop: int) -> list[bool]:
 
 
 def blueprint(signal_sizes: dict[str, int] | None = None, multiple_model: bool = True,
-              motor: bool = False) -> rrb.Blueprint:
+              motor: bool = False, wind: bool = False) -> rrb.Blueprint:
     """The layout a recording opens on: the 3D view and the event log on the left; tracking
     (Z first: the manoeuvre is a climb), attitude (and body velocity and rates), rotors (commands,
     commanded and actual thrust, motor state) and the active model on the right.
@@ -32,6 +32,7 @@ def blueprint(signal_sizes: dict[str, int] | None = None, multiple_model: bool =
             (not yet known, as when streaming live) gives one tab for all of ``plots/signals``.
         multiple_model: include the active-model and J_i tabs (opened first).
         motor: include the motor-state tab (``plots/motor``).
+        wind: include the wind tab (``plots/wind``) beside the position's.
     """
     npos = len(POSITION_SERIES)
     position = rrb.Tabs(
@@ -39,6 +40,7 @@ def blueprint(signal_sizes: dict[str, int] | None = None, multiple_model: bool =
         _panel("/plots/position", "X (north) vs reference", _only(npos, 0, 2)),
         _panel("/plots/position", "Y (east) vs reference", _only(npos, 2, 4)),
         _panel("/plots/position", "position error", _only(npos, 6, 7)),
+        *([_panel("/plots/wind", "wind (NED)")] if wind else []),
     )
     nrot, nstate = len(ROTOR_SERIES), len(STATE_SERIES)
     rotors = rrb.Tabs(

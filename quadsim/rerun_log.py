@@ -49,7 +49,11 @@ Entities (timeline ``time``, a duration in seconds since the start of the flight
 ``world/reference``             LineStrips3D: the reference path
 ``world/estimate``              LineStrips3D: the estimated path (translucent), when the
                                 controller flew on an estimate (``result.measured`` differs
-                                from ``result.x``: a sensing preset or noise); saved files only
+                                from ``result.x``: a sensing preset or noise)
+``world/sensors/position``      Points3D: each sample of the position sensor the estimator
+                                received (``result.position_samples``: noise and bias
+                                included), at the time it was taken, z-up; saved files only
+                                (sensing presets)
 ``world/faults/I``              Points3D with a label at the vehicle's position when fault
                                 event I (start or end) happened, from its time on
 ``events``                      TextLog: fault events, active-model switches, divergence
@@ -62,6 +66,14 @@ Entities (timeline ``time``, a duration in seconds since the start of the flight
                                 motor)], thrusts along each rotor's nominal direction
 ``plots/motor``                 Scalars motor states s_1..s_4 [V] (flights whose motors lag:
                                 plant setting motor_tau_up or motor_tau_down > 0)
+``plots/wind``                  Scalars [wind_x, wind_y, wind_z] the air's velocity [m/s, NED]
+                                each step, float64, named as the ``--export`` table's columns,
+                                when the recording knows the flight's whole wind (a steady
+                                wind; with gusts only when given, ``wind_ned=``); saved files
+                                only
+``plots/estimate``              Scalars the state the controller was given, named as the
+                                ``--export`` table's ``est_*`` columns, when it is not the
+                                true state (a sensing preset or noise)
 ``plots/state``                 Scalars the attitude [phi, theta, psi] [deg] (ZYX Euler) for
                                 the plots, then the rest of the paper-frame state and the
                                 reference's yaw in SI units, named as the ``--export``
@@ -117,7 +129,17 @@ zero. Non-finite states (a flight lost to a NaN) are left out of the pose and ar
 Wind arrow. The result does not carry the wind. A saved flight draws the steady wind rebuilt
 from its ``wind`` fault specs (:func:`quadsim.air.steady_wind_ned`, exact), or the full wind
 (gusts included) when the caller passes it (``wind_ned=``, e.g. :func:`quadsim.air.flight_wind`
-of the rollout); a live stream reads MuJoCo's ``opt.wind`` as the flight writes it.
+of the rollout); a live stream reads MuJoCo's ``opt.wind`` as the flight writes it. The arrow is
+float32 (rerun's 3D types); the ``--export`` table's wind columns are rebuilt from
+``plots/wind``, float64, which is written only when it is the flight's wind bit for bit: the
+given wind, or the steady wind of a flight without gusts (a gust flight saved without
+``wind_ned`` has the steady arrow and no ``plots/wind``).
+
+Position samples. With a sensing preset the estimator corrects itself from the position
+sensor's samples, at its rate and latency (:mod:`quadsim.sensors`); the result carries those it
+received (``result.position_samples``, from :func:`quadsim.sensors.position_samples` of the
+rollout) and a saved flight draws each at the time it was taken, so the 3D view shows the raw
+samples beside the flown path and the estimate (``world/estimate``).
 """
 
 from __future__ import annotations
@@ -142,17 +164,19 @@ from quadsim.rerun_live import (  # noqa: F401 - re-exported
     DEFAULT_ADDRESS, LiveStreamer, _listening, display_available, viewer_executable, viewer_url,
 )
 from quadsim.rerun_rollout import (  # noqa: F401 - re-exported; log_rollout is save_rrd's (tests patch it here)
-    _ROTOR_COLORS, _TRACK_COLORS, _UNITS, MOTOR_SERIES, POSITION_SERIES, ROTOR_SERIES, STATE_INDEX, STATE_SERIES,
-    STATE_TABLE_SERIES, _changes, _estimate_series, _info, _log_estimate, _model_name, _physics_dt,
-    _result_wind, _send_frames, _series_style, _signal_sizes, active_model_at, hover_command, log_rollout,
-    log_series_styles, motor_states, plant_settings, signal_series,
+    _ROTOR_COLORS, _TRACK_COLORS, _UNITS, MOTOR_SERIES, POSITION_SAMPLES_ENTITY, POSITION_SERIES, ROTOR_SERIES,
+    STATE_INDEX, STATE_SERIES, STATE_TABLE_SERIES, WIND_SERIES, _changes, _estimate_series, _flight_wind, _info,
+    _log_estimate, _log_position_samples, _model_name, _physics_dt, _result_wind, _send_frames, _series_style,
+    _signal_sizes, active_model_at, hover_command, log_rollout, log_series_styles, motor_states, plant_settings,
+    signal_series,
 )
 from quadsim.vehicle import Vehicle
 
 
-def _result_blueprint(result, vehicle: Vehicle) -> rrb.Blueprint:
+def _result_blueprint(result, vehicle: Vehicle, wind_ned: np.ndarray | None = None) -> rrb.Blueprint:
     return blueprint(_signal_sizes(result), multiple_model=result.active_model is not None,
-                     motor=plant_settings(result, vehicle).has_motor)
+                     motor=plant_settings(result, vehicle).has_motor,
+                     wind=_flight_wind(result, wind_ned) is not None)
 
 
 def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike, wind_ned: np.ndarray | None = None) -> Path:
@@ -187,7 +211,7 @@ def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike, wind_ned: np.nda
         log_rollout(result, vehicle, rec, wind_ned)
         # Sent last, so building it overlaps rerun's encoding of the flight; stored in the file as
         # the default layout, as ``save(default_blueprint=...)`` would.
-        rec.send_blueprint(_result_blueprint(result, vehicle), make_active=False, make_default=True)
+        rec.send_blueprint(_result_blueprint(result, vehicle, wind_ned), make_active=False, make_default=True)
         rec.flush()
         rec.disconnect()  # closes the file sink: the footer is written
         _check_complete(tmp, path)

@@ -39,6 +39,12 @@ ROTOR_SERIES = (tuple(f"u{i} [V^2]" for i in range(1, 5))
                 + tuple(f"rotor {i} thrust [N]" for i in range(1, 5)))
 #: ``plots/motor`` columns: the motor states s_i [V].
 MOTOR_SERIES = tuple(f"rotor {i} motor state [V]" for i in range(1, 5))
+#: ``plots/wind`` columns: the air's velocity at each step [m/s, NED], named as the ``--export``
+#: table's columns (float64, so ``quadsim replay --export`` rebuilds them bit for bit).
+WIND_SERIES = ("wind_x [m/s]", "wind_y [m/s]", "wind_z [m/s]")
+#: Entity of the position sensor's samples (Points3D, z-up, at the time each was taken).
+POSITION_SAMPLES_ENTITY = "world/sensors/position"
+_SAMPLE_COLOR = (40, 150, 230)
 _UNITS = {"x": "m", "y": "m", "z": "m", "u": "m/s", "v": "m/s", "w": "m/s", "phi": "rad", "theta": "rad",
           "psi": "rad", "p": "rad/s", "q": "rad/s", "r": "rad/s"}
 #: The ``--export`` table's columns that ``plots/state`` carries: the state's other than the position
@@ -171,6 +177,33 @@ def _result_wind(result, wind_ned: np.ndarray | None) -> np.ndarray | None:
     return wind_ned if np.any(wind_ned) else None
 
 
+def _flight_wind(result, wind_ned: np.ndarray | None) -> np.ndarray | None:
+    """(N, 3) the flight's whole wind [m/s, NED] when it is known exactly: the given one, or the
+    steady wind of the fault specs when the flight had wind but no gust (which is then what the
+    flight flew, bit for bit); None without wind, or with gusts not given (not rebuilt here)."""
+    if wind_ned is not None:
+        return np.asarray(wind_ned, dtype=float)[: len(result.t)]
+    from faults.environment import Gust, Wind
+    from quadsim.air import steady_wind_ned
+
+    faults = result.scenario.parsed_faults()
+    if not any(isinstance(f, Wind) for f in faults) or any(isinstance(f, Gust) for f in faults):
+        return None
+    return steady_wind_ned(faults, result.t)
+
+
+def _log_position_samples(rec: rr.RecordingStream, result) -> None:
+    """``world/sensors/position``: each position-sensor sample (``result.position_samples``) as a
+    point in the z-up world at the time it was taken; styled once (static radius and colour)."""
+    samples = getattr(result, "position_samples", None)
+    if samples is None or len(samples) == 0:
+        return
+    samples = np.asarray(samples, dtype=float)
+    rec.log(POSITION_SAMPLES_ENTITY, rr.Points3D.from_fields(radii=[0.008], colors=[_SAMPLE_COLOR]), static=True)
+    rec.send_columns(POSITION_SAMPLES_ENTITY, indexes=[_time_column(samples[:, 0])],
+                     columns=rr.Points3D.columns(positions=frames.ned_to_zup(samples[:, 1:4])))
+
+
 def _model_name(names: Sequence[str], i: int) -> str:
     return names[i] if 0 <= i < len(names) else f"model {i}"
 
@@ -192,7 +225,8 @@ def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream,
         vehicle: the vehicle flown (its geometry and nominal rotor gains are drawn).
         recording: where to log (a file sink, a viewer connection, or memory).
         wind_ned: optional (N, 3) wind of each step [m/s, NED] (:func:`quadsim.air.flight_wind`);
-            default the steady wind of the fault specs.
+            default the steady wind of the fault specs. ``plots/wind`` carries it when it is the
+            flight's whole wind (given, or a flight without gusts).
     """
     rec = recording
     drawing = vehicle_drawing(vehicle)
@@ -220,6 +254,10 @@ def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream,
                  {k: np.asarray(v) for k, v in result.signals.items()}, thrust, motor)
     log_static_scene(rec, drawing)
     pos = pose()[0]
+    whole_wind = _flight_wind(result, wind_ned)
+    if whole_wind is not None:
+        _series_style(rec, "plots/wind", WIND_SERIES)
+        rec.send_columns("plots/wind", indexes=[_time_column(t)], columns=rr.Scalars.columns(scalars=whole_wind))
     wind = _result_wind(result, wind_ned)
     if wind is not None:
         _send_wind(rec, t[finite], pos[finite], wind[finite] * np.diag(frames.T_FLIP))
@@ -228,6 +266,7 @@ def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream,
     ref_zup = frames.ned_to_zup(np.asarray(result.ref, dtype=float)[:, 0:3])
     rec.log("world/reference", rr.LineStrips3D([ref_zup], radii=0.006, colors=[(120, 120, 120)]), static=True)
     _log_estimate(rec, result)
+    _log_position_samples(rec, result)
     estimate = _estimate_series(result)
     if estimate:
         _series_style(rec, "plots/estimate", list(estimate))

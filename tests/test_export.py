@@ -291,3 +291,68 @@ def test_a_windy_flight_exports_the_wind_columns(tmp_path, capsys):
     before, after = a["t"] < 0.5, a["t"] >= 0.5
     assert np.all(a["wind_x"][before] == 0) and np.all(a["wind_x"][after] == -3.0)
     assert np.all(a["wind_y"][after] == 1.0) and np.all(a["wind_z"] == 0.0)
+
+
+WINDY = Scenario(controller="lqr", faults=("wind:vx=-3,vy=0,vz=0@0", "gust:intensity=7.7@0.2"), duration=1.0,
+                 plant_params=(("density", 1.204), ("rotor_drag", 0.138)))
+
+
+@pytest.fixture(scope="module")
+def windy_flight():
+    from quadsim.air import flight_wind
+    from quadsim.sim import Rollout
+
+    rollout = Rollout(WINDY)
+    result = rollout.run()
+    return rollout, result, flight_wind(rollout, result)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_run_and_replay_export_the_same_table_with_gusts(tmp_path, capsys, windy_flight, suffix):
+    """A north wind with Dryden gusts, body and rotor drag: the table ``run --export`` writes (the
+    rollout's wind, :func:`quadsim.air.flight_wind`) and the one ``replay --export`` rebuilds from the
+    recording saved with that wind (``plots/wind``, float64) are the same file content, wind columns
+    included, and the gusts are in them."""
+    from quadsim.rerun_log import save_rrd
+
+    rollout, result, wind = windy_flight
+    rrd, direct, replayed = tmp_path / "f.rrd", tmp_path / f"run{suffix}", tmp_path / f"replay{suffix}"
+    export.export_table(result, direct, wind)  # what `quadsim run --export` writes
+    save_rrd(result, rollout.vehicle, rrd, wind)
+    assert cli.main(["replay", str(rrd), "--export", str(replayed)]) == 0
+    assert "note:" not in capsys.readouterr().out
+    a, b = export.read_table(direct), export.read_table(replayed)
+    assert list(a) == list(b) == BASE + ["wind_x", "wind_y", "wind_z"]
+    for name in a:
+        assert a[name].dtype == b[name].dtype and a[name].tobytes() == b[name].tobytes(), name
+    if suffix == ".csv":
+        assert direct.read_bytes() == replayed.read_bytes()
+    assert a["wind_x"][0] == -3.0 and np.std(a["wind_x"][a["t"] > 0.3]) > 0.1  # steady, then gusts on top
+
+
+def test_a_gust_flight_saved_without_its_wind_exports_no_wind_columns(tmp_path, capsys, windy_flight):
+    """Saved without ``wind_ned`` the recording holds only the steady wind's arrow, not the gusts:
+    replay --export leaves the wind columns out (rather than write the steady part as the flight's
+    wind) and says so."""
+    from quadsim.rerun_log import save_rrd
+
+    rollout, result, _ = windy_flight
+    rrd, out = tmp_path / "f.rrd", tmp_path / "replay.csv"
+    save_rrd(result, rollout.vehicle, rrd)
+    assert cli.main(["replay", str(rrd), "--export", str(out)]) == 0
+    assert "holds no per-step wind" in capsys.readouterr().out
+    assert list(export.read_table(out)) == BASE
+
+
+def test_run_and_replay_export_the_same_table_with_a_steady_wind(tmp_path, capsys):
+    """A steady wind (no gust) is rebuilt exactly from the fault specs, so ``run --save`` records it
+    and the two commands' tables are the same bytes, wind columns included."""
+    spec = tmp_path / "w.toml"
+    spec.write_text('controller = "lqr"\nduration = 0.5\nfaults = ["wind:vx=-3,vy=1,vz=0@0.2"]\n'
+                    '[plant]\ndensity = 1.204\n')
+    rrd, direct, replayed = tmp_path / "f.rrd", tmp_path / "run.csv", tmp_path / "replay.csv"
+    assert cli.main(["run", str(spec), "--save", str(rrd), "--export", str(direct)]) == 0
+    assert cli.main(["replay", str(rrd), "--export", str(replayed)]) == 0
+    capsys.readouterr()
+    assert list(export.read_table(direct))[-3:] == ["wind_x", "wind_y", "wind_z"]
+    assert direct.read_bytes() == replayed.read_bytes()

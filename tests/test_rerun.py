@@ -357,6 +357,43 @@ def test_motor_flight_layout_has_the_motor_state_panel(motor_flight):
 # --- writing safely ----------------------------------------------------------------------------
 
 
+MOCAP_SCENARIO = Scenario(controller="lqr", sensors="mocap", seed=3, duration=1.0)
+
+
+@pytest.fixture(scope="module")
+def mocap_flight(tmp_path_factory):
+    from quadsim.sensors import position_samples
+
+    rollout = Rollout(MOCAP_SCENARIO)
+    result = rollout.run()
+    result.position_samples = position_samples(rollout)
+    path = save_rrd(result, rollout.vehicle, tmp_path_factory.mktemp("mocap") / "mocap.rrd")
+    return rollout, result, read_recording(path)
+
+
+def test_position_samples_are_points_at_the_sensors_rate(mocap_flight, recording):
+    """The mocap preset's position sensor (200 Hz, 6 ms latency, 1 mm noise): the recording holds
+    duration x rate (+-1) samples at 1 / rate apart, the first taken at 0, each the recorded sample
+    drawn z-up; each is the true position at the time it was taken plus the sensor's noise."""
+    from quadsim.sensors import sensor_settings
+
+    rollout, result, got = mocap_flight
+    settings = sensor_settings(MOCAP_SCENARIO)
+    rate = settings.position_rate
+    pts, samples = got["position_samples"], result.position_samples
+    assert "Points3D" in got["entities"]["/world/sensors/position"]["archetypes"]
+    assert abs(len(pts["t"]) - MOCAP_SCENARIO.duration * rate) <= 1
+    assert len(pts["t"]) == len(samples) and pts["t"][0] == 0.0
+    np.testing.assert_allclose(np.diff(pts["t"]), 1.0 / rate, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(pts["t"], samples[:, 0], rtol=0, atol=1e-12)  # whole nanoseconds
+    np.testing.assert_array_equal(pts["positions"], frames.ned_to_zup(samples[:, 1:4]).astype(np.float32))
+    j = np.round(samples[:, 0] / rollout.dt).astype(int)
+    noise = samples[:, 1:4] - result.x[j][:, frames.POSITION]
+    assert 0 < np.max(np.abs(noise)) < 5 * max(settings.position_noise)
+    assert recording["position_samples"] is None  # ideal sensing: no samples to draw
+    assert "/world/sensors/position" not in recording["entities"]
+
+
 def test_save_leaves_no_temporary_file(saved):
     assert sorted(p.name for p in saved.parent.iterdir()) == ["flight.rrd"]
 
