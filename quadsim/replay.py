@@ -11,7 +11,8 @@ from what the recording holds (:func:`recording_table`), bit for bit: the states
 from ``plots/position`` and ``plots/state``, commands and thrusts from ``plots/rotors``, the
 active model rebuilt from its stored changes, the estimate from ``plots/estimate`` and the wind
 from ``plots/wind`` (float64; the 3D wind arrow is float32), and the times as flown from the
-recording's control period. A recording saved before quadsim recorded those series is refused with a one-line error.
+recording's control period. A recording saved before quadsim recorded those series is refused
+with a one-line error.
 
 A missing, truncated or non-rerun file is a :class:`~quadsim.errors.RecordingError` (one
 line, exit status 2). rerun is imported only when the command runs.
@@ -274,8 +275,8 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
     if samples:
         t = np.concatenate([p[0] for p in samples])
         order = np.argsort(t, kind="stable")
-        out["position_samples"] = {"t": t[order],
-                                   "positions": np.concatenate([p[1] for p in samples])[order].astype(np.float32)}
+        positions = np.concatenate([p[1] for p in samples])[order].astype(np.float32)
+        out["position_samples"] = {"t": t[order], "positions": positions}
     return out
 
 

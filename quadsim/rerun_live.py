@@ -21,7 +21,8 @@ from quadsim import frames
 from quadsim.errors import ConfigError, RecordingError, one_line
 from quadsim.rerun_draw import APPLICATION_ID, _send_wind, _time_column, log_static_scene, vehicle_drawing
 from quadsim.rerun_layout import blueprint
-from quadsim.rerun_rollout import _send_frames, _series_style, log_rollout, log_series_styles, signal_series
+from quadsim.rerun_rollout import (_log_samples_style, _send_frames, _send_samples, _series_style,
+                                   log_rollout, log_series_styles, signal_series)
 from quadsim.vehicle import Vehicle
 
 #: Address of a viewer started with plain ``rerun`` on this machine.
@@ -58,6 +59,15 @@ def viewer_url(address: str | None) -> str:
     return f"rerun+http://{host or '127.0.0.1'}:{port}/proxy"
 
 
+def _estimate_source(rollout):
+    """The rollout's sensing component (:class:`quadsim.sensors.Sensing`) if it is the last at the
+    sensing hook, so that its estimate is what the controller is given; else None."""
+    from quadsim.sensors import Sensing
+
+    sensing = [c for c in rollout.components if c.hook == "sensing"]
+    return sensing[-1] if sensing and isinstance(sensing[-1], Sensing) else None
+
+
 def _listening(url: str, timeout: float = 1.0) -> tuple[bool, str]:
     """Whether something accepts TCP connections at the URL's host and port, and 'host:port'."""
     parts = urlsplit(url)
@@ -83,6 +93,14 @@ class LiveStreamer:
     controller's active model), so they are placed to within one frame; ``close(result)``
     adds the exact, full-rate recording at the end.
 
+    What a step's callback gives (state, reference, applied command, controller) and the
+    vehicle's model (gears, ``opt.wind``) is all a plain observer sees. Given the ``rollout`` it
+    observes, the stream also carries, per frame and as the saved recording has them: the
+    actual rotor thrusts (gear z x actuator force from the plant's MjData, as the loop records
+    them), and, when the flight senses through the sensing component (a sensing preset), the
+    estimate the controller was given (``plots/estimate``, ``world/estimate``) and the position
+    sensor's samples (``world/sensors/position``).
+
     Args:
         vehicle: the vehicle being flown: pass ``Rollout.vehicle``, whose model the fault
             schedule edits (the thrust arrows and fault markers read its gears live).
@@ -93,6 +111,8 @@ class LiveStreamer:
         rate_hz: frames per simulated second (> 0).
         flush_interval: wall time between sends [s] (>= 0; 0 sends every frame).
         recording: an existing recording stream to log into (no viewer is contacted).
+        rollout: the :class:`quadsim.sim.Rollout` being observed (its ``vehicle`` must be
+            ``vehicle``), for the actual thrusts, the estimate and the position samples.
 
     Raises:
         RecordingError: no viewer listening at the address, no display or no ``rerun`` binary
@@ -102,13 +122,18 @@ class LiveStreamer:
 
     def __init__(self, vehicle: Vehicle, connect: str | None = None, spawn: bool = False,
                  rate_hz: float = 30.0, *, flush_interval: float = 0.1,
-                 recording: rr.RecordingStream | None = None):
+                 recording: rr.RecordingStream | None = None, rollout=None):
         for name, value, low_ok in (("rate", rate_hz, False), ("flush interval", flush_interval, True)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
                     or value < 0 or (value == 0 and not low_ok):
                 raise ConfigError(f"live stream {name} must be a finite number {'>=' if low_ok else '>'} 0, "
                                   f"got {value!r}")
+        if rollout is not None and rollout.vehicle is not vehicle:
+            raise ConfigError("the live stream's vehicle must be the rollout's (Rollout.vehicle): the fault "
+                              "schedule edits that one")
         self.vehicle = vehicle
+        self._data = rollout.plant.data if rollout is not None else None
+        self._sensing = _estimate_source(rollout) if rollout is not None else None
         self.period = 1.0 / float(rate_hz)
         self.flush_interval = float(flush_interval)
         self.drawing = vehicle_drawing(vehicle)
@@ -135,6 +160,14 @@ class LiveStreamer:
         self._model_names: list[str] | None = None
         self._wind_rows: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._wind_seen = False
+        self._estimate_path: list[np.ndarray] = []
+        self._samples_sent = 0
+        if self._sensing is not None:
+            from quadsim.export import STATE_COLUMNS
+
+            self._estimate_index = np.array([index for _, index in STATE_COLUMNS])
+            _series_style(self.rec, "plots/estimate", [f"est_{name}" for name, _ in STATE_COLUMNS])
+            _log_samples_style(self.rec)
 
     @staticmethod
     def _connect(connect: str | None, spawn: bool) -> rr.RecordingStream:
@@ -181,8 +214,14 @@ class LiveStreamer:
             self._model_names = [h.name for h in getattr(controller, "models", [])]
             _series_style(self.rec, "plots/costs", [f"J{i} {n}" for i, n in enumerate(self._model_names)])
         active = controller.active_model if controller is not None else None
+        # As the loop records row k's thrust: the gear in force over the step just flown times the
+        # actuator force MuJoCo applied (nothing has changed either since mj_step).
+        thrust = None if self._data is None else gear[:, 2] * self._data.actuator_force[self._acts]
+        est = None if self._sensing is None else self._sensing.estimate()
         self._rows.append((t, x.copy(), np.array(r, dtype=float), np.array(u, dtype=float), gains, pos, quat,
-                           active, None if costs is None else np.ravel(costs), sig))
+                           active, None if costs is None else np.ravel(costs), sig, thrust, est))
+        if est is not None and np.all(np.isfinite(est[frames.POSITION])):
+            self._estimate_path.append(frames.ned_to_zup(est[frames.POSITION]))
         if finite:
             self._path.append(pos)
             wind = self.vehicle.model.opt.wind  # z-up, as the flight wrote it for this step
@@ -233,10 +272,14 @@ class LiveStreamer:
         if wind:
             t_w, pos_w, wind_w = zip(*wind)
             _send_wind(self.rec, np.array(t_w), np.array(pos_w), np.array(wind_w))
+        if self._sensing is not None:
+            samples = self._sensing.position_samples(self._samples_sent)
+            self._samples_sent += len(samples)
+            _send_samples(self.rec, samples)
         rows, self._rows = self._rows, []
         if not rows:
             return
-        t, x, r, u, gains, pos, quat, active, costs, sig = zip(*rows)
+        t, x, r, u, gains, pos, quat, active, costs, sig, thrust, est = zip(*rows)
         signals = {name: np.array([np.ravel(s[name]) for s in sig]) for name in sig[0]}
         if signals and not self._signals_named:  # names are known from the first frame on
             self._signals_named = True
@@ -244,14 +287,19 @@ class LiveStreamer:
         _send_frames(self.rec, self.drawing, np.array(t), np.array(x), np.array(r), np.array(u),
                      np.array(gains), lambda: (np.array(pos), np.array(quat)),
                      None if active[0] is None else np.array(active, dtype=float),
-                     None if costs[0] is None else np.array(costs), signals)
+                     None if costs[0] is None else np.array(costs), signals,
+                     None if thrust[0] is None else np.array(thrust))
         tc = [_time_column([t[-1]])]
-        for path, pts, color in (("world/trajectory", self._path, (230, 120, 30)),
-                                 ("world/reference", self._ref_path, (120, 120, 120))):
+        if est[0] is not None:
+            self.rec.send_columns("plots/estimate", indexes=[_time_column(t)],
+                                  columns=rr.Scalars.columns(scalars=np.array(est)[:, self._estimate_index]))
+        for path, pts, color, radius in (("world/trajectory", self._path, (230, 120, 30), 0.01),
+                                         ("world/reference", self._ref_path, (120, 120, 120), 0.01),
+                                         ("world/estimate", self._estimate_path, (40, 150, 230, 110), 0.005)):
             if len(pts) >= 2:
                 step = max(1, len(pts) // 2000)  # at most ~2000 points per update
                 strip = np.array(pts[::step] + ([pts[-1]] if (len(pts) - 1) % step else []))
-                cols = rr.LineStrips3D.columns(strips=[strip], colors=[color], radii=[0.01])
+                cols = rr.LineStrips3D.columns(strips=[strip], colors=[color], radii=[radius])
                 self.rec.send_columns(path, indexes=tc, columns=cols)
 
     def close(self, result=None, timeout: float = 5.0) -> None:

@@ -49,11 +49,12 @@ Entities (timeline ``time``, a duration in seconds since the start of the flight
 ``world/reference``             LineStrips3D: the reference path
 ``world/estimate``              LineStrips3D: the estimated path (translucent), when the
                                 controller flew on an estimate (``result.measured`` differs
-                                from ``result.x``: a sensing preset or noise)
+                                from ``result.x``: a sensing preset or noise; growing in a
+                                live stream given the rollout, sensing presets only)
 ``world/sensors/position``      Points3D: each sample of the position sensor the estimator
                                 received (``result.position_samples``: noise and bias
-                                included), at the time it was taken, z-up; saved files only
-                                (sensing presets)
+                                included), at the time it was taken, z-up (sensing presets;
+                                live only given the rollout)
 ``world/faults/I``              Points3D with a label at the vehicle's position when fault
                                 event I (start or end) happened, from its time on
 ``events``                      TextLog: fault events, active-model switches, divergence
@@ -73,7 +74,8 @@ Entities (timeline ``time``, a duration in seconds since the start of the flight
                                 only
 ``plots/estimate``              Scalars the state the controller was given, named as the
                                 ``--export`` table's ``est_*`` columns, when it is not the
-                                true state (a sensing preset or noise)
+                                true state (a sensing preset or noise; live: at the frames,
+                                given the rollout, sensing presets only)
 ``plots/state``                 Scalars the attitude [phi, theta, psi] [deg] (ZYX Euler) for
                                 the plots, then the rest of the paper-frame state and the
                                 reference's yaw in SI units, named as the ``--export``
@@ -119,12 +121,16 @@ motor state s_i [V] is the one that set the actual thrust over [t_k, t_k+1) (s_i
 (:func:`quadsim.motor.simulate`, the kernel's own per-step function) on the applied commands
 from the hover command. It is recorded for flights whose motors lag (with the ideal actuator, or
 a delay alone, it is the command voltage sign(u_i) sqrt(|u_i|): nothing to show). A live stream
-has neither the actual thrust (NaN) nor the motor state; ``close(result)`` sends both.
+has no motor state, and the actual thrust only when it is given the rollout it observes
+(``LiveStreamer(..., rollout=)``: gear_z x actuator force from the plant's MjData at each frame,
+the loop's own record); a plain ``on_step`` observer sees neither MjData nor the estimate, so its
+actual thrust is NaN. ``close(result)`` sends the full-rate recording, both included.
 
 Thrust arrows (3D) show the actual thrust along each rotor's axis (the commanded one in a live
-stream), green while it has its nominal sign, red while it is reversed (an inverted rotor is red
-until the controller has turned its command around and the motor has followed), grey when it is
-zero. Non-finite states (a flight lost to a NaN) are left out of the pose and arrows.
+stream not given the rollout), green while it has its nominal sign, red while it is reversed (an
+inverted rotor is red until the controller has turned its command around and the motor has
+followed), grey when it is zero. Non-finite states (a flight lost to a NaN) are left out of the
+pose and arrows.
 
 Wind arrow. The result does not carry the wind. A saved flight draws the steady wind rebuilt
 from its ``wind`` fault specs (:func:`quadsim.air.steady_wind_ned`, exact), or the full wind
@@ -164,11 +170,11 @@ from quadsim.rerun_live import (  # noqa: F401 - re-exported
     DEFAULT_ADDRESS, LiveStreamer, _listening, display_available, viewer_executable, viewer_url,
 )
 from quadsim.rerun_rollout import (  # noqa: F401 - re-exported; log_rollout is save_rrd's (tests patch it here)
-    _ROTOR_COLORS, _TRACK_COLORS, _UNITS, MOTOR_SERIES, POSITION_SAMPLES_ENTITY, POSITION_SERIES, ROTOR_SERIES,
-    STATE_INDEX, STATE_SERIES, STATE_TABLE_SERIES, WIND_SERIES, _changes, _estimate_series, _flight_wind, _info,
-    _log_estimate, _log_position_samples, _model_name, _physics_dt, _result_wind, _send_frames, _series_style,
-    _signal_sizes, active_model_at, hover_command, log_rollout, log_series_styles, motor_states, plant_settings,
-    signal_series,
+    _ROTOR_COLORS, _TRACK_COLORS, _UNITS, MOTOR_SERIES, POSITION_SAMPLES_ENTITY, POSITION_SERIES,
+    ROTOR_SERIES, STATE_INDEX, STATE_SERIES, STATE_TABLE_SERIES, WIND_SERIES, _changes, _estimate_series,
+    _flight_wind, _info, _log_estimate, _log_position_samples, _model_name, _physics_dt, _result_wind,
+    _send_frames, _series_style, _signal_sizes, active_model_at, hover_command, log_rollout,
+    log_series_styles, motor_states, plant_settings, signal_series,
 )
 from quadsim.vehicle import Vehicle
 

@@ -192,16 +192,30 @@ def _flight_wind(result, wind_ned: np.ndarray | None) -> np.ndarray | None:
     return steady_wind_ned(faults, result.t)
 
 
+def _log_samples_style(rec: rr.RecordingStream) -> None:
+    """The radius and colour of ``world/sensors/position``'s points (static, logged once)."""
+    rec.log(POSITION_SAMPLES_ENTITY, rr.Points3D.from_fields(radii=[0.008], colors=[_SAMPLE_COLOR]),
+            static=True)
+
+
+def _send_samples(rec: rr.RecordingStream, samples: np.ndarray) -> None:
+    """Position-sensor samples (M, 4) [time taken [s], NED position [m]] as points of
+    ``world/sensors/position`` in the z-up world, each at the time it was taken."""
+    if len(samples) == 0:
+        return
+    samples = np.asarray(samples, dtype=float)
+    rec.send_columns(POSITION_SAMPLES_ENTITY, indexes=[_time_column(samples[:, 0])],
+                     columns=rr.Points3D.columns(positions=frames.ned_to_zup(samples[:, 1:4])))
+
+
 def _log_position_samples(rec: rr.RecordingStream, result) -> None:
     """``world/sensors/position``: each position-sensor sample (``result.position_samples``) as a
     point in the z-up world at the time it was taken; styled once (static radius and colour)."""
     samples = getattr(result, "position_samples", None)
     if samples is None or len(samples) == 0:
         return
-    samples = np.asarray(samples, dtype=float)
-    rec.log(POSITION_SAMPLES_ENTITY, rr.Points3D.from_fields(radii=[0.008], colors=[_SAMPLE_COLOR]), static=True)
-    rec.send_columns(POSITION_SAMPLES_ENTITY, indexes=[_time_column(samples[:, 0])],
-                     columns=rr.Points3D.columns(positions=frames.ned_to_zup(samples[:, 1:4])))
+    _log_samples_style(rec)
+    _send_samples(rec, samples)
 
 
 def _model_name(names: Sequence[str], i: int) -> str:
@@ -257,7 +271,8 @@ def log_rollout(result, vehicle: Vehicle, recording: rr.RecordingStream,
     whole_wind = _flight_wind(result, wind_ned)
     if whole_wind is not None:
         _series_style(rec, "plots/wind", WIND_SERIES)
-        rec.send_columns("plots/wind", indexes=[_time_column(t)], columns=rr.Scalars.columns(scalars=whole_wind))
+        rec.send_columns("plots/wind", indexes=[_time_column(t)],
+                         columns=rr.Scalars.columns(scalars=whole_wind))
     wind = _result_wind(result, wind_ned)
     if wind is not None:
         _send_wind(rec, t[finite], pos[finite], wind[finite] * np.diag(frames.T_FLIP))

@@ -328,12 +328,21 @@ class Sensing(Component):
         g, d = self._group(i), self.dims[i]
         return g[G_DATA + 3 * d:G_DATA + 4 * d].copy()
 
-    def position_samples(self) -> np.ndarray:
-        """(M, 4) the position sensor's samples the estimator received this flight, in order:
-        the time each was taken t_j = j dt [s] (its arrival is L steps later), then its NED
-        position [m] (bias and noise included); as many as the flight's ``steps`` allow."""
+    def estimate(self) -> np.ndarray:
+        """The estimate (12,) of the last step sensed (paper frame): what this component gave the
+        controller; between steps (a live viewer's ``on_step``) that of the step just flown."""
+        e = self._estimator()
+        return e[estimator.E_OUT:estimator.E_OUT + 12].copy()
+
+    def position_samples(self, start: int = 0) -> np.ndarray:
+        """(M, 4) the position sensor's samples the estimator received this flight, in order,
+        from the ``start``-th on: the time each was taken t_j = j dt [s] (its arrival is L steps
+        later), then its NED position [m] (bias and noise included); as many as the flight's
+        ``steps`` allow."""
         n = int(self._p[P_LOG_N])
-        rows = self._p[self._log:self._log + LOG_WIDTH * n].reshape(n, LOG_WIDTH).copy()
+        start = min(max(int(start), 0), n)
+        log = self._p[self._log:self._log + LOG_WIDTH * n].reshape(n, LOG_WIDTH)
+        rows = log[start:].copy()
         rows[:, 0] *= self.dt  # a whole step j (exact as a float) times dt: bit for bit the loop's t_j
         return rows
 

@@ -509,6 +509,60 @@ def test_live_streamer_sends_decimated_frames(tmp_path):
     assert "/world/trajectory" in got["entities"] and "/world/faults/0" in got["entities"]
 
 
+@pytest.mark.parametrize("compiled", [None, False])
+def test_live_streamer_given_the_rollout_streams_thrust_estimate_and_samples(tmp_path, compiled):
+    """Given the rollout it observes, a live stream carries at each frame the actual rotor thrusts
+    (a motor lags them behind the commanded ones) and the estimate the controller was given, the
+    same values as the result's (float64 series), and every position sample; on both loops."""
+    from quadsim.sensors import position_samples
+
+    rollout = Rollout(Scenario(controller="l1", sensors="mocap", plant="realistic",
+                               faults=("loe:rotor=2,factor=0.6@0.3",), seed=4, duration=1.0))
+    rec = rr.RecordingStream("quadsim-test")
+    path = tmp_path / "live.rrd"
+    rec.save(path)
+    streamer = LiveStreamer(rollout.vehicle, rate_hz=50.0, flush_interval=0.0, recording=rec, rollout=rollout)
+    result = rollout.run(on_step=streamer, compiled=compiled)
+    streamer.close()
+    got = read_recording(path)
+    t = got["series"]["/plots/rotors"]["t"]
+    k = np.round(t / rollout.dt).astype(int)
+    assert len(k) == streamer.frames > 40
+    actual = _series(got, "/plots/rotors", *[f"rotor {i} thrust [N]" for i in range(1, 5)])
+    commanded = _series(got, "/plots/rotors", *[f"rotor {i} commanded thrust [N]" for i in range(1, 5)])
+    np.testing.assert_array_equal(actual, result.thrust[k])
+    assert np.max(np.abs(actual - commanded)) > 1e-3  # the motor's lag, not the command again
+    names = [f"est_{n}" for n in ("x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r")]
+    est = got["series"]["/plots/estimate"]
+    assert est["names"] == names and np.array_equal(est["t"], t)
+    order = [frames.X, frames.Y, frames.Z, frames.U, frames.V, frames.W, frames.PHI, frames.THETA, frames.PSI,
+             frames.P, frames.Q, frames.R]
+    np.testing.assert_array_equal(est["values"], result.measured[k][:, order])
+    assert not np.array_equal(result.measured[k], result.x[k])  # an estimate, not the truth
+    assert "/world/estimate" in got["entities"]
+    samples = position_samples(rollout)
+    np.testing.assert_array_equal(got["position_samples"]["positions"],
+                                  frames.ned_to_zup(samples[:, 1:4]).astype(np.float32))
+
+
+def test_live_streamer_without_the_rollout_has_no_actual_thrust(tmp_path):
+    """A plain on_step observer sees neither MjData nor the estimate: the actual thrust is NaN and
+    there is no estimate (as before); a rollout of another vehicle is refused."""
+    rollout = Rollout(Scenario(controller="lqr", sensors="mocap", duration=0.2))
+    rec = rr.RecordingStream("quadsim-test")
+    path = tmp_path / "live.rrd"
+    rec.save(path)
+    streamer = LiveStreamer(rollout.vehicle, rate_hz=50.0, recording=rec)
+    rollout.run(on_step=streamer)
+    streamer.close()
+    got = read_recording(path)
+    assert np.all(np.isnan(_series(got, "/plots/rotors", "rotor 1 thrust [N]")))
+    assert "/plots/estimate" not in got["series"] and got["position_samples"] is None
+    other = Rollout(Scenario(controller="lqr", duration=0.2))
+    with pytest.raises(ConfigError, match="must be the rollout's"):
+        LiveStreamer(rollout.vehicle, recording=rr.RecordingStream("quadsim-test"), rollout=other)
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -328,7 +328,7 @@ def test_position_samples_are_the_truth_at_their_rate_and_latency(compiled):
     j = np.arange(0, 500 - 20, 10)
     assert samples.shape == (len(j), 4) == (48, 4)
     assert samples[:, 0].tobytes() == r.t[j].tobytes()  # times taken, as the loop's t_k
-    np.testing.assert_array_equal(samples[:, 1:], r.x[j, 6:9])  # (-0.0 + 0.0 bias = 0.0: equal, not same bytes)
+    np.testing.assert_array_equal(samples[:, 1:], r.x[j, 6:9])  # -0.0 + 0.0 = 0.0: equal, not the same bytes
     assert samples[-1, 3] < samples[0, 3] - 1e-3  # it climbed (NED down decreased)
 
 
@@ -340,7 +340,8 @@ def test_the_samples_log_changes_nothing_and_fills_only_as_sized():
     ctx = plain._ctx
     logged = Sensing(settings, ctx.vehicle, DT, steps=100)
     logged.bind(ctx)  # the same plant data, its own generator of the same seed
-    logged.reset(FlightContext(ctx.model, ctx.data, ctx.vehicle, DT, ctx.physics_dt, np.random.default_rng(3)))
+    rng = np.random.default_rng(3)
+    logged.reset(FlightContext(ctx.model, ctx.data, ctx.vehicle, DT, ctx.physics_dt, rng))
     out = {}
     for name, comp in (("plain", plain), ("logged", logged)):
         rows = []
