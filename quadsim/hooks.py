@@ -150,6 +150,11 @@ class Component:
     def record(self, k: int, t: float, x: np.ndarray, r: np.ndarray, u: np.ndarray, controller: Any) -> None:
         """Recorder hook: observe step k (state x at t, reference r, applied command u)."""
 
+    def records(self) -> dict[str, Any]:
+        """What this component recorded in the flight just flown, as fields of
+        :class:`quadsim.result.RolloutResult` (name -> value); called once after the flight."""
+        return {}
+
     def per_step_python(self) -> str | None:
         """Why this component needs Python at every step (None if it does not): sensing, command
         and actuator components without a kernel."""

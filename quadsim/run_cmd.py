@@ -114,21 +114,24 @@ def main(args: argparse.Namespace) -> int:
         from quadsim.rerun_log import LiveStreamer
 
         streamer = LiveStreamer(rollout.vehicle, connect=args.connect or None, spawn=args.spawn,
-                                rate_hz=args.live_rate)
+                                rate_hz=args.live_rate, rollout=rollout)
     try:
         result = rollout.run(on_step=streamer)
     finally:
         if streamer is not None:
             streamer.close()
     summary = summarise(result)
+    wind = None
+    if save is not None or export is not None:
+        from quadsim.air import flight_wind
+
+        wind = flight_wind(rollout, result)  # gusts included: only the air component has them
     if save is not None:
         from quadsim.rerun_log import save_rrd
 
-        save_rrd(result, rollout.vehicle, save)
+        save_rrd(result, rollout.vehicle, save, wind)
     if export is not None:
-        from quadsim.air import flight_wind
-
-        export_table(result, export, flight_wind(rollout, result))
+        export_table(result, export, wind)
     if plot is not None:
         from quadsim.plotting import plot_rollout
 

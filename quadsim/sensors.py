@@ -346,6 +346,10 @@ class Sensing(Component):
         rows[:, 0] *= self.dt  # a whole step j (exact as a float) times dt: bit for bit the loop's t_j
         return rows
 
+    def records(self) -> dict:
+        """``position_samples`` for the flight's result (:meth:`position_samples`)."""
+        return {"position_samples": self.position_samples()}
+
     def sensor_bias(self, name: str) -> np.ndarray:
         """The true bias of sensor ``name`` now (the IMU's random walk included)."""
         i = GROUP_NAMES.index(name)

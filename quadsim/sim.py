@@ -182,7 +182,11 @@ class Rollout:
                 events.append({"time": f.end, "event": "end", "spec": f.spec()})
         events.sort(key=lambda e: e["time"])
         hover = self.hover_feasibility_now(us[rows - 1])
+        records: dict = {}
+        for c in self.components:
+            records.update(c.records())
         return RolloutResult(
+            **records,
             scenario=sc, t=t_arr[:rows], x=xs[:rows], ref=refs[:rows], u=us[:rows], thrust=thrust[:rows],
             measured=measured[:rows],
             active_model=None if not m else active[:rows],
