@@ -253,7 +253,41 @@ def _pairs(key: str, params: Mapping[str, Any] | Sequence[tuple[str, Any]]) -> t
 
     if isinstance(items, str) or not all(pair(p) for p in items):
         raise ConfigError(f"{key} must be a mapping of setting names to values, got {params!r}")
+    names = [p[0] for p in items]
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:
+        raise ConfigError(f"{key} gives {twice!r} twice")
     return tuple(sorted(((name, value) for name, value in items), key=lambda p: p[0]))
+
+
+def _faults(faults: Any) -> tuple[str, ...]:
+    """The fault specs as a tuple; ConfigError unless a sequence of spec strings (a single
+    string would otherwise be read character by character)."""
+    if isinstance(faults, str) or not isinstance(faults, Sequence) or not all(isinstance(f, str) for f in faults):
+        raise ConfigError(f"faults must be a list of fault spec strings, got {faults!r}")
+    return tuple(faults)
+
+
+def _number(name: str, value: Any) -> float:
+    """``value`` as a float; ConfigError (one line) for a string, a bool or anything else."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{name} must be a number, got {value!r}")
+    try:
+        return float(value)
+    except OverflowError:
+        raise ConfigError(f"{name} must be a finite number, got {value!r}") from None
+
+
+def _random_state(random: Any) -> np.random.RandomState:
+    """dm_control's convention: a RandomState as it is, else a seed (int >= 0) or None."""
+    if isinstance(random, np.random.RandomState):
+        return random
+    if random is not None and (isinstance(random, bool) or not isinstance(random, (int, np.integer))):
+        raise ConfigError(f"random must be a seed (an integer >= 0), a numpy RandomState or None, got {random!r}")
+    try:
+        return np.random.RandomState(None if random is None else int(random))
+    except ValueError:
+        raise ConfigError(f"random must be a seed in [0, 2^32 - 1], got {random!r}") from None
 
 
 class FaultyHover(control.Task):
@@ -274,10 +308,13 @@ class FaultyHover(control.Task):
                  plant: str | None = None, plant_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
                  sensors: str = "ideal", sensor_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
                  seed: int = 0):
+        initial_offset = _number("initial_offset", initial_offset)
         if not math.isfinite(initial_offset) or initial_offset < 0:
             raise ConfigError(f"initial_offset must be a finite distance >= 0 m, got {initial_offset}")
-        self.random = random if isinstance(random, np.random.RandomState) else np.random.RandomState(random)
-        self.fault_specs = tuple(faults)
+        self.random = _random_state(random)
+        self.fault_specs = _faults(faults)
+        if isinstance(seed, np.integer):  # numpy's integers are seeds as Python's are
+            seed = int(seed)
         self.schedule = FaultSchedule([parse_fault(s) for s in self.fault_specs], vehicle)
         self.scenario = Scenario(
             faults=self.fault_specs, climb=climb, rotor_direction=vehicle.rotor_direction, plant=plant,
@@ -413,6 +450,8 @@ def make_env(faults: Sequence[str] = (), rotor_direction: str = "bidirectional",
     Raises:
         ConfigError: one line, for a bad time limit, agent period, preset, key or value.
     """
+    time_limit = _number("time_limit", time_limit)
+    control_timestep = _number("control_timestep", control_timestep)
     if not math.isfinite(time_limit) or time_limit <= 0:
         raise ConfigError(f"time_limit must be a positive number of seconds, got {time_limit}")
     vehicle = load_vehicle(model, rotor_direction)

@@ -373,3 +373,27 @@ def test_bad_plant_and_sensor_settings_are_one_line_config_errors(keys, match):
     with pytest.raises(ConfigError, match=match) as info:
         make_env(**keys)
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({"sensors": "mocap", "sensor_params": [("position_noise", 0.1), ("position_noise", 0.2)]},
+     "sensor_params gives 'position_noise' twice"),
+    ({"faults": "invert:rotor=1,factor=0.5@2"}, "faults must be a list of fault spec strings"),
+    ({"time_limit": "10"}, "time_limit must be a number"),
+    ({"control_timestep": None}, "control_timestep must be a number"),
+    ({"initial_offset": "0.1"}, "initial_offset must be a number"),
+    ({"random": "x"}, "random must be a seed"),
+    ({"random": -1}, "random must be a seed in [0, 2^32 - 1]"),
+    ({"time_limit": 10 ** 400}, "time_limit must be a finite number"),
+])
+def test_hostile_arguments_are_one_line_config_errors(kwargs, words):
+    with pytest.raises(ConfigError) as info:
+        make_env(**kwargs)
+    assert words in str(info.value) and "\n" not in str(info.value)
+
+
+def test_numpy_integers_are_seeds_as_python_integers_are():
+    a = make_env(sensors="mocap", seed=np.int64(3), random=np.int64(1), time_limit=0.05)
+    b = make_env(sensors="mocap", seed=3, random=1, time_limit=0.05)
+    ta, tb = a.reset(), b.reset()
+    np.testing.assert_array_equal(ta.observation["state"], tb.observation["state"])
