@@ -54,15 +54,16 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
     flag_plugins = resolve_paths(getattr(args, "plugin", None) or (), None)
     load_plugins(flag_plugins)
-    base = load_scenario(args.scenario) if getattr(args, "scenario", None) else Scenario()
-    if flag_plugins:
-        base = base.with_overrides(plugins=tuple(dict.fromkeys(base.plugins + flag_plugins)))
     overrides = {}
     for f in flag_fields():
         value = getattr(args, f.name, None)
         if isinstance(value, float) and not math.isfinite(value):
             raise ConfigError(f"--{f.name.replace('_', '-')} must be a finite number, got {value}")
         overrides[f.name] = value
+    # The flags go into the file's settings before they are checked: a flag may complete a file.
+    base = load_scenario(args.scenario, overrides) if getattr(args, "scenario", None) else Scenario()
+    if flag_plugins:
+        base = base.with_overrides(plugins=tuple(dict.fromkeys(base.plugins + flag_plugins)))
     plant = {k: getattr(args, k, None) for k in ("motor_tau", "delay")}
     for key, value in plant.items():
         if value is not None and not math.isfinite(value):

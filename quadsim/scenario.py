@@ -216,11 +216,17 @@ def _short(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def scenario_from_dict(data: dict[str, Any], source: str = "scenario", base_dir: Path | None = None) -> Scenario:
+def scenario_from_dict(data: dict[str, Any], source: str = "scenario", base_dir: Path | None = None,
+                       overrides: dict[str, Any] | None = None) -> Scenario:
     """Build a Scenario from a TOML-like dict; unknown keys are errors naming the key. Plugin
     files (key ``plugins``, relative to ``base_dir``) are loaded first, so their fault kinds and
-    controllers are known."""
+    controllers are known. ``overrides`` (Scenario fields; None values ignored, as
+    :meth:`Scenario.with_overrides`) replace the file's values *before* the settings are
+    checked, so a flag can complete a file (``--sensors mocap`` for a file whose ``[sensors]``
+    table sets a noise but no preset); ``faults`` replaces the file's faults and ``[[fault]]``
+    tables."""
     data = dict(data)
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
     if "plugins" in data:
         from quadsim.plugins import load_plugins, resolve_paths
 
@@ -265,6 +271,11 @@ def scenario_from_dict(data: dict[str, Any], source: str = "scenario", base_dir:
                 data[key] = float(data[key])
             except OverflowError:
                 raise SpecError(f"{source}: {key} must be a finite number, got {_short(data[key])}") from None
+    # The file's own values are checked above; the overrides replace them before the settings
+    # are checked together.
+    if "faults" in given:
+        faults = list(given.pop("faults"))
+    data.update(given)
     try:
         return Scenario(faults=tuple(faults), **data)
     except (TypeError, ConfigError) as exc:
@@ -290,9 +301,11 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         raise SpecError(f"{what} {path} is not valid TOML: {detail}") from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario TOML file (SpecError with one line if unreadable or malformed)."""
-    return scenario_from_dict(read_toml(path, "scenario"), source=str(path), base_dir=Path(path).resolve().parent)
+def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Read a scenario TOML file (SpecError with one line if unreadable or malformed), with
+    ``overrides`` applied before the check (:func:`scenario_from_dict`)."""
+    return scenario_from_dict(read_toml(path, "scenario"), source=str(path), base_dir=Path(path).resolve().parent,
+                              overrides=overrides)
 
 
 def _table(value: Any) -> Any:

@@ -330,3 +330,20 @@ def test_paper_outputs_replace_only_what_an_earlier_run_wrote(tmp_path):
     assert (third / "REPORT.md").read_text() == "3"
     with pytest.raises(ConfigError, match=r"holds files quadsim did not write \(fig.png\)"):
         check_out_dir(out)
+
+
+def test_a_flag_completes_a_scenario_file_before_it_is_checked(tmp_path, capsys):
+    """A file whose [sensors] table sets a noise but no preset is refused alone (the ideal state
+    has no noise to set), and flies with --sensors mocap: the flag is applied before the check,
+    and the file's noise is the one flown."""
+    path = tmp_path / "noisy.toml"
+    path.write_text("[sensors]\nposition_noise = 0.1\n")
+    assert main(["run", str(path), "--duration", "0.1"]) == 2
+    assert "has no effect with sensors = 'ideal'" in capsys.readouterr().err
+    from quadsim.scenario import load_scenario
+
+    sc = load_scenario(path, {"sensors": "mocap", "duration": 0.1, "seed": None})
+    assert sc.sensors == "mocap" and dict(sc.sensor_params) == {"position_noise": 0.1} and sc.duration == 0.1
+    assert main(["run", str(path), "--sensors", "mocap", "--duration", "0.1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["diverged"] is False
