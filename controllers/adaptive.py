@@ -42,7 +42,7 @@ from controllers.base import CompiledStep, Controller
 from controllers.design import Design
 from controllers.estimator import AdaptationBounds, PredictorBank
 from controllers.models import ModelHypothesis
-from quadsim.errors import ConfigError
+from quadsim.errors import ConfigError, as_float
 
 UNMATCHED_MODES = ("none", "dc")
 
@@ -81,7 +81,8 @@ class SwitchingRule:
 
     def __post_init__(self) -> None:
         for key in ("c1", "c2", "c3", "dwell", "warmup"):
-            if not math.isfinite(getattr(self, key)) or getattr(self, key) < 0:
+            value = as_float(getattr(self, key), f"switching {key}")
+            if not math.isfinite(value) or value < 0:
                 raise ConfigError(f"switching {key} must be a finite number >= 0")
         if not 0 < self.hysteresis <= 1:
             raise ConfigError("switching hysteresis must be in (0, 1]")
@@ -111,7 +112,8 @@ class SwitchingRule:
                 raise ConfigError(f"switching {key} must be true or false, got {v!r}")
             if kind is float and (isinstance(v, bool) or not isinstance(v, (int, float))):
                 raise ConfigError(f"switching {key} must be a number, got {v!r}")
-        return replace(base, **{k: (float(v) if not isinstance(v, bool) else v) for k, v in value.items()})
+        return replace(base, **{k: (as_float(v, f"switching {k}") if not isinstance(v, bool) else v)
+                                for k, v in value.items()})
 
 
 class AdaptiveController(Controller):

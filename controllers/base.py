@@ -10,6 +10,7 @@ total rotor commands u [V^2] in rotor order 1-4.
 from __future__ import annotations
 
 import inspect
+import sys
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -143,7 +144,30 @@ def make(name: str, design: Design, **options: object) -> Controller:
             if key not in accepted:
                 names = ", ".join(accepted) or "none"
                 raise ConfigError(f"controller {name!r} takes no option {key!r} (options: {names})")
+    for key, value in options.items():
+        where = _huge_integer(value, key)
+        if where is not None:  # TOML integers have no size limit; float() of one this big raises
+            raise ConfigError(f"controller {name!r}: option {where} must be a finite number, got an integer "
+                              "beyond a float's range (1.8e308)")
     try:
         return _REGISTRY[name](design, **options)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigError(f"controller {name!r}: {exc}") from None
+
+
+def _huge_integer(value: object, where: str) -> str | None:
+    """The option path (``switching.warmup``) of the first integer in ``value`` (a number, or a
+    table as a dict or as (key, value) pairs, or a list) that no float can hold; None if none."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return where if abs(value) > sys.float_info.max else None
+    if isinstance(value, dict):
+        value = list(value.items())
+    if isinstance(value, (list, tuple)):
+        for i, item in enumerate(value):
+            if isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str):
+                found = _huge_integer(item[1], f"{where}.{item[0]}")
+            else:
+                found = _huge_integer(item, f"{where}[{i}]")
+            if found is not None:
+                return found
+    return None

@@ -34,3 +34,14 @@ def one_line(text: object) -> str:
         if line.strip():
             return line.strip()
     return ""
+
+
+def as_float(value: object, what: str, error: type[QuadsimError] = ConfigError) -> float:
+    """``float(value)`` of a number a user gave; ``error`` (one line naming ``what``) if it is an
+    integer too large for a float. TOML and JSON integers have no size limit, and float() of one
+    beyond ~1.8e308 raises OverflowError, which is not a message. Type checks are the caller's."""
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except OverflowError:
+        raise error(f"{what} must be a finite number, got an integer beyond a float's range (1.8e308)"
+                    ) from None

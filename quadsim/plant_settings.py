@@ -6,7 +6,7 @@ of the vehicle's MJCF file (so a user's model carries its own motors)::
     <custom>
       <numeric name="motor_tau" data="0.05"/>            <!-- [s], sets both time constants -->
       <numeric name="motor_tau_down" data="0.08"/>       <!-- [s], overrides motor_tau for spin-down -->
-      <numeric name="delay" data="0.002"/>               <!-- [s], whole physics steps -->
+      <numeric name="delay" data="0.002"/>               <!-- [s], whole physics steps, <= 10 s -->
       <numeric name="rotor_inertia" data="8e-4"/>        <!-- [kg m^2] -->
       <numeric name="rotor_speed_constant" data="22"/>   <!-- [rad/s per V] -->
     </custom>
@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from quadsim.errors import ConfigError
+from quadsim.errors import ConfigError, as_float
 
 if TYPE_CHECKING:
     import mujoco
@@ -39,6 +39,11 @@ if TYPE_CHECKING:
 KEYS = ("motor_tau", "motor_tau_up", "motor_tau_down", "delay", "rotor_inertia", "rotor_speed_constant")
 _UNITS = {"motor_tau": "s", "motor_tau_up": "s", "motor_tau_down": "s", "delay": "s",
           "rotor_inertia": "kg m^2", "rotor_speed_constant": "rad/s per V"}
+#: [s] the longest command delay. Real links from the flight controller through the ESC to the
+#: motor take milliseconds (the realistic preset: 2 ms); a command 10 s late is a lost link,
+#: not an actuator, and the delay line holds one row per physics step (10 s at 1 kHz: 10^4 rows;
+#: 1e300 s would be more rows than memory can index).
+MAX_DELAY = 10.0
 
 
 def _check(key: str, value: Any) -> float:
@@ -46,9 +51,12 @@ def _check(key: str, value: Any) -> float:
     finite number >= 0."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigError(f"plant setting {key} must be a number [{_UNITS[key]}], got {value!r}")
-    value = float(value)
+    value = as_float(value, f"plant setting {key}")
     if not math.isfinite(value) or value < 0:
         raise ConfigError(f"plant setting {key} must be a finite number >= 0 [{_UNITS[key]}], got {value!r}")
+    if key == "delay" and value > MAX_DELAY:
+        raise ConfigError(f"plant setting delay must be <= {MAX_DELAY:g} s (a command that late is a lost "
+                          f"link, not an actuator), got {value!r}")
     return value
 
 
@@ -60,7 +68,8 @@ class PlantSettings:
         motor_tau: both motor time constants [s], unless motor_tau_up/down are given; None if unset.
         motor_tau_up: spin-up time constant [s] (|s| growing toward |v|, same side of zero).
         motor_tau_down: spin-down time constant [s] (toward a smaller |v|, and down through zero).
-        delay: command transport delay [s]; must be a whole number of physics steps.
+        delay: command transport delay [s]; must be a whole number of physics steps, at most
+            :data:`MAX_DELAY` (10 s).
         rotor_inertia: J_r of each rotor (propeller + motor rotor) about its axis [kg m^2].
         rotor_speed_constant: k_omega, rotor speed per unit motor state [rad/s per V]; needed (> 0)
             when rotor_inertia > 0.
