@@ -177,6 +177,33 @@ def kalman_gain(axis: AxisFilter, dt: float, q_a: float, q_b: float) -> np.ndarr
     return out
 
 
+#: The position filters' axes, in order.
+AXIS_NAMES = ("north", "east", "down")
+
+
+def _solved_gain(name: str, axis: AxisFilter, dt: float, q_a: float, q_b: float) -> np.ndarray:
+    """:func:`kalman_gain`, or a one-line ConfigError if it has no finite solution. Every noise is
+    bounded where it is set (:data:`quadsim.sensor_settings.BOUNDS`), but the Riccati solver's
+    conditioning depends on their combination with the sample period, so a combination within
+    the bounds can still be too ill-conditioned to solve (measured: a 1 km position noise with
+    a 20 m/s^2/sqrt(Hz) process noise at 5 Hz); that is an error before the flight, not a crash."""
+    from quadsim.errors import ConfigError
+
+    try:
+        k = kalman_gain(axis, dt, q_a, q_b)
+        if np.all(np.isfinite(k)):
+            return k
+    except (np.linalg.LinAlgError, ValueError, ArithmeticError):
+        pass  # scipy's messages name its matrices, not the settings: the one below names them
+    sensor = "barometer" if axis.source else "position"
+    velocity = "" if axis.velocity_noise is None else f", velocity noise {axis.velocity_noise:g} m/s"
+    raise ConfigError(
+        f"sensor settings: the {name} position filter has no steady-state Kalman gain (the Riccati solver "
+        f"fails) for a {sensor} noise {axis.position_noise:g} m{velocity}, process noise {math.sqrt(q_a):g} "
+        f"m/s^2/sqrt(Hz) and bias noise {math.sqrt(q_b):g} m/s^3/sqrt(Hz), one sample every "
+        f"{axis.divisor * dt:g} s: bring the noises closer together")
+
+
 class EstimatorLayout:
     """Sizes and fills the estimator's buffer for a flight.
 
@@ -200,7 +227,7 @@ class EstimatorLayout:
         self.size = E_RINGS + self.heading_latency + 1 + 3 * self.input_ring
         q_a = accel_noise_density**2 + gains.acceleration_noise**2
         q_b = gains.accel_bias_noise**2
-        self.gains_k = [kalman_gain(a, dt, q_a, q_b) for a in axes]
+        self.gains_k = [_solved_gain(name, a, dt, q_a, q_b) for name, a in zip(AXIS_NAMES, axes)]
 
     def write(self, e: np.ndarray, x0: np.ndarray, gravity_ned: np.ndarray) -> None:
         """Fill ``e`` (``self.size``,) for a flight starting at the paper-frame state x0 (12,) with

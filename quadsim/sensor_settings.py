@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from quadsim.components import checker
-from quadsim.errors import ConfigError
+from quadsim.errors import ConfigError, as_float
 from quadsim.estimator import EstimatorGains
 
 
@@ -65,14 +65,77 @@ KEYS: dict[str, _Key] = {
 
 Vec3 = tuple[float, float, float]
 
+#: [Hz] the slowest sample rate: a sensor sampled less than once in 100 s gives a flight of a few
+#: minutes one sample or none, which is no sensor of this loop (and a rate of 1e-300 Hz made a
+#: filter period of 1e300 s, whose matrix exponential overflows).
+MIN_RATE = 0.01
+#: [s] the longest latency: a sample 10 s old is not feedback (GNSS: ~0.1 s, the gnss preset
+#: 0.12 s); each sensor's latency ring holds one row per control step of it.
+MAX_LATENCY = 10.0
+
+
+@dataclass(frozen=True)
+class _Bound:
+    """A key's physical range [lo, hi] (None: no bound that side) and why, for the message."""
+
+    lo: float | None
+    hi: float | None
+    why: str
+
+
+#: Ranges beyond the kind's sign check, each with its physical reason. Noises that enter the
+#: position filter's Riccati equation (quadsim.estimator.kalman_gain) are bounded so that the
+#: steady-state gain exists: its solver fails once the measurement and process noises are some
+#: fifteen orders of magnitude apart (position_noise 1e10 m), and their squares overflow beyond
+#: 1e154. Keys without a bound here (gyro noises and biases, gains, heading noise) cannot break
+#: the build: an absurd one makes the flight diverge, which is a result.
+BOUNDS: dict[str, _Bound] = {
+    **{k: _Bound(MIN_RATE, None, "a sensor sampled less than once in 100 s is no sensor of a flight")
+       for k in ("imu_rate", "position_rate", "heading_rate", "baro_rate")},
+    **{k: _Bound(None, MAX_LATENCY, "a sample that old is not feedback; GNSS's is ~0.1 s")
+       for k in ("imu_latency", "position_latency", "heading_latency", "baro_latency")},
+    "position_noise": _Bound(None, 1e3, "a position noise above 1 km is not a position sensor; an "
+                                        "uncorrected GNSS fix is ~1-5 m"),
+    "baro_noise": _Bound(None, 1e3, "a height noise above 1 km (~100 hPa) is not a barometer; one is ~0.1 m"),
+    "velocity_noise": _Bound(None, 1e2, "a velocity noise above 100 m/s is beyond any speed the vehicle "
+                                        "flies; GNSS Doppler is ~0.1 m/s"),
+    "accel_noise_density": _Bound(None, 10.0, "~1 g/sqrt(Hz), 2500 times an ADIS16448's 4e-3, is no "
+                                              "accelerometer"),
+    "accel_noise": _Bound(None, 1e3, "~100 g per sample, six times a MEMS accelerometer's +-16 g range, "
+                                     "is no accelerometer"),
+    "acceleration_noise": _Bound(1e-4, 1e2, "the filter's unmodelled acceleration lies between a navigation-"
+                                            "grade accelerometer's noise (~2e-4) and 10 g/sqrt(Hz)"),
+    "accel_bias_noise": _Bound(1e-6, 1e2, "the filter's bias random walk lies between a navigation-grade "
+                                          "accelerometer's and 10 g/s/sqrt(Hz)"),
+}
+
 
 def _number(key: str, value: Any) -> float:
     unit = KEYS[key].unit
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigError(f"sensor setting {key} must be a number{f' [{unit}]' if unit else ''}, got {value!r}")
-    value = float(value)
+    value = as_float(value, f"sensor setting {key}")
     if not math.isfinite(value):
         raise ConfigError(f"sensor setting {key} must be a finite number [{unit}], got {value!r}")
+    return value
+
+
+def _bounded(key: str, value: Any, given: Any) -> Any:
+    """``value`` (a float or a 3-tuple) if within :data:`BOUNDS`; ConfigError naming the key, the
+    bound and its reason otherwise. ``given`` is the user's value, for the message."""
+    bound = BOUNDS.get(key)
+    if bound is None:
+        return value
+    unit = KEYS[key].unit
+    for x in value if isinstance(value, tuple) else (value,):
+        if bound.lo is not None and x < bound.lo:
+            side, limit = ">=", bound.lo
+        elif bound.hi is not None and x > bound.hi:
+            side, limit = "<=", bound.hi
+        else:
+            continue
+        raise ConfigError(f"sensor setting {key} must be {side} {limit:g} {unit} ({bound.why}), "
+                          f"got {given!r}")
     return value
 
 
@@ -97,7 +160,7 @@ def _value(key: str, value: Any) -> Any:
         out = tuple(_number(key, v) for v in items)
         if kind == "std3" and min(out) < 0:
             raise ConfigError(f"sensor setting {key} must be >= 0 [{unit}], got {value!r}")
-        return out
+        return _bounded(key, out, value)
     x = _number(key, value)
     if kind == "rate" and x <= 0:
         raise ConfigError(f"sensor setting {key} must be a rate > 0 [Hz], got {value!r}")
@@ -105,7 +168,7 @@ def _value(key: str, value: Any) -> Any:
         raise ConfigError(f"sensor setting {key} must be > 0 [{unit}], got {value!r}")
     if kind in ("latency", "std", "gain") and x < 0:
         raise ConfigError(f"sensor setting {key} must be >= 0 [{unit}], got {value!r}")
-    return x
+    return _bounded(key, x, value)
 
 
 @dataclass(frozen=True)
