@@ -12,14 +12,14 @@ velocity grows linearly over the ramp; several wind faults add up.
 (MIL-F-8785C, low altitude; :mod:`quadsim.dryden`) added to the steady wind, seeded by the
 flight's generator. ``intensity`` is W20 [m/s], the mean wind at 20 ft that sets the turbulence
 level (the specification's light, moderate and severe: 7.7, 15.4 and 23.1 m/s); ``speed`` [m/s]
-the speed V at which the turbulence is carried past the vehicle (0, the default: the steady
-wind's speed at START, at least 1 m/s); ``altitude`` [m] the height the scale lengths are taken
-at (10-1000 ft, default 10 ft = 3.048 m). The longitudinal component lies along the steady wind
-at START (north if there is none), the lateral one across it, the vertical one down. A ramp
-fades the turbulence in. The schedule only gives the air its density while a gust blows; the
-turbulent velocity itself is written every step by :class:`quadsim.air.AirWind`, which the
-scenario's builder makes from the gust specs (environment faults are model edits to the
-schedule, which runs no kernel of theirs).
+the speed V at which the turbulence is carried past the vehicle, at least 1 m/s
+(:data:`MIN_GUST_SPEED`; 0, the default: the steady wind's speed at START, with the same floor);
+``altitude`` [m] the height the scale lengths are taken at (10-1000 ft, default 10 ft = 3.048 m).
+The longitudinal component lies along the steady wind at START (north if there is none), the
+lateral one across it, the vertical one down. A ramp fades the turbulence in. The schedule only
+gives the air its density while a gust blows; the turbulent velocity itself is written every
+step by :class:`quadsim.air.AirWind`, which the scenario's builder makes from the gust specs
+(environment faults are model edits to the schedule, which runs no kernel of theirs).
 
 Without the air model (:mod:`quadsim.air`), the drag acts only while a wind or gust fault does,
 at the largest density they give. With it (``[plant] density`` / ``rotor_drag``), the air's
@@ -41,12 +41,22 @@ AIR_DENSITY = 1.204
 MAX_WIND = 100.0
 #: [m/s] the largest gust W20 (the specification's severe turbulence is 23 m/s).
 MAX_INTENSITY = 50.0
+#: [m/s] the least convection speed of a gust. Taylor's frozen-turbulence hypothesis, on which
+#: the Dryden filters rest, needs the air carried past the vehicle faster than the turbulence
+#: evolves; the time constants are L / V, so as V -> 0 they grow without bound (1e-100 m/s made
+#: filters scipy could not discretise and no turbulence at all; 1e-300 m/s overflowed). The
+#: default speed (the steady wind's) has the same floor.
+MIN_GUST_SPEED = 1.0
+#: [kg/m^3] the densest air a spec may ask for: ~80 times sea level's 1.204 and more than the
+#: atmosphere at Venus's surface (~65 kg/m^3). MuJoCo's fluid forces grow with the density: far
+#: beyond it (1e300) they overflow, and ``quadsim compare --air`` divided by zero.
+MAX_DENSITY = 100.0
 #: [m] the Dryden low-altitude model's altitudes (10-1000 ft).
 GUST_ALTITUDES = (3.048, 304.8)
 
 _SPEED = Key(lambda v: abs(v) <= MAX_WIND, f"a speed in m/s within +-{MAX_WIND:g}", default=0.0)
-_DENSITY = Key(lambda d: 0.0 < d <= 100.0 and math.isfinite(d), "a density in (0, 100] kg/m^3",
-               default=AIR_DENSITY)
+_DENSITY = Key(lambda d: 0.0 < d <= MAX_DENSITY and math.isfinite(d),
+               f"a density in (0, {MAX_DENSITY:g}] kg/m^3", default=AIR_DENSITY)
 
 
 @register
@@ -78,8 +88,9 @@ class Gust(Fault):
     keys = {
         "intensity": Key(lambda w: 0.0 < w <= MAX_INTENSITY,
                          f"a W20 wind speed in (0, {MAX_INTENSITY:g}] m/s"),
-        "speed": Key(lambda v: 0.0 <= v <= MAX_WIND,
-                     f"a convection speed in [0, {MAX_WIND:g}] m/s (0: the steady wind's)", default=0.0),
+        "speed": Key(lambda v: v == 0.0 or MIN_GUST_SPEED <= v <= MAX_WIND,
+                     f"a convection speed in [{MIN_GUST_SPEED:g}, {MAX_WIND:g}] m/s (Dryden's frozen "
+                     "turbulence needs the air carried past), or 0 for the steady wind's", default=0.0),
         "altitude": Key(lambda h: GUST_ALTITUDES[0] <= h <= GUST_ALTITUDES[1],
                         f"an altitude in [{GUST_ALTITUDES[0]}, {GUST_ALTITUDES[1]}] m (10-1000 ft)",
                         default=GUST_ALTITUDES[0]),

@@ -6,6 +6,8 @@
     density = 1.204      # [kg/m^3] air density of MuJoCo's fluid model (body drag); default the file's
     rotor_drag = 0.138   # [N per m/s] H-force coefficient of each rotor at hover speed; default 0
 
+Each is a finite number >= 0 and at most :data:`LIMITS` says (100 kg/m^3; 100 N per m/s).
+
 Air is an environment, not a property of the motors, so it has its own keys instead of a place
 in the ``paper`` / ``realistic`` presets (:mod:`quadsim.plant_settings`): a preset says what
 kind of actuator the vehicle has; whether it flies in still air, in a steady wind or in
@@ -64,6 +66,9 @@ import mujoco
 import numpy as np
 from numba import njit
 
+# MIN_GUST_SPEED [m/s]: least convection speed of a gust (Dryden's time scales grow as 1/V), the
+# gust spec's floor; MAX_DENSITY [kg/m^3]: the densest air, the wind faults' bound and [plant]'s.
+from faults.environment import MAX_DENSITY, MIN_GUST_SPEED  # noqa: F401  (MIN_GUST_SPEED: importable here)
 from quadsim import actuators  # noqa: F401  (its builder, the motor's, must be registered before ours)
 from quadsim import components, dryden
 from quadsim.air_terms import (  # noqa: F401  (the drag terms, importable from here)
@@ -85,7 +90,7 @@ from quadsim.air_terms import (  # noqa: F401  (the drag terms, importable from 
     rotor_drag,
 )
 from quadsim.components import BuildContext, builder, checker, plant_keys
-from quadsim.errors import ConfigError
+from quadsim.errors import ConfigError, as_float
 from quadsim.frames import T_FLIP
 from quadsim.hooks import Component, FlightContext, Kernel
 from quadsim.plant_settings import KEYS as PLANT_KEYS
@@ -98,10 +103,13 @@ AIR_DENSITY = 1.204
 #: [N/(m/s)] the X-pro's rotor-drag coefficient at hover speed (docs/air.md: rotorpy's Crazyflie
 #: k_d scaled at equal H/T per advance ratio).
 XPRO_ROTOR_DRAG = 0.138
+#: [N/(m/s)] the largest rotor-drag coefficient: 700 times the X-pro's, so that at 1 m/s one
+#: rotor's H-force (100 N) would be 17 times its hover thrust (5.8 N). Beyond it the drag is stiff
+#: for the physics step (MuJoCo reports instability at 1e3) and ``quadsim compare --air``'s
+#: adaptive integration of it ran for minutes (1e3: 200 s; 1e6: no end in sight).
+MAX_ROTOR_DRAG = 100.0
 #: Control steps of wind computed at a time (one Python event per block).
 BLOCK = 1024
-#: [m/s] least convection speed of a gust (Dryden's time scales grow as 1/V).
-MIN_GUST_SPEED = 1.0
 
 # Shared buffer layout (float64): rotor-drag parameters, the probe's state, the wind now, and
 # the wind block.
@@ -134,10 +142,24 @@ class AirSettings:
 def _value(key: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigError(f"plant setting {key} must be a number [{UNITS[key]}], got {value!r}")
-    value = float(value)
+    value = as_float(value, f"plant setting {key}")
     if not math.isfinite(value) or value < 0:
         raise ConfigError(f"plant setting {key} must be a finite number >= 0 [{UNITS[key]}], got {value!r}")
+    check_limit(key, value, f"plant setting {key}")
     return value
+
+
+#: The largest value of each air key (:data:`MAX_DENSITY`, :data:`MAX_ROTOR_DRAG`) and why.
+LIMITS = {"density": (MAX_DENSITY, "~80 times sea level's air, more than at Venus's surface"),
+          "rotor_drag": (MAX_ROTOR_DRAG, "700 times the X-pro's; beyond it the drag is too stiff for the "
+                                         "physics step")}
+
+
+def check_limit(key: str, value: float, what: str) -> None:
+    """ConfigError naming ``what`` if ``value`` of the air key ``key`` is above its :data:`LIMITS`."""
+    limit, why = LIMITS[key]
+    if value > limit:
+        raise ConfigError(f"{what} must be <= {limit:g} {UNITS[key]} ({why}), got {value!r}")
 
 
 def air_settings(plant_params: Sequence[tuple[str, object]]) -> AirSettings | None:

@@ -399,9 +399,12 @@ def air_case(args: argparse.Namespace) -> AirCase | None:
     given = [args.density, args.rotor_drag, args.wind]
     if not args.air and all(v is None for v in given):
         return None
-    for flag, value in (("--density", args.density), ("--rotor-drag", args.rotor_drag)):
+    for flag, key, value in (("--density", "density", args.density),
+                             ("--rotor-drag", "rotor_drag", args.rotor_drag)):
         if value is not None and not (math.isfinite(value) and value >= 0):
             raise ConfigError(f"{flag} must be a finite number >= 0, got {value}")
+        if value is not None:
+            air.check_limit(key, value, flag)
     if args.wind is not None:
         try:
             wind = tuple(float(v) for v in args.wind.split(","))
