@@ -307,6 +307,9 @@ def test_bad_recording_options_fail_before_any_rollout(args, message, tmp_path, 
     assert not db.exists() and not (tmp_path / "nope").exists()
 
 
+TOP = 'controllers = ["lqr"]\nfaults = ["none"]\nduration = 0.01\n'
+SENSING = TOP + 'sensors = "mocap"\n'
+
 BAD_SPECS = {
     "unknown key": 'controllers = ["lqr"]\nfaults = ["none"]\nduraton = 2.0\n',
     "placeholder without axis": 'controllers = ["lqr"]\nfaults = ["loe:rotor={rotor},factor=0.5@1"]\n',
@@ -327,6 +330,19 @@ BAD_SPECS = {
     "faults = 5": 'controllers = ["lqr"]\nfaults = 5\n',
     "faults whose factors multiply to inf": 'controllers = ["lqr"]\nduration = 1.0\n'
                                            'faults = [["invert:rotor=1,factor=1e300@0", "kf:rotor=1,factor=1e300@0.5"]]\n',
+    # Settings `quadsim run` refuses when it builds the flight: once `error` rows and exit 0.
+    "sensor rate that does not divide the control rate": SENSING + 'sensor_params = {position_rate = 300}\n',
+    "sensor latency not whole control steps": SENSING + 'sensor_params = {position_latency = 0.0015}\n',
+    "a gyro the model does not have": SENSING + 'sensor_params = {gyro_sensor = "nope"}\n',
+    "[sensors] table above the physics rate": TOP + '[sensors]\npreset = "mocap"\nposition_rate = 2000\n',
+    "delay not whole physics steps": TOP + '[plant]\ndelay = 0.0015\n',
+    "one control rate of an axis": TOP + 'control_rate = [1000.0, 500.0]\nsensors = "mocap"\n'
+                                         'sensor_params = {position_rate = 1000}\n',
+    "sensor value beyond its bound": SENSING + 'sensor_params = {position_noise = 1e10}\n',
+    # The [wind] takes the wind fault's bounds (1e6 m/s was a raw MuJoCo warning and a divergence).
+    "wind beyond the wind fault's cap": TOP + '[wind]\nvelocity = [1e6, 0, 0]\n',
+    "one wind of an axis beyond the cap": TOP + '[wind]\nvelocity = [[3.0, 0, 0], [0, 0, 101.0]]\n',
+    "wind density beyond any air": TOP + '[wind]\ndensity = 1e300\n',
 }
 
 
@@ -340,6 +356,40 @@ def test_malformed_spec_rejected_before_any_rollout(name, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("quadsim campaign: error: ") and err.count("\n") == 1, err
     assert not db.exists()  # no database, so no rollout ran
+
+
+def test_a_setting_refused_for_one_value_of_an_axis_names_that_value(tmp_path, capsys):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(BAD_SPECS["one control rate of an axis"])
+    db = tmp_path / "never.sqlite"
+    capsys.readouterr()
+    assert campaign(spec, "--out", db) == 2
+    err = capsys.readouterr().err
+    assert f"{spec}: control_rate=500.0: sensor setting position_rate = 1000 Hz is above the control rate 500 Hz" in err
+    assert not db.exists()
+
+
+def test_plant_and_sensors_are_built_once_per_distinct_setting_and_valid_ones_pass(monkeypatch):
+    """The check builds what `quadsim run` builds, but once per distinct settings and set of fault
+    kinds, not once per row: here 2 x 2 x (1 + 4) x 2 = 40 rows, 2 x 2 builds (two control
+    rates, the fault-free and the loe rows), whatever the controllers, rotors and seeds."""
+    import quadsim.components as components
+
+    builds = []
+    real = components.scenario_components
+
+    def counting(scenario, *args, **kwargs):
+        builds.append((scenario.control_rate, scenario.faults))
+        return real(scenario, *args, **kwargs)
+
+    monkeypatch.setattr(components, "scenario_components", counting)
+    spec = CampaignSpec.from_dict({
+        "duration": 0.01, "controllers": ["lqr", "l1"], "control_rate": [1000.0, 500.0], "seed": [0, 1],
+        "sensors": {"preset": "mocap", "position_rate": 100.0, "heading_rate": 100.0, "position_latency": 0.006},
+        "plant": {"motor_tau": 0.0}, "faults": ["none", "loe:rotor={rotor},factor=0.5@0.005"],
+        "axes": {"rotor": [1, 2, 3, 4]}})
+    assert len(spec.configurations) == 40
+    assert len(builds) == 4 and {rate for rate, _ in builds} == {1000.0, 500.0}
 
 
 def test_summary_export_and_heatmap_from_the_database(pool_db, tmp_path, capsys):

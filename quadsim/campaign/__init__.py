@@ -20,19 +20,22 @@ A campaign spec (TOML) names the controllers, the fault templates and the axes t
     seed = 0
 
     [wind]                                # optional: a steady wind (or a gust) on the plant
-    velocity = [3.0, 0.0, 0.0]            # NED [m/s] (from the south here: it blows north);
-                                          # a list of vectors is an axis named "wind"
+    velocity = [3.0, 0.0, 0.0]            # NED [m/s] (from the south here: it blows north), each
+                                          # within +-100 m/s as the wind fault's; a list of
+                                          # vectors is an axis named "wind"
     start = 10.0                          # [s], default 0
     end = 15.0                            # [s], default: to the end of the flight
-    density = 1.204                       # air density [kg/m^3] for MuJoCo's fluid model
+    density = 1.204                       # air density [kg/m^3] for MuJoCo's fluid model, <= 100
 
 One rollout per controller x template x combination of the axes that template uses x
 combination of the setting axes. Settings (the keys of :class:`~quadsim.scenario.Scenario`
 but ``controller`` and ``faults``): ``duration``, ``climb``, ``climb_start``, ``climb_time``,
 ``rotor_direction``, ``model`` (relative to the spec file), ``seed``, ``control_rate``,
 ``sensor_noise``, ``unmatched``. A template may also be a list of specs (several faults in
-one flight). The whole spec, every expanded fault spec and every controller design is checked
-before any rollout starts; a malformed spec is one :class:`~quadsim.errors.SpecError` line.
+one flight). The whole spec, every expanded fault spec, every controller design and every
+distinct set of plant and sensor components (built as ``quadsim run`` builds them, without
+flying) is checked before any rollout starts or the database exists; a malformed spec is one
+:class:`~quadsim.errors.SpecError` line.
 
 Wind is not a Scenario setting: it is applied by this module's worker (:func:`run_config`),
 which sets ``opt.density`` and ``opt.wind`` (MuJoCo's z-up world, converted from NED) on the

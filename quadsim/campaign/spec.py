@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from faults.environment import MAX_DENSITY, MAX_WIND
 from quadsim.errors import QuadsimError, SpecError, one_line
 from quadsim.scenario import SCENARIO_KEYS, read_toml, scenario_from_dict
 
@@ -303,8 +304,9 @@ def _wind(table: Any, source: str) -> tuple[dict[str, Any] | None, list[dict[str
     density = float(table.get("density", AIR_DENSITY))
     if start < 0 or (end is not None and end <= start):
         raise SpecError(f"{source}: [wind] needs 0 <= start < end")
-    if density <= 0:
-        raise SpecError(f"{source}: [wind] density must be > 0 kg/m^3")
+    if not 0 < density <= MAX_DENSITY:
+        raise SpecError(f"{source}: [wind] density must be in (0, {MAX_DENSITY:g}] kg/m^3 (the wind fault's "
+                        f"range: ~80 times sea level's air), got {table['density']!r}")
     velocity = table.get("velocity", [0.0, 0.0, 0.0])
     if _vector(velocity):
         vectors, is_axis = [velocity], False
@@ -312,6 +314,10 @@ def _wind(table: Any, source: str) -> tuple[dict[str, Any] | None, list[dict[str
         vectors, is_axis = velocity, True
     else:
         raise SpecError(f"{source}: [wind] velocity must be [north, east, down] in m/s, or a list of them")
+    for v in vectors:
+        if any(abs(x) > MAX_WIND for x in v):
+            raise SpecError(f"{source}: [wind] velocity {v!r} must be within +-{MAX_WIND:g} m/s per axis (the "
+                            "wind fault's bound; a hurricane is ~70 m/s)")
     winds = [{"velocity": [float(x) for x in v], "start": start, "end": None if end is None else float(end),
               "density": density} for v in vectors]
     return (None, winds) if is_axis else (winds[0], None)
@@ -346,29 +352,56 @@ def _file_direction(model: str | None) -> str | None:
         return None
 
 
+#: Scenario keys that shape the vehicle's controller design (one design built per distinct tuple).
+DESIGN_KEYS = ("controller", "model", "rotor_direction", "control_rate", "timestep", "unmatched", "models")
+#: Scenario keys the plant and sensing components are built from (quadsim.components' builders
+#: read these and the faults' kinds: the air builder looks for wind and gust faults); one build
+#: per distinct tuple and set of fault kinds.
+BUILD_KEYS = ("model", "rotor_direction", "control_rate", "timestep", "duration", "sensor_noise", "plant",
+              "plant_params", "sensors", "sensor_params")
+
+
 def _check_designs(configs: Iterable[Configuration], source: str) -> None:
-    """Build each distinct vehicle/controller design once (no flight): model-dependent errors
-    (unreadable model, control period not a whole number of physics steps) before any rollout;
-    then every configuration's step count and memory (:func:`quadsim.budget.check_flight`) and
-    its faults' combined edits (:func:`quadsim.budget.check_fault_edits`)."""
+    """Build what ``quadsim run`` builds before it flies, without flying: each distinct vehicle and
+    controller design once (unreadable model, control period not a whole number of physics
+    steps), every configuration's step count and memory (:func:`quadsim.budget.check_flight`) and
+    its faults' combined edits (:func:`quadsim.budget.check_fault_edits`), and each distinct set of
+    plant and sensing components once (:func:`quadsim.components.scenario_components`: a sensor
+    rate that does not divide the control rate, a latency or delay that is not whole steps, a
+    sensor the model lacks). So a setting ``quadsim run`` refuses is a SpecError before any
+    database exists, not a column of ``error`` rows."""
     from faults import parse_fault
     from quadsim.budget import check_fault_edits, check_flight
+    from quadsim.components import scenario_components
     from quadsim.scenario import Scenario
     from quadsim.sim import Rollout
 
-    names = ("controller", "model", "rotor_direction", "control_rate", "unmatched", "models")
     built: dict[tuple, Rollout] = {}
+    components_built: set[str] = set()
     for c in configs:
         sc = c.config["scenario"]
-        design = tuple(sc[k] for k in names)
+        design = tuple(sc.get(k) for k in DESIGN_KEYS)
         try:
             if design not in built:
-                built[design] = Rollout(Scenario(**dict(zip(names, design)), duration=sc["duration"]))
+                settings = {k: v for k, v in zip(DESIGN_KEYS, design) if v is not None}
+                built[design] = Rollout(Scenario(**settings, duration=sc["duration"]))
             rollout = built[design]
             check_flight(sc["duration"], rollout.dt, sc["control_rate"], rollout.controller.n_models)
-            check_fault_edits([parse_fault(f) for f in sc["faults"]], rollout.vehicle)
+            faults = [parse_fault(f) for f in sc["faults"]]
+            check_fault_edits(faults, rollout.vehicle)
+            key = json.dumps([[sc.get(k) for k in BUILD_KEYS], sorted({f.kind for f in faults})], sort_keys=True)
+            if key not in components_built:
+                scenario = scenario_from_dict(sc, source="campaign configuration")
+                scenario_components(scenario, rollout.vehicle, rollout.dt, rollout.plant.dt)
+                components_built.add(key)
         except (QuadsimError, ValueError, TypeError) as exc:
-            raise SpecError(_prefixed(source, exc)) from None
+            # The setting axes of the configuration that failed (one of a control_rate axis may be
+            # the only one refused); its own scenario's name is left out.
+            where = "".join(f"{k}={v!r}: " for k, v in c.axes.items() if k in SETTING_KEYS)
+            text = one_line(exc)
+            for prefix in ("campaign configuration: ", f"{source}: "):
+                text = text[len(prefix):] if text.startswith(prefix) else text
+            raise SpecError(f"{source}: {where}{text}") from None
 
 
 def load_campaign(path: str | Path, plugins: Iterable[str] = ()) -> CampaignSpec:
