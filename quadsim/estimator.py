@@ -185,8 +185,9 @@ def _solved_gain(name: str, axis: AxisFilter, dt: float, q_a: float, q_b: float)
     """:func:`kalman_gain`, or a one-line ConfigError if it has no finite solution. Every noise is
     bounded where it is set (:data:`quadsim.sensor_settings.BOUNDS`), but the Riccati solver's
     conditioning depends on their combination with the sample period, so a combination within
-    the bounds can still be too ill-conditioned to solve (measured: a 1 km position noise with
-    a 20 m/s^2/sqrt(Hz) process noise at 5 Hz); that is an error before the flight, not a crash."""
+    the bounds can still be too ill-conditioned to solve (measured: a 1 km position noise, a
+    20 m/s^2/sqrt(Hz) acceleration noise and a 1e-6 bias noise, sampled at 5 Hz at a 250 Hz
+    control rate); that is an error before the flight, not a crash."""
     from quadsim.errors import ConfigError
 
     try:
