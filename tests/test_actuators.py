@@ -91,6 +91,9 @@ def test_a_delay_holds_each_command_back_by_whole_steps():
     (["--delay", "0.0005"], "not a whole number of physics steps"),
     (["--plant", "nosuch"], "unknown plant preset 'nosuch'"),
     (["--plant", "realistic", "--control-rate", "500"], "must run at the physics rate"),
+    # A delay line of one row per physics step: 1e7 s ran out of memory, 1e300 s overflowed numpy.
+    (["--delay", "1e7"], "delay must be <= 10 s (a command that late is a lost link"),
+    (["--delay", "1e300"], "delay must be <= 10 s"),
 ])
 def test_bad_plant_settings_are_one_line_errors(capsys, argv, needle):
     assert main(["run", "--duration", "1", *argv]) == 2

@@ -90,9 +90,12 @@ def test_fit_is_set_only_when_the_air_is_on(vehicle):
     ((("rotor_drag", math.inf),), "rotor_drag must be a finite number >= 0"),
     ((("rotor_drag", "high"),), "rotor_drag must be a number"),
     ((("viscosity", 1.0),), "unknown plant setting 'viscosity'"),
+    ((("density", 1e300),), "density must be <= 100 kg/m^3"),
+    ((("density", 10**400),), "density must be a finite number, got an integer beyond a float's range"),
+    ((("rotor_drag", 1e3),), "rotor_drag must be <= 100 N per m/s"),
 ])
 def test_bad_air_settings_are_one_line_errors(params, needle):
-    with pytest.raises(ConfigError, match=needle):
+    with pytest.raises(ConfigError, match=re.escape(needle)):
         Scenario(plant_params=params)
 
 
@@ -109,9 +112,15 @@ def test_air_keys_sit_beside_the_motor_keys():
     ("gust:intensity=nan@0", "finite"),
     ("gust:speed=3@0", "missing key 'intensity'"),
     ("gust:intensity=15,sigma=1@0", "unknown key 'sigma'"),
+    # Below Dryden's floor: 1e-300 overflowed 1/tau^2, 1e-100 silently gave no turbulence.
+    ("gust:intensity=15.4,speed=1e-300@0", "speed=1e-300 is not a convection speed in [1, 100] m/s"),
+    ("gust:intensity=15.4,speed=1e-100@0", "speed=1e-100"),
+    ("gust:intensity=15.4,speed=0.5@0", "speed=0.5"),
+    ("gust:intensity=15.4,density=1e300@0", "is not a density in (0, 100] kg/m^3"),
+    ("wind:vx=1,vy=0,vz=0,density=101@0", "density=101"),
 ])
 def test_bad_gust_specs_are_refused(spec, needle):
-    with pytest.raises(SpecError, match=needle):
+    with pytest.raises(SpecError, match=re.escape(needle)):
         parse_fault(spec)
 
 
@@ -122,6 +131,9 @@ def test_bad_gust_specs_are_refused(spec, needle):
     ("[plant]\nairspeed = 1.0\n", "unknown plant setting 'airspeed'"),
     ('faults = ["gust:intensity=999@0"]\n', "intensity=999"),
     ('faults = ["wind:vx=inf,vy=0,vz=0@0"]\n', "finite"),
+    ("[plant]\ndensity = 1" + "0" * 320 + "\n", "density must be a finite number, got an integer beyond"),
+    ("[plant]\ndensity = 1e300\n", "density must be <= 100 kg/m^3"),
+    ('faults = ["gust:intensity=15.4,speed=1e-300@0"]\n', "speed=1e-300"),
 ])
 def test_bad_air_input_exits_2_with_one_line(tmp_path, capsys, toml, needle):
     path = tmp_path / "air.toml"
@@ -138,6 +150,8 @@ def test_bad_air_input_exits_2_with_one_line(tmp_path, capsys, toml, needle):
     (["--air", "--wind", "1,2"], "--wind must be three finite numbers"),
     (["--air", "--wind", "a,b,c"], "--wind must be three numbers"),
     (["--wind", "1,0,0"], "needs --density or --rotor-drag"),
+    (["--air", "--density", "1e300"], "--density must be <= 100 kg/m^3"),  # was a ZeroDivisionError
+    (["--air", "--rotor-drag", "1e6"], "--rotor-drag must be <= 100 N per m/s"),  # was minutes without end
 ])
 def test_bad_compare_air_flags_exit_2(capsys, argv, needle):
     assert main(["compare", "--duration", "0.01", *argv]) == 2

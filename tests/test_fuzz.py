@@ -33,6 +33,7 @@ from hypothesis import strategies as st
 import faults
 from quadsim import cli
 from quadsim.errors import SpecError
+from quadsim.sensor_settings import KEYS as SENSOR_KEYS
 
 
 def fuzz(examples: int) -> settings:
@@ -232,6 +233,16 @@ SETTINGS = {
     "unmatched": st.sampled_from(["none", "dc", "none", "ac", 0]),
     "models": st.sampled_from(["", "nominal,1,2,3,4", "", "nominal,9", "bogus", 3, "1+2"]),
 }
+#: Plant and sensor tables with finite but extreme numbers (the hostile review's crashes: huge
+#: noises, rates near zero, delays of 1e300 s, integers no float holds), a few valid ones among them.
+EXTREMES = st.sampled_from([0.0, 1e-300, 1e-100, 1e-5, 0.001, 0.006, 0.5, 1.0, 5.0, 300.0, 1e3, 1e7, 1e10, 1e160,
+                            1e300, 10**400, -1.0, math.nan, "x", True, [0.1, 0.1, 1e10]])
+SETTINGS["sensors"] = st.builds(lambda preset, items: {"preset": preset, **items},
+                                st.sampled_from(["mocap", "gnss", "ideal", "sonar"]),
+                                st.dictionaries(st.sampled_from(list(SENSOR_KEYS)), EXTREMES, max_size=2))
+SETTINGS["plant"] = st.dictionaries(st.sampled_from(["motor_tau", "motor_tau_up", "delay", "rotor_inertia",
+                                                     "rotor_speed_constant", "density", "rotor_drag"]),
+                                    EXTREMES, max_size=2)
 #: Mostly the settings that fly (short and valid), for documents meant to reach the flight.
 FLYING = {"duration": st.sampled_from([0.01, 0.02, 0.005]), "controller": st.sampled_from(["l1", "lqr", "mm-l1"])}
 
@@ -301,13 +312,14 @@ def campaign_specs(draw) -> dict:
         spec["axes"] = {**spec.get("axes", {}), draw(st.sampled_from(["rotor", "f", "t", "seed", "wind", "unused"])):
                                                   draw(AXIS_VALUES)} if draw(st.booleans()) else draw(ANY)
     elif part == "setting":
-        key = draw(st.sampled_from(["seed", "rotor_direction", "control_rate", "climb", "model"]))
+        key = draw(st.sampled_from(["seed", "rotor_direction", "control_rate", "climb", "model", "sensors", "plant"]))
         spec[key] = draw(st.one_of(SETTINGS[key], st.lists(SETTINGS[key], max_size=2)))
     elif part == "sample":
         spec["sample"] = draw(st.one_of(st.fixed_dictionaries({"size": st.integers(-1, 3)}), ANY))
     elif part == "wind":
         spec["wind"] = draw(st.one_of(st.fixed_dictionaries({"velocity": st.sampled_from(
-            [[1.0, 0.0, 0.0], [1.0, 2.0], [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], [10**400, 0, 0]])}), ANY))
+            [[1.0, 0.0, 0.0], [1.0, 2.0], [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], [10**400, 0, 0], [1e6, 0, 0]]),
+            "density": st.sampled_from([1.204, 1e300, 0.0, 101.0])}), ANY))
     else:
         spec["bogus"] = draw(ANY)
     return spec
@@ -351,6 +363,19 @@ def test_fuzz_scenario_documents(example_dir, doc, garbage):
         data = data[: len(data) // 2] + garbage
     (root / "scenario.toml").write_bytes(data)
     check_cli(["run", "scenario.toml", "--json"], root)
+
+
+@fuzz(60)
+@given(sensors=SETTINGS["sensors"], plant=SETTINGS["plant"], controller=st.sampled_from(["lqr", "l1", "mm-l1"]))
+def test_fuzz_plant_and_sensor_tables(example_dir, sensors, plant, controller):
+    """Extreme numbers in the [sensors] and [plant] tables: a flight (a diverged one is a result)
+    or one line and exit 2, never a traceback, a hang or an allocation beyond memory."""
+    root = example_dir()
+    doc = {"controller": controller, "duration": 0.01, "sensors": sensors}
+    if plant:
+        doc["plant"] = plant
+    (root / "s.toml").write_text(toml_document(doc))
+    check_cli(["run", "s.toml"], root)
 
 
 @fuzz(40)
@@ -472,3 +497,75 @@ def test_fuzz_regressions(example_dir, in_process_campaigns, name):
         (root / rel).write_text(text)
     for argv in commands:
         check_cli(argv, root)
+
+
+# --------------------------------------------------------------------------- hostile numbers
+
+HUGE = "1" + "0" * 320  # a TOML integer no float can hold
+MOCAP = '[sensors]\npreset = "mocap"\n'
+CAMPAIGN = 'controllers = ["lqr"]\nfaults = ["none"]\nduration = 0.01\n'
+
+#: Finite but extreme values a hostile review found to crash (exit 1 with a traceback), hang or
+#: run out of memory: name -> (files, command line, what the one line must say). Each must now
+#: be exit 2, one line naming the setting, and nothing written (check_cli), before any work.
+HOSTILE_NUMBERS: dict[str, tuple[dict[str, str], list[str], str]] = {
+    "position_noise 1e10 (LinAlgError)": ({"s.toml": MOCAP + "position_noise = 1e10\n"}, ["run", "s.toml"],
+                                          "position_noise must be <= 1000 m"),
+    "position_noise 1e160 (OverflowError)": ({"s.toml": MOCAP + "position_noise = 1e160\n"}, ["run", "s.toml"],
+                                             "position_noise must be <= 1000 m"),
+    "acceleration_noise 1e300 (OverflowError)": ({"s.toml": MOCAP + "acceleration_noise = 1e300\n"},
+                                                 ["run", "s.toml"], "acceleration_noise must be <= 100"),
+    "baro_rate 1e-300 (ValueError)": ({"s.toml": '[sensors]\npreset = "gnss"\nbaro_rate = 1e-300\n'},
+                                      ["run", "s.toml"], "baro_rate must be >= 0.01 Hz"),
+    "position_rate 1e-300 (ValueError)": ({"s.toml": MOCAP + "position_rate = 1e-300\n"}, ["run", "s.toml"],
+                                          "position_rate must be >= 0.01 Hz"),
+    "position_latency 1e300 (ValueError)": ({"s.toml": MOCAP + "position_latency = 1e300\n"}, ["run", "s.toml"],
+                                            "position_latency must be <= 10 s"),
+    "[plant] delay 1e300 (ValueError)": ({"s.toml": "[plant]\ndelay = 1e300\n"}, ["run", "s.toml"],
+                                         "delay must be <= 10 s"),
+    "--delay 1e300 (ValueError)": ({}, ["run", "--delay", "1e300"], "delay must be <= 10 s"),
+    "--delay 1e7 (out of memory)": ({}, ["run", "--delay", "1e7"], "delay must be <= 10 s"),
+    "[plant] density of 321 digits (OverflowError)": (
+        {"s.toml": f"[plant]\ndensity = {HUGE}\n"}, ["run", "s.toml"],
+        "plant setting density must be a finite number, got an integer beyond a float's range"),
+    "[plant] motor_tau of 321 digits (OverflowError)": (
+        {"s.toml": f"[plant]\nmotor_tau = {HUGE}\n"}, ["run", "s.toml"], "plant setting motor_tau must be a finite"),
+    "[sensors] heading_gain of 321 digits (OverflowError)": (
+        {"s.toml": MOCAP + f"heading_gain = {HUGE}\n"}, ["run", "s.toml"], "sensor setting heading_gain must be a"),
+    "switching warmup of 321 digits (OverflowError)": (
+        {"s.toml": f'[controller]\nname = "mm-l1"\nswitching = {{warmup = {HUGE}}}\n'}, ["run", "s.toml"],
+        "option switching.warmup must be a finite number"),
+    "controller gamma of 321 digits (OverflowError)": (
+        {"s.toml": f'[controller]\nname = "l1"\ngamma = {HUGE}\n'}, ["run", "s.toml"],
+        "option gamma must be a finite number"),
+    "gust speed 1e-300 (OverflowError)": ({}, ["run", "--fault", "gust:intensity=15.4,speed=1e-300@0"],
+                                          "speed=1e-300 is not a convection speed in [1, 100] m/s"),
+    "gust speed 1e-100 (no turbulence, a raw scipy warning)": (
+        {}, ["run", "--fault", "gust:intensity=15.4,speed=1e-100@0"], "speed=1e-100"),
+    "compare --air --density 1e300 (ZeroDivisionError)": ({}, ["compare", "--air", "--density", "1e300"],
+                                                          "--density must be <= 100 kg/m^3"),
+    "compare --air --rotor-drag 1e6 (minutes without end)": ({}, ["compare", "--air", "--rotor-drag", "1e6"],
+                                                             "--rotor-drag must be <= 100 N per m/s"),
+    "campaign [wind] velocity 1e6 (raw MuJoCo warning)": (
+        {"c.toml": CAMPAIGN + "[wind]\nvelocity = [1e6, 0, 0]\n"}, ["campaign", "c.toml", "--out", "r.sqlite"],
+        "within +-100 m/s per axis"),
+    "campaign [wind] density 1e300": ({"c.toml": CAMPAIGN + "[wind]\ndensity = 1e300\n"},
+                                      ["campaign", "c.toml", "--out", "r.sqlite"], "density must be in (0, 100]"),
+    "campaign [plant] density 1e300": ({"c.toml": CAMPAIGN + "[plant]\ndensity = 1e300\n"},
+                                       ["campaign", "c.toml", "--out", "r.sqlite"], "density must be <= 100"),
+    "campaign sensor rate not dividing the control rate (error rows)": (
+        {"c.toml": CAMPAIGN + 'sensors = "mocap"\nsensor_params = {position_rate = 300}\n'},
+        ["campaign", "c.toml", "--out", "r.sqlite"], "does not divide the control rate 1000 Hz"),
+}
+
+
+@pytest.mark.parametrize("name", list(HOSTILE_NUMBERS))
+def test_hostile_numbers_are_one_line_and_exit_2_with_nothing_written(example_dir, in_process_campaigns, name):
+    files, argv, needle = HOSTILE_NUMBERS[name]
+    root = example_dir()
+    for rel, text in files.items():
+        (root / rel).write_text(text)
+    status, _, err = check_cli(argv, root)  # exit 2 means one line and no file changed
+    assert status == 2 and needle in err, (argv, err)
+    assert not (root / "r.sqlite").exists()
+

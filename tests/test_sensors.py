@@ -269,6 +269,88 @@ def test_settings_that_need_the_vehicle_or_the_control_rate_fail_when_the_flight
     assert "\n" not in str(info.value)
 
 
+HUGE = 10**400  # a TOML integer no float can hold
+
+
+@pytest.mark.parametrize("params,needle", [
+    # Each of these once crashed the build (LinAlgError, OverflowError, ValueError, MemoryError).
+    ({"position_noise": 1e10}, "position_noise must be <= 1000 m (a position noise above 1 km"),
+    ({"position_noise": [0.1, 0.1, 1e160]}, "position_noise must be <= 1000 m"),
+    ({"preset": "gnss", "velocity_noise": 1e160}, "velocity_noise must be <= 100 m/s"),
+    ({"preset": "gnss", "baro_noise": 1e10}, "baro_noise must be <= 1000 m"),
+    ({"accel_noise_density": 1e100}, "accel_noise_density must be <= 10 m/s^2/sqrt(Hz)"),
+    ({"accel_noise": 1e160}, "accel_noise must be <= 1000 m/s^2"),
+    ({"acceleration_noise": 1e300}, "acceleration_noise must be <= 100 m/s^2/sqrt(Hz)"),
+    ({"accel_bias_noise": 1e-100}, "accel_bias_noise must be >= 1e-06 m/s^3/sqrt(Hz)"),
+    ({"preset": "gnss", "baro_rate": 1e-300}, "baro_rate must be >= 0.01 Hz"),
+    ({"position_rate": 1e-300}, "position_rate must be >= 0.01 Hz"),
+    ({"imu_rate": 1e-10}, "imu_rate must be >= 0.01 Hz"),
+    ({"position_latency": 1e300}, "position_latency must be <= 10 s"),
+    ({"heading_latency": 1e10}, "heading_latency must be <= 10 s"),
+    ({"position_rate": HUGE}, "position_rate must be a finite number, got an integer beyond a float's range"),
+    ({"gyro_bias": [0, 0, HUGE]}, "gyro_bias must be a finite number, got an integer beyond"),
+    ({"heading_gain": HUGE}, "heading_gain must be a finite number, got an integer beyond"),
+])
+def test_extreme_values_are_refused_at_the_scenario_naming_the_bound(params, needle):
+    with pytest.raises(ConfigError) as info:
+        scenario(**params)
+    assert needle in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("preset", ["mocap", "gnss"])
+def test_every_bound_itself_builds_the_sensors(preset):
+    """The bounds are not crash values themselves: each key at its limit, the others as the
+    preset has them, builds the component (the filter's gains solve) at the control rate."""
+    from quadsim.sensor_settings import BOUNDS
+
+    vehicle = load_vehicle()
+    for key, bound in BOUNDS.items():
+        for limit in (bound.lo, bound.hi):
+            if limit is None:
+                continue
+            settings = PRESETS[preset].with_overrides({key: limit})
+            comp = Sensing(settings, vehicle, DT, steps=10)
+            assert all(np.all(np.isfinite(k)) for k in comp.layout.gains_k), (key, limit)
+
+
+@pytest.mark.parametrize("failure", ["raises", "nan"])
+def test_a_riccati_failure_is_one_config_error_naming_the_noises(monkeypatch, failure):
+    """Within the bounds, some combinations are still too ill-conditioned for the Riccati solver
+    (measured: a 1 km position noise, 20 m/s^2/sqrt(Hz) acceleration noise and 1e-6 bias noise at
+    5 Hz with a 250 Hz control rate, on this machine's LAPACK). Whatever the solver does then,
+    raise or return NaN, the flight is refused before it flies with one line."""
+    from quadsim import estimator
+
+    def broken(*args):
+        if failure == "raises":
+            raise np.linalg.LinAlgError("Failed to find a finite solution.")
+        return np.full((3, 2), np.nan)
+
+    monkeypatch.setattr(estimator, "kalman_gain", broken)
+    with pytest.raises(ConfigError) as info:
+        Rollout(scenario(position_noise=1e3))
+    text = str(info.value)
+    assert "\n" not in text
+    assert "north position filter has no steady-state Kalman gain" in text and "position noise 1000 m" in text
+
+
+@pytest.mark.parametrize("toml,needle", [
+    ('[sensors]\npreset = "mocap"\nposition_noise = 1e10\n', "position_noise must be <= 1000 m"),
+    ('[sensors]\npreset = "mocap"\nacceleration_noise = 1e300\n', "acceleration_noise must be <= 100"),
+    ('[sensors]\npreset = "gnss"\nbaro_rate = 1e-300\n', "baro_rate must be >= 0.01 Hz"),
+    ('[sensors]\npreset = "mocap"\nposition_rate = 1e-300\n', "position_rate must be >= 0.01 Hz"),
+    ('[sensors]\npreset = "mocap"\nimu_latency = 1' + "0" * 320 + "\n", "imu_latency must be a finite number"),
+])
+def test_cli_refuses_extreme_sensor_values_with_exit_2(tmp_path, capsys, toml, needle):
+    path = tmp_path / "s.toml"
+    path.write_text(toml)
+    assert main(["run", str(path), "--duration", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
 def test_cli_refuses_a_bad_preset_with_exit_2(capsys):
     assert main(["run", "--sensors", "radar", "--duration", "0.01"]) == 2
     err = capsys.readouterr().err
