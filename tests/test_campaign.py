@@ -20,6 +20,7 @@ import distributed
 import pytest
 
 from quadsim import cli
+from quadsim.errors import SpecError
 from quadsim.campaign import (
     RECOVERY_TOLERANCE,
     CampaignSpec,
@@ -590,3 +591,28 @@ def test_a_spec_without_rotor_direction_keeps_its_row_keys(tmp_path):
     explicit = load_campaign(spec).configurations[0]
     assert implicit.config["scenario"]["rotor_direction"] == "bidirectional"
     assert implicit.key == explicit.key
+
+
+def test_controller_options_reach_only_their_controller_and_are_checked_before_the_database(tmp_path, capsys):
+    """[controller_options.NAME] is NAME's [controller] table: on mocap sensing at seed 0 the
+    paper's switching rule loses MM-L1 at take-off (docs/sensing.md), and the warm-up keeps it;
+    other controllers' rows keep their keys; a bad option is one line before any database."""
+    base = {"controllers": ["mm-l1", "l1"], "faults": ["none"], "duration": 1.0, "sensors": "mocap"}
+    plain = {c.controller: c for c in CampaignSpec.from_dict(base).configurations}
+    spec = CampaignSpec.from_dict({**base, "controller_options": {"mm-l1": {"switching": {"warmup": 0.5}}}})
+    warm = {c.controller: c for c in spec.configurations}
+    assert warm["l1"].key == plain["l1"].key and warm["mm-l1"].key != plain["mm-l1"].key
+    assert warm["mm-l1"].config["scenario"]["controller_params"] == {"switching": {"warmup": 0.5}}
+    assert run_config(plain["mm-l1"].config)["status"] == "diverged"
+    assert run_config(warm["mm-l1"].config)["status"] == "ok"
+    for options, words in (({"lqr": {}}, "names 'lqr', which 'controllers' does not list"),
+                           ({"mm-l1": {"switching": {"warmp": 0.5}}}, "switching has no field 'warmp'"),
+                           ({"mm-l1": 3}, "one table of options per controller")):
+        with pytest.raises(SpecError) as info:
+            CampaignSpec.from_dict({**base, "controller_options": options})
+        assert words in str(info.value) and "\n" not in str(info.value)
+    path = tmp_path / "c.toml"
+    path.write_text('controllers = ["mm-l1"]\nduration = 0.5\n[controller_options.mm-l1]\ngamma = -1.0\n')
+    db = tmp_path / "r.sqlite"
+    assert cli.main(["campaign", str(path), "--out", str(db)]) == 2
+    assert "adaptation gain must be > 0" in capsys.readouterr().err and not db.exists()

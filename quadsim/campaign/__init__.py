@@ -15,6 +15,9 @@ A campaign spec (TOML) names the controllers, the fault templates and the axes t
     factor = [0.5, 1.0]
     onset = [5.0, 10.0]
 
+    [controller_options.mm-l1]            # optional: a controller's options, as a scenario's
+    switching = {warmup = 0.5}            # [controller] table (controllers.make checks them)
+
     [sample]                              # optional: a seeded random subset of the grid
     size = 100
     seed = 0

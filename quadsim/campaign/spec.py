@@ -24,7 +24,7 @@ from quadsim.scenario import SCENARIO_KEYS, read_toml, scenario_from_dict
 AIR_DENSITY = 1.204
 #: Scenario keys a campaign may set (a value, or a list of values = an axis).
 SETTING_KEYS = tuple(k for k in SCENARIO_KEYS if k not in ("controller", "faults", "controller_params", "plugins"))
-TOP_KEYS = ("controllers", "faults", "axes", "sample", "wind", "plugins") + SETTING_KEYS
+TOP_KEYS = ("controllers", "controller_options", "faults", "axes", "sample", "wind", "plugins") + SETTING_KEYS
 NO_FAULT = "none"
 
 @dataclass(frozen=True)
@@ -156,6 +156,14 @@ class CampaignSpec:
                 known = ", ".join(controllers.registered())
                 raise SpecError(f"{source}: unknown controller {c!r}; choose from {known}")
 
+        options = data.get("controller_options", {})
+        if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
+            raise SpecError(f"{source}: [controller_options] must hold one table of options per controller, "
+                            "e.g. [controller_options.mm-l1]")
+        for name in options:
+            if name not in ctrls:
+                raise SpecError(f"{source}: [controller_options] names {name!r}, which 'controllers' does not list")
+
         axes_table = data.get("axes", {})
         if not isinstance(axes_table, dict):
             raise SpecError(f"{source}: [axes] must be a table of name = [values]")
@@ -211,7 +219,8 @@ class CampaignSpec:
                             where = "".join(f", {k}={v}" for k, v in chosen.items())
                             raise SpecError(f"{source}: template {part!r}{where}: {exc}") from None
                     try:
-                        sc = scenario_from_dict({**settings, "controller": ctrl, "faults": specs}, source)
+                        given = {"controller_params": options[ctrl]} if options.get(ctrl) else {}
+                        sc = scenario_from_dict({**settings, **given, "controller": ctrl, "faults": specs}, source)
                     except QuadsimError as exc:
                         raise SpecError(_prefixed(source, exc)) from None
                     config: dict[str, Any] = {"scenario": sc.to_dict()}
@@ -353,7 +362,8 @@ def _file_direction(model: str | None) -> str | None:
 
 
 #: Scenario keys that shape the vehicle's controller design (one design built per distinct tuple).
-DESIGN_KEYS = ("controller", "model", "rotor_direction", "control_rate", "timestep", "unmatched", "models")
+DESIGN_KEYS = ("controller", "controller_params", "model", "rotor_direction", "control_rate", "timestep",
+               "unmatched", "models")
 #: Scenario keys the plant and sensing components are built from (quadsim.components' builders
 #: read these and the faults' kinds: the air builder looks for wind and gust faults); one build
 #: per distinct tuple and set of fault kinds.
@@ -376,14 +386,14 @@ def _check_designs(configs: Iterable[Configuration], source: str) -> None:
     from quadsim.scenario import Scenario
     from quadsim.sim import Rollout
 
-    built: dict[tuple, Rollout] = {}
+    built: dict[str, Rollout] = {}
     components_built: set[str] = set()
     for c in configs:
         sc = c.config["scenario"]
-        design = tuple(sc.get(k) for k in DESIGN_KEYS)
+        design = json.dumps([sc.get(k) for k in DESIGN_KEYS], sort_keys=True)
         try:
             if design not in built:
-                settings = {k: v for k, v in zip(DESIGN_KEYS, design) if v is not None}
+                settings = {k: sc[k] for k in DESIGN_KEYS if sc.get(k) is not None}
                 built[design] = Rollout(Scenario(**settings, duration=sc["duration"]))
             rollout = built[design]
             check_flight(sc["duration"], rollout.dt, sc["control_rate"], rollout.controller.n_models)
