@@ -96,6 +96,7 @@ from quadsim.compare_linear import (  # noqa: F401
 )
 from quadsim.compare_motor import EFFECTS, Effect, _only_settings, fly_motor, plant_scenario  # noqa: F401
 from quadsim.errors import ConfigError
+from quadsim.outputs import Outputs, command_outputs, new_file
 from quadsim.plant import Plant
 from quadsim.plant_settings import resolve_plant_settings
 from quadsim.vehicle import Vehicle, load_vehicle
@@ -324,8 +325,9 @@ def compare(
     return out
 
 
-def plot_residuals(result: dict[str, Any], path: str | Path) -> None:
-    """Residuals vs time (log scale) of a :func:`compare` result made with ``keep_series=True``."""
+def plot_residuals(result: dict[str, Any], path: str | Path, *, outputs: Outputs | None = None) -> None:
+    """Residuals vs time (log scale) of a :func:`compare` result made with ``keep_series=True``,
+    as the new PNG file ``path`` (:func:`quadsim.outputs.new_file`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -363,8 +365,11 @@ def plot_residuals(result: dict[str, Any], path: str | Path) -> None:
     ax.set_xlabel("time [s]")
     ax.legend(loc="best", fontsize=8, ncol=4)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        with new_file(path, outputs) as tmp:
+            fig.savefig(tmp, dpi=120)
+    finally:
+        plt.close(fig)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -466,9 +471,10 @@ def _print_text(r: dict[str, Any]) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from quadsim.cli import output_file, print_json
+    from quadsim.cli import print_json
 
-    plot_path = output_file(args.plot, ".png")
+    outputs = command_outputs(args)
+    plot_path = outputs.claim(args.plot, ".png", "--plot")
     if args.seed < 0:
         raise ConfigError(f"--seed must be an integer >= 0, got {args.seed}")
     if not math.isfinite(args.duration) or args.duration <= 0:
@@ -490,11 +496,13 @@ def main(args: argparse.Namespace) -> int:
     result = compare(vehicle, seed=args.seed, duration=args.duration, keep_series=plot_path is not None,
                      timestep=args.timestep, integrator=args.integrator, plant=args.plant,
                      plant_params={"motor_tau": args.motor_tau, "delay": args.delay}, air=case)
-    if plot_path is not None:
-        plot_residuals(result, plot_path)
-    result.pop("series", None)
-    if args.json:
-        print_json(result)
-    else:
-        _print_text(result)
+    with outputs:
+        if plot_path is not None:
+            plot_residuals(result, plot_path, outputs=outputs)
+        outputs.publish()
+        result.pop("series", None)
+        if args.json:
+            print_json(result)
+        else:
+            _print_text(result)
     return 0

@@ -20,21 +20,21 @@ With a motor, ``f_i = k_f,i s_i(t_k+1)|s_i(t_k+1)|`` where s follows the motor l
 :mod:`quadsim.motor` from ``u_i`` (delay already applied): ``quadsim.motor.simulate(u, h, tau_up,
 tau_down, u0=hover command)`` reproduces the f columns of a fault-free flight.
 
-Files are written atomically: to a temporary file in the target's directory, then
-``os.replace``; nothing appears at the path if writing fails, and a directory is never replaced.
+Files are written whole and never replace anything (:mod:`quadsim.outputs`): to a temporary
+file in the target's directory, then published under the new name; nothing appears at the path if
+writing fails, and an existing file or directory there is refused.
 """
 
 from __future__ import annotations
 
 import csv
-import os
-import uuid
 from pathlib import Path
 
 import numpy as np
 
 from quadsim import frames
 from quadsim.errors import ConfigError, RecordingError, one_line
+from quadsim.outputs import Outputs, new_file
 
 #: State columns, in table order, and the paper-state index each one reads.
 STATE_COLUMNS: tuple[tuple[str, int], ...] = (
@@ -108,7 +108,7 @@ def columns(result, wind_ned: np.ndarray | None = None) -> dict[str, np.ndarray]
 def check_path(path: str | Path) -> Path:
     """An export path checked before any work: .csv or .parquet (ConfigError otherwise), and for
     .parquet that pyarrow imports (RecordingError); the file system checks are
-    :func:`quadsim.cli.output_file`'s and :func:`write_table`'s."""
+    :func:`quadsim.outputs.output_file`'s and :func:`write_table`'s."""
     path = Path(path)
     if path.suffix.lower() not in SUFFIXES:
         raise ConfigError(f"export file must end in .csv or .parquet, got {path.name!r}")
@@ -117,28 +117,31 @@ def check_path(path: str | Path) -> Path:
     return path
 
 
-def export_table(result, path: str | Path, wind_ned: np.ndarray | None = None) -> Path:
-    """Write the per-step table of ``result`` (and the wind, see :func:`columns`) to ``path``
-    (.csv or .parquet) atomically (:func:`write_table`). Returns the path written."""
+def export_table(result, path: str | Path, wind_ned: np.ndarray | None = None, *,
+                 outputs: Outputs | None = None) -> Path:
+    """Write the per-step table of ``result`` (and the wind, see :func:`columns`) to the new file
+    ``path`` (.csv or .parquet) (:func:`write_table`). Returns the path written."""
     check_path(path)
-    return write_table(columns(result, wind_ned), path)
+    return write_table(columns(result, wind_ned), path, outputs=outputs)
 
 
-def write_table(cols: dict[str, np.ndarray], path: str | Path) -> Path:
-    """Write ordered columns (:func:`table`) to ``path`` (.csv or .parquet) atomically.
+def write_table(cols: dict[str, np.ndarray], path: str | Path, *, outputs: Outputs | None = None) -> Path:
+    """Write ordered columns (:func:`table`) to the new file ``path`` (.csv or .parquet), whole
+    or not at all; with ``outputs``, published with the command's other files
+    (:func:`quadsim.outputs.new_file`).
 
     CSV: a header row of the column names, then one row per step; floats as Python's shortest
     round-trip repr (so the values read back bit for bit), ``active_model`` as an integer.
     Parquet: the same columns (float64, int64), through pyarrow (imported only here).
 
     Returns:
-        The path written.
+        The path written (with ``outputs``: to be published there).
 
     Raises:
-        ConfigError: the suffix is neither .csv nor .parquet.
+        ConfigError: the suffix is neither .csv nor .parquet, or a file exists at ``path``
+            (left as it is).
         RecordingError: the path is a directory, its directory is missing, pyarrow is missing
-            (parquet), or writing fails; nothing is left at ``path`` then, and a file that was
-            there is unchanged.
+            (parquet), or writing fails; nothing is left at ``path`` then.
     """
     path = check_path(path)
     if path.is_dir():
@@ -147,18 +150,11 @@ def write_table(cols: dict[str, np.ndarray], path: str | Path) -> Path:
     if not parent.is_dir():
         raise RecordingError(f"cannot export to {path}: directory {parent} does not exist")
     writer = _write_csv if path.suffix.lower() == ".csv" else _parquet_writer()
-    tmp = parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part"
     try:
-        writer(cols, tmp)
-        if path.is_dir():  # appeared while writing
-            raise RecordingError(f"cannot export to {path}: it is a directory")
-        os.replace(tmp, path)
+        with new_file(path, outputs) as tmp:
+            writer(cols, tmp)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise RecordingError(f"cannot export to {path}: {one_line(exc.strerror or exc)}") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 

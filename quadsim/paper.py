@@ -35,8 +35,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from quadsim.cli import writable_dir
 from quadsim.errors import ConfigError
+from quadsim.outputs import writable_dir
 from quadsim.paper_report import (  # noqa: F401  (the claims, figures and report, importable from here)
     FINAL_ERROR_RECOVERED,
     LOST_ERROR,
@@ -140,7 +140,7 @@ def check_out_dir(out: Path) -> tuple[set[str], set[str]]:
 
 
 def _write_manifest(d: Path, files: set[str], dirs: set[str]) -> None:
-    from quadsim.cli import written_in_place
+    from quadsim.outputs import written_in_place
 
     payload = {"written_by": "quadsim paper", "files": sorted(files), "dirs": sorted(dirs)}
     with written_in_place(d / MANIFEST) as tmp:

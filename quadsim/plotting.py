@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from quadsim import frames
+from quadsim.outputs import Outputs, new_file
 from quadsim.result import RolloutResult
 
 
@@ -24,8 +25,9 @@ def _mark_faults(ax, result: RolloutResult) -> None:
         ax.axvline(e["time"], color="0.5", ls="--", lw=0.8)
 
 
-def plot_rollout(result: RolloutResult, path: str | Path) -> None:
-    """Position vs reference (NED), attitude, rotor commands, adaptive estimates, active model."""
+def plot_rollout(result: RolloutResult, path: str | Path, *, outputs: Outputs | None = None) -> None:
+    """Position vs reference (NED), attitude, rotor commands, adaptive estimates, active model, as
+    the new PNG file ``path`` (with ``outputs``: published with the command's other files)."""
     plt = _plt()
     has_mm = result.active_model is not None
     rows = 5 if has_mm else 4
@@ -70,18 +72,14 @@ def plot_rollout(result: RolloutResult, path: str | Path) -> None:
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     fig.tight_layout()
-    _save(fig, path)
+    _save(fig, path, outputs)
 
 
-def _save(fig, path: str | Path) -> None:
-    """Write atomically (temp file, then rename) so no half-written PNG is left behind."""
+def _save(fig, path: str | Path, outputs: Outputs | None = None) -> None:
+    """Write the new file whole or not at all (:func:`quadsim.outputs.new_file`), and close the figure."""
     plt = _plt()
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.png")
     try:
-        fig.savefig(tmp, dpi=110)
-        tmp.replace(path)
+        with new_file(path, outputs) as tmp:
+            fig.savefig(tmp, dpi=110)
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()

@@ -51,19 +51,22 @@ def main(args: argparse.Namespace) -> int:
 
     path = Path(args.file)
     if args.export is not None:
-        from quadsim.cli import output_file
         from quadsim.export import SUFFIXES, check_path, write_table
+        from quadsim.outputs import command_outputs
 
-        out = check_path(output_file(args.export, SUFFIXES))
-        if out.resolve() == path.resolve():
+        if Path(args.export).resolve() == path.resolve():
             raise RecordingError(f"--export {args.export} would overwrite the recording it reads")
+        outputs = command_outputs(args)
+        out = check_path(outputs.claim(args.export, SUFFIXES, "--export"))
         info = read_recording(path)
         cols = recording_table(info)
-        write_table(cols, out)
-        print(f"wrote {len(cols['t'])} rows x {len(cols)} columns to {out}")
-        if missing_wind(info):
-            print("note: the flight had wind but the recording holds no per-step wind (gusts saved without "
-                  "it): the table has no wind_x wind_y wind_z columns")
+        with outputs:
+            write_table(cols, out, outputs=outputs)
+            outputs.publish()
+            print(f"wrote {len(cols['t'])} rows x {len(cols)} columns to {out}")
+            if missing_wind(info):
+                print("note: the flight had wind but the recording holds no per-step wind (gusts saved "
+                      "without it): the table has no wind_x wind_y wind_z columns")
         return 0
     if args.summary or not display_available():
         info = read_recording(path)

@@ -4,8 +4,8 @@ Three entry points, all writing the same entities:
 
 * :func:`log_rollout` logs a finished :class:`~quadsim.sim.RolloutResult` in batches with
   ``send_columns`` (one call per entity for the whole flight, every control step);
-* :func:`save_rrd` writes such a recording to a file (via a temporary file renamed at the end,
-  so an error never leaves a half-written recording);
+* :func:`save_rrd` writes such a recording to a new file (via a temporary file published at the
+  end, so an error never leaves a half-written recording, and never replacing a file);
 * :class:`LiveStreamer` is an ``on_step`` observer for :meth:`quadsim.sim.Rollout.run` that
   streams a decimated view (``rate_hz`` frames per simulated second) to a viewer, sending its
   frames in small batches; a step it skips costs one float comparison.
@@ -160,6 +160,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from quadsim.errors import ConfigError, RecordingError, one_line  # noqa: F401 - re-exported
+from quadsim.outputs import Outputs, new_file
 from quadsim.rerun_draw import (  # noqa: F401 - re-exported
     _GREEN, _GREY, _RED, _ZERO_THRUST, APPLICATION_ID, TIMELINE, VISIBLE_GEOM_GROUPS, WIND_SCALE,
     _WIND_COLOR, Geom, VehicleDrawing, _gains_over_time, _packed, _quat_rotate, _rgba8, _send_wind,
@@ -185,18 +186,22 @@ def _result_blueprint(result, vehicle: Vehicle, wind_ned: np.ndarray | None = No
                      wind=_flight_wind(result, wind_ned) is not None)
 
 
-def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike, wind_ned: np.ndarray | None = None) -> Path:
-    """Write the rollout to a rerun recording file, every control step (``wind_ned``: as for
+def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike, wind_ned: np.ndarray | None = None, *,
+             outputs: Outputs | None = None) -> Path:
+    """Write the rollout to a new rerun recording file, every control step (``wind_ned``: as for
     :func:`log_rollout`).
 
-    The file is written beside ``path`` under a temporary name and renamed when complete; on
-    any error the temporary file is removed and nothing appears at ``path``.
+    The file is written beside ``path`` under a temporary name and published when complete
+    (with ``outputs``: with the command's other files, :func:`quadsim.outputs.new_file`); on any
+    error the temporary file is removed and nothing appears at ``path``. An existing file there
+    is never replaced.
 
     Returns:
-        The path written.
+        The path written (with ``outputs``: to be published there).
 
     Raises:
         RecordingError: the directory does not exist or the file cannot be written.
+        ConfigError: a file exists at ``path`` (left as it is).
     """
     path = Path(path)
     parent = path.parent
@@ -206,10 +211,7 @@ def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike, wind_ned: np.nda
         raise RecordingError(f"cannot save recording to {path}: directory {parent} does not exist")
     if not os.access(parent, os.W_OK):
         raise RecordingError(f"cannot save recording to {path}: directory {parent} is not writable")
-    # rerun creates the temporary file itself (with the usual permissions); same directory, so
-    # the final rename is atomic.
-    tmp = parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part"
-    try:
+    with new_file(path, outputs) as tmp:  # rerun truncates and fills the empty temporary file
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
         sc = result.scenario
         rec.send_recording_name(f"{sc.controller} {' '.join(sc.faults) or 'no fault'}")
@@ -221,10 +223,6 @@ def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike, wind_ned: np.nda
         rec.flush()
         rec.disconnect()  # closes the file sink: the footer is written
         _check_complete(tmp, path)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 

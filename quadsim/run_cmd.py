@@ -10,7 +10,7 @@ import argparse
 import math
 import sys
 
-from quadsim.cli import output_file, print_json
+from quadsim.cli import print_json
 from quadsim.errors import ConfigError
 from quadsim.scenario import Scenario, load_scenario
 
@@ -99,12 +99,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from quadsim.export import SUFFIXES, check_path, export_table
     from quadsim.metrics import summarise
+    from quadsim.outputs import command_outputs
     from quadsim.sim import Rollout
 
     scenario = scenario_from_args(args)
-    save = output_file(args.save, ".rrd")
-    plot = output_file(args.plot, ".png")
-    export = output_file(args.export, SUFFIXES)
+    outputs = command_outputs(args)  # every output checked before flying; published together at the end
+    save = outputs.claim(args.save, ".rrd", "--save")
+    plot = outputs.claim(args.plot, ".png", "--plot")
+    export = outputs.claim(args.export, SUFFIXES, "--export")
     if export is not None:
         check_path(export)  # .parquet needs pyarrow: known before flying
     rollout = Rollout(scenario)
@@ -126,20 +128,22 @@ def main(args: argparse.Namespace) -> int:
         from quadsim.air import flight_wind
 
         wind = flight_wind(rollout, result)  # gusts included: only the air component has them
-    if save is not None:
-        from quadsim.rerun_log import save_rrd
+    with outputs:  # an error or Ctrl-C before publish() leaves none of the files
+        if save is not None:
+            from quadsim.rerun_log import save_rrd
 
-        save_rrd(result, rollout.vehicle, save, wind)
-    if export is not None:
-        export_table(result, export, wind)
-    if plot is not None:
-        from quadsim.plotting import plot_rollout
+            save_rrd(result, rollout.vehicle, save, wind, outputs=outputs)
+        if export is not None:
+            export_table(result, export, wind, outputs=outputs)
+        if plot is not None:
+            from quadsim.plotting import plot_rollout
 
-        plot_rollout(result, plot)
-    if args.json:
-        print_json(summary)
-    else:
-        sys.stdout.write(format_summary(summary))
+            plot_rollout(result, plot, outputs=outputs)
+        outputs.publish()
+        if args.json:
+            print_json(summary)
+        else:
+            sys.stdout.write(format_summary(summary))
     return 0
 
 

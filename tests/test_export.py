@@ -114,19 +114,24 @@ def test_refuses_a_directory_a_missing_directory_and_a_bad_suffix(tmp_path):
         export.export_table(res, tmp_path / "f.xlsx")
 
 
-def test_a_failed_write_leaves_the_old_file(tmp_path, monkeypatch):
+def test_an_existing_file_is_refused_and_left_as_it_was(tmp_path):
     path = tmp_path / "f.csv"
     path.write_text("old")
+    with pytest.raises(ConfigError, match="f.csv exists; quadsim does not overwrite files"):
+        export.export_table(synthetic(), path)
+    assert path.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.csv"]
 
+
+def test_a_failed_write_leaves_nothing(tmp_path, monkeypatch):
     def broken(cols, p):
         p.write_text("half")
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(export, "_write_csv", broken)
     with pytest.raises(RecordingError, match="No space left on device"):
-        export.export_table(synthetic(), path)
-    assert path.read_text() == "old"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.csv"]
+        export.export_table(synthetic(), tmp_path / "f.csv")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_missing_pyarrow_is_one_line(tmp_path, monkeypatch):

@@ -13,8 +13,8 @@ from quadsim.campaign.executors import Progress, _Executor, check_workers, run_c
 from quadsim.campaign.spec import load_campaign
 from quadsim.campaign.summary import format_summary, plot_heatmap, summary_table
 from quadsim.campaign.worker import RECORD_CHOICES
-from quadsim.cli import check_writable_file, output_file, writable_dir, written_in_place
 from quadsim.errors import ConfigError
+from quadsim.outputs import check_writable_file, command_outputs, new_file, writable_dir
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -83,8 +83,9 @@ def _raise_interrupt(signum: int, frame: object) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    export = output_file(args.export, ".csv")
-    heatmap = output_file(args.heatmap, ".png")
+    outputs = command_outputs(args)  # checked before any work; published together after the summary
+    export = outputs.claim(args.export, ".csv", "--export")
+    heatmap = outputs.claim(args.heatmap, ".png", "--heatmap")
     pair = _heatmap_pair(args.heatmap_axes)
     record_dir = None
     if args.save_rrd is not None:
@@ -116,7 +117,7 @@ def main(args: argparse.Namespace) -> int:
             check_workers(args.workers)
         if args.workers is not None and args.executor is not None:
             raise ConfigError("--workers is for the local pool; a Dask cluster has its own workers")
-        check_writable_file(Path(args.out), f"--out {args.out}")
+        check_writable_file(Path(args.out), f"--out {args.out}")  # may exist: a campaign resumes
         spec = load_campaign(args.spec, plugins=args.plugin or ())  # everything is validated before the database or a pool exists
         _check_pair(pair, _axes_of(c.axes for c in spec.configurations), args.spec)
         check_database(args.out, args.allow_other_tables)
@@ -158,18 +159,21 @@ def main(args: argparse.Namespace) -> int:
             which = "" if when == "all" else " (not recovered)"
             print(f"saved {report.recorded} rerun recordings{which} in {record_dir} as KEY.rrd "
                   "(open one with `quadsim replay`)")
-    with db:
+    with db, outputs:
         rows = db.rows()
+        if export is not None:
+            count = db.export_csv(export, outputs=outputs)
+        if heatmap is not None and rows:
+            with new_file(heatmap, outputs) as tmp:
+                plot_heatmap(rows, tmp, axes=pair)
+        outputs.publish()
         if rows:
             print(format_summary(summary_table(rows)), end="")
         else:
             print(f"{db.path}: no rollouts recorded yet")
         if export is not None:
-            count = db.export_csv(export)
             print(f"exported {count} rows to {export}")
         if heatmap is not None and rows:
-            with written_in_place(heatmap) as tmp:
-                plot_heatmap(rows, tmp, axes=pair)
             print(f"heatmap written to {heatmap}")
     status = 0
     if report is not None and report.recording_failures:

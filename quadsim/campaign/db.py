@@ -12,6 +12,7 @@ from typing import Any
 
 from quadsim.campaign.spec import Configuration
 from quadsim.errors import ConfigError
+from quadsim.outputs import Outputs, new_file
 
 #: Columns of ``rollouts`` after key/template/axes/config/status/error: the summarise() keys
 #: and how each is stored. Keys summarise() adds later get a JSON text column automatically.
@@ -223,12 +224,11 @@ class ResultsDB:
         kinds = [_kind(n) for n in names]
         return [{n: _decode(k, v) for n, k, v in zip(names, kinds, r)} for r in raw]
 
-    def export_csv(self, path: str | Path) -> int:
-        """Write every row as stored (JSON text, 0/1 booleans) to a CSV file; returns the row count."""
-        from quadsim.cli import written_in_place
-
+    def export_csv(self, path: str | Path, *, outputs: Outputs | None = None) -> int:
+        """Write every row as stored (JSON text, 0/1 booleans) to the new CSV file ``path`` (with
+        ``outputs``: published with the command's other files); returns the row count."""
         names, raw = self.raw_rows()
-        with written_in_place(path) as tmp, open(tmp, "w", newline="") as fh:
+        with new_file(path, outputs) as tmp, open(tmp, "w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(names)
             writer.writerows(raw)
