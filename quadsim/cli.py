@@ -13,7 +13,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -60,7 +62,35 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    """Run one command; its exit status (130 after a Ctrl-C, with one line on stderr). Without
+    ``argv`` this is the program itself (the ``quadsim`` entry point): once the command has
+    finished, a late Ctrl-C is ignored, so it cannot interrupt the interpreter's exit (which
+    would end the process by SIGINT instead of with the command's status)."""
+    program = argv is None and threading.current_thread() is threading.main_thread()
+    command = "quadsim"
+    try:
+        argv = list(sys.argv[1:] if argv is None else argv)
+        first = next((a for a in argv if not a.startswith("-")), None)
+        command = f"quadsim {first}" if first in COMMANDS else "quadsim"
+        status = _main(argv, program)
+    except KeyboardInterrupt:  # outside the command (while starting up, or while reporting)
+        if program:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        print(f"{command}: interrupted", file=sys.stderr)
+        status = 130
+    finally:
+        if program:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if status == 130:
+        # CPython (3.11-3.13) marks a KeyboardInterrupt that left a string exec() as unhandled
+        # even when it is caught (dataclasses build methods that way, so a Ctrl-C during an
+        # import often does), and under `python -m` then ends the process by SIGINT instead of
+        # exiting 130. Each string exec() clears that mark when it starts.
+        exec("pass", {})
+    return status
+
+
+def _main(argv: list[str], program: bool) -> int:
     if "numba" not in sys.modules:  # a read-only install still gets a cache for the kernels
         from quadsim.numba_cache import ensure_cache_dir
 
@@ -73,7 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0)
     from quadsim.outputs import Outputs
 
-    args.outputs = Outputs()  # the command's output files
+    args.outputs = Outputs(ignore_late_interrupts=program)  # the command's output files
     try:
         from quadsim.plugins import load_entry_points
 

@@ -160,7 +160,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from quadsim.errors import ConfigError, RecordingError, one_line  # noqa: F401 - re-exported
-from quadsim.outputs import Outputs, new_file
+from quadsim.outputs import Outputs, interrupts_held, new_file
 from quadsim.rerun_draw import (  # noqa: F401 - re-exported
     _GREEN, _GREY, _RED, _ZERO_THRUST, APPLICATION_ID, TIMELINE, VISIBLE_GEOM_GROUPS, WIND_SCALE,
     _WIND_COLOR, Geom, VehicleDrawing, _gains_over_time, _packed, _quat_rotate, _rgba8, _send_wind,
@@ -212,7 +212,8 @@ def save_rrd(result, vehicle: Vehicle, path: str | os.PathLike, wind_ned: np.nda
     if not os.access(parent, os.W_OK):
         raise RecordingError(f"cannot save recording to {path}: directory {parent} is not writable")
     with new_file(path, outputs) as tmp:  # rerun truncates and fills the empty temporary file
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        with interrupts_held():  # a stream half-built by Ctrl-C prints an error when it is collected
+            rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
         sc = result.scenario
         rec.send_recording_name(f"{sc.controller} {' '.join(sc.faults) or 'no fault'}")
         rec.save(tmp)
