@@ -1,5 +1,5 @@
 """``quadsim replay FILE.rrd [--summary] [--export FILE.csv|FILE.parquet]``: open a saved flight in the
-rerun viewer, say what it holds, or write its per-step table.
+rerun viewer, say what it holds, or write its per-step table (both, given both flags).
 
 With a display (and without ``--summary``) the file is opened in the rerun viewer (the
 ``rerun`` binary shipped with rerun-sdk) on the layout it was saved with. Headless, or with
@@ -40,7 +40,8 @@ _INTERNAL = ("/__properties",)
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", metavar="FILE.rrd", help="a recording saved by `quadsim run --save`")
     parser.add_argument("--summary", action="store_true",
-                        help="print what the recording holds instead of opening the viewer")
+                        help="print what the recording holds instead of opening the viewer (with --export: "
+                             "as well as writing the table)")
     parser.add_argument("--export", metavar="FILE.csv|FILE.parquet",
                         help="write the flight's per-step table (as `quadsim run --export`) instead of "
                              "opening the viewer")
@@ -63,6 +64,8 @@ def main(args: argparse.Namespace) -> int:
         with outputs:
             write_table(cols, out, outputs=outputs)
             outputs.publish()
+            if args.summary:
+                print(format_summary(info))
             print(f"wrote {len(cols['t'])} rows x {len(cols)} columns to {out}")
             if missing_wind(info):
                 print("note: the flight had wind but the recording holds no per-step wind (gusts saved "
