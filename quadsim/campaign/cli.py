@@ -14,7 +14,7 @@ from quadsim.campaign.spec import load_campaign
 from quadsim.campaign.summary import format_summary, plot_heatmap, summary_table
 from quadsim.campaign.worker import RECORD_CHOICES
 from quadsim.errors import ConfigError
-from quadsim.outputs import check_writable_file, command_outputs, new_file, writable_dir
+from quadsim.outputs import NO_OVERWRITE, check_writable_file, command_outputs, new_file, writable_dir
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -50,6 +50,15 @@ def _record_dir(path: str) -> Path:
     if not writable_dir(parent):
         raise ConfigError(f"--save-rrd {path}: directory {parent} is not writable")
     return d
+
+
+def _check_recordings(record_dir: Path, given: str, keys: list[str]) -> None:
+    """Before flying: no recording the campaign will write (``KEY.rrd`` of each configuration
+    still to fly) exists already in the --save-rrd directory."""
+    taken = [k for k in keys if (record_dir / f"{k}.rrd").exists() or (record_dir / f"{k}.rrd").is_symlink()]
+    if taken:
+        more = f" (and {len(taken) - 1} more)" if len(taken) > 1 else ""
+        raise ConfigError(f"--save-rrd {given}: {taken[0]}.rrd{more} exists; {NO_OVERWRITE}")
 
 
 def _heatmap_pair(text: str | None) -> tuple[str, str] | None:
@@ -118,9 +127,14 @@ def main(args: argparse.Namespace) -> int:
         if args.workers is not None and args.executor is not None:
             raise ConfigError("--workers is for the local pool; a Dask cluster has its own workers")
         check_writable_file(Path(args.out), f"--out {args.out}")  # may exist: a campaign resumes
+        if outputs.claimed_by(Path(args.out)) is not None:
+            raise ConfigError(f"--out {args.out} and {outputs.claimed_by(Path(args.out))} name the same file")
         spec = load_campaign(args.spec, plugins=args.plugin or ())  # everything is validated before the database or a pool exists
         _check_pair(pair, _axes_of(c.axes for c in spec.configurations), args.spec)
-        check_database(args.out, args.allow_other_tables)
+        done = check_database(args.out, args.allow_other_tables)  # a file that is not a campaign's is refused
+        if record_dir is not None:
+            to_fly = [c.key for c in spec.configurations if c.key not in done]
+            _check_recordings(record_dir, args.save_rrd, to_fly)
         when = args.save_rrd_for or "all"
         record = None if record_dir is None else {"dir": str(record_dir.resolve()), "when": when}
         db = None

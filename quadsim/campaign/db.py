@@ -235,12 +235,15 @@ class ResultsDB:
         return len(raw)
 
 
-def check_database(path: str | Path, allow_other_tables: bool = False) -> None:
+def check_database(path: str | Path, allow_other_tables: bool = False) -> set[str]:
     """The checks :class:`ResultsDB` makes of an existing results file, made read-only (nothing
-    is created or changed): ConfigError if ``path`` could not be a campaign's database."""
+    is created or changed): ConfigError if ``path`` could not be a campaign's database. Returns
+    the keys it holds already (none for a new file)."""
     p = Path(path)
     if p.is_file() and p.stat().st_size > 0:
-        ResultsDB(p, create=False, allow_other_tables=allow_other_tables, need_table=False).close()
+        with ResultsDB(p, create=False, allow_other_tables=allow_other_tables, need_table=False) as db:
+            return db.keys() if db.columns else set()
+    return set()
 
 
 def metrics_of(row: dict[str, Any]) -> dict[str, Any]:
