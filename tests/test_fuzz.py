@@ -2,8 +2,9 @@
 command lines (issue 12).
 
 The property, for every generated input: ``quadsim`` exits 0, or exits 2 with exactly one
-line on stderr; never a traceback; and no file changes anywhere but at the output paths the
-command line names (an input refused with exit 2 changes nothing at all). Each example runs
+line on stderr; never a traceback; no file changes anywhere but at the output paths the
+command line names (an input refused with exit 2 changes nothing at all); and a user's file is
+never changed, even when it is named as an output. Each example runs
 in a fresh directory holding a user's files, through the in-process ``quadsim.cli.main``.
 
 Bounded and seeded: ``derandomize=True`` (the same examples every run, no example database
@@ -99,9 +100,8 @@ def check_cli(argv: list[str], root: Path) -> tuple[int, str, str]:
         outputs = _declared(argv, root)
         stray = {c for c in changed if not any(c == o or c.startswith(o + os.sep) for o in outputs)}
         assert not stray, (argv, stray)
-    for rel, data in USER_FILES.items():
-        if not any(rel == o or rel.startswith(o + os.sep) for o in _declared(argv, root)):
-            assert (root / rel).read_bytes() == data, (argv, rel)
+    for rel, data in USER_FILES.items():  # even when the command line names one as an output
+        assert (root / rel).read_bytes() == data, (argv, rel)
     return status, out.getvalue(), stderr
 
 
@@ -376,6 +376,7 @@ RUN_FLAGS = {
     "--model": st.sampled_from(["nonexistent.xml", "", "notes.txt", "data", "/proc"]),
     "--plot": st.sampled_from(["out.png", "dir.png", "/proc/x.png", "notes.txt", "data", "new/x.png", "out.png"]),
     "--save": st.sampled_from(["out.rrd", "dir.png", "/proc/x.rrd", "notes.txt", "new/x.rrd", "out.rrd"]),
+    "--export": st.sampled_from(["out.csv", "data/table.csv", "notes.txt", "dir.png", "/proc/x.csv"]),
     "--sensor-noise": st.sampled_from(["0", "0.01", "-1", "nan"]),
     "--climb": st.sampled_from(["1", "-2", "inf", "1e308"]),
     "--unmatched": st.sampled_from(["none", "dc", "ac"]),
@@ -397,6 +398,7 @@ OTHER_COMMANDS = {
     "campaign": {"": st.sampled_from(["notes.txt", "nonexistent.toml", "data"]),
                  "--out": st.sampled_from(["r.sqlite", "old.sqlite", "notes.txt", "data", "/proc/r.sqlite"]),
                  "--summary": st.sampled_from(["old.sqlite", "notes.txt", "nonexistent.sqlite", "data"]),
+                 "--export": st.sampled_from(["rows.csv", "data/table.csv"]),
                  "--workers": st.sampled_from(["0", "-3", "x", "100000"]),
                  "--heatmap-axes": st.sampled_from(["a", "a,b,c", ","])},
     "nosuchcommand": {},
