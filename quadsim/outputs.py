@@ -70,8 +70,19 @@ def check_new_file(p: Path, name: str | None = None) -> None:
         raise ConfigError(f"{name} exists; {NO_OVERWRITE}")
     if not p.parent.is_dir():
         raise ConfigError(f"{name}: directory {p.parent} does not exist")
+    longest = _name_max(p.parent) - _TEMP_EXTRA  # the temporary file's name must fit too
+    if len(os.fsencode(p.name)) > longest:
+        raise ConfigError(f"{name}: the file name is too long (at most {longest} bytes here)")
     if not writable_dir(p.parent):
         raise ConfigError(f"{name}: directory {p.parent} is not writable")
+
+
+def _name_max(d: Path) -> int:
+    """The longest file name [bytes] the file system of ``d`` takes (255 if it does not say)."""
+    try:
+        return int(os.pathconf(d, "PC_NAME_MAX"))
+    except (AttributeError, OSError, ValueError):
+        return 255
 
 
 def check_writable_file(p: Path, name: str | None = None) -> None:
@@ -253,9 +264,14 @@ def interrupts_held() -> Iterator[None]:
         raise KeyboardInterrupt
 
 
+#: What a temporary file's name adds to its target's: "." + "." + 8 random characters + ".part".
+_TEMP_EXTRA = 15
+
+
 def _temp_beside(path: Path) -> Path:
     """A fresh empty file in ``path``'s directory, hidden, named after it and ending in its
-    suffix (matplotlib reads the format from it), with the mode a plain ``open()`` gives."""
+    suffix (matplotlib reads the format from it), with the mode a plain ``open()`` gives:
+    ``.STEM.XXXXXXXX.partSUFFIX``, :data:`_TEMP_EXTRA` bytes longer than the target's name."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".part{path.suffix}", dir=path.parent)
     os.close(fd)
     umask = os.umask(0)

@@ -108,6 +108,19 @@ def test_a_dangling_symlink_is_an_existing_name(tmp_path, no_flight, capsys):
     assert link.is_symlink() and not (tmp_path / "nowhere").exists()
 
 
+def test_a_name_whose_temporary_file_would_not_fit_is_refused_before_flying(tmp_path, capsys):
+    """The temporary file's name is 15 bytes longer than the target's: a name the file system
+    takes but whose temporary file it would not is refused before the flight, not after it."""
+    longest = os.pathconf(tmp_path, "PC_NAME_MAX") - 15
+    too_long = tmp_path / ("a" * (longest - 3) + ".csv")
+    fits = tmp_path / ("b" * (longest - 4) + ".csv")
+    one_line_error(capsys, ["run", "--duration", "0.01", "--export", str(too_long)],
+                   f"the file name is too long (at most {longest} bytes here)")
+    assert cli.main(["run", "--duration", "0.01", "--export", str(fits)]) == 0
+    assert _listing(tmp_path) == [fits.name]
+    capsys.readouterr()
+
+
 def test_two_flags_naming_one_file_are_refused_before_flying(tmp_path, no_flight, capsys):
     spec = tmp_path / "spec.toml"
     spec.write_text('duration = 0.01\ncontrollers = ["lqr"]\nfaults = ["none"]\n')
