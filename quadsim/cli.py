@@ -65,15 +65,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; its exit status (130 after a Ctrl-C, with one line on stderr). Without
     ``argv`` this is the program itself (the ``quadsim`` entry point): once the command has
     finished, a late Ctrl-C is ignored, so it cannot interrupt the interpreter's exit (which
-    would end the process by SIGINT instead of with the command's status)."""
+    would end the process by SIGINT instead of with the command's status); and a Ctrl-C that a
+    library's C callback could not raise (llvmlite's, while numba compiles) still counts."""
     program = argv is None and threading.current_thread() is threading.main_thread()
+    lost = _LostInterrupts(sys.unraisablehook) if program else None
+    if lost is not None:
+        sys.unraisablehook = lost
     command = "quadsim"
     try:
         argv = list(sys.argv[1:] if argv is None else argv)
         first = next((a for a in argv if not a.startswith("-")), None)
         command = f"quadsim {first}" if first in COMMANDS else "quadsim"
         status = _main(argv, program)
-    except KeyboardInterrupt:  # outside the command (while starting up, or while reporting)
+    except (KeyboardInterrupt, Exception) as exc:  # outside the command, or turned into an error
+        if not isinstance(exc, KeyboardInterrupt) and not (lost is not None and lost.seen):
+            raise
         if program:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         print(f"{command}: interrupted", file=sys.stderr)
@@ -87,7 +93,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         # import often does), and under `python -m` then ends the process by SIGINT instead of
         # exiting 130. Each string exec() clears that mark when it starts.
         exec("pass", {})
+        if lost is not None:
+            lost.quiet = True
     return status
+
+
+class _LostInterrupts:
+    """``sys.unraisablehook`` of the program: notes a KeyboardInterrupt raised where Python
+    cannot propagate it (a C callback, a ``__del__``) instead of printing it, and after an
+    interrupt stays quiet, since objects the Ctrl-C left half-built complain when collected."""
+
+    def __init__(self, fallback) -> None:
+        self.fallback = fallback
+        self.seen = False
+        self.quiet = False
+
+    def __call__(self, unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            self.seen = True
+        elif not self.quiet:
+            self.fallback(unraisable)
 
 
 def _main(argv: list[str], program: bool) -> int:

@@ -372,3 +372,41 @@ def test_the_programs_outputs_leave_sigint_ignored_only_once_published(published
         assert _listing(tmp_path) == (["f.csv"] if published else [])
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_a_ctrl_c_a_c_callback_could_not_raise_still_ends_as_an_interrupt(tmp_path, monkeypatch, capsys):
+    """llvmlite calls back into Python while numba compiles; a KeyboardInterrupt there cannot
+    propagate (Python reports it as unraisable) and numba then fails with a RuntimeError. The
+    program counts it as the interrupt it was: one line, 130, no output; and the complaints of
+    objects the Ctrl-C left half-built stay quiet."""
+    import gc
+    import sys
+
+    from quadsim import sim
+
+    class InterruptedCallback:
+        def __del__(self):
+            raise KeyboardInterrupt
+
+    class HalfBuilt:
+        def __del__(self):
+            raise AttributeError("'HalfBuilt' object has no attribute '_ptr'")
+
+    def compile_fails(self, on_step=None):
+        InterruptedCallback()  # collected at once: the unraisable KeyboardInterrupt
+        gc.collect()
+        raise RuntimeError("no compiled object yet for <Library 'step'>")
+
+    monkeypatch.setattr(sim.Rollout, "run", compile_fails)
+    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # restored afterwards
+    argv, _ = _run_with_outputs(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["quadsim", *argv])
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        assert cli.main() == 130
+        HalfBuilt()
+        gc.collect()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert capsys.readouterr().err == "quadsim run: interrupted\n"
+    assert _listing(tmp_path) == []
