@@ -295,6 +295,8 @@ def new_file(path: str | Path, outputs: Outputs | None = None) -> Iterator[Path]
                 yield tmp
             own.publish()
         return
+    if outputs.claimed_by(path) is not None and (path.exists() or path.is_symlink()):
+        raise _appeared(outputs.name(path))  # free when the command started
     check_new_file(path, outputs.name(path))
     tmp = _temp_beside(path)
     try:
@@ -317,9 +319,14 @@ def _link_new(tmp: Path, final: Path, name: str) -> os.stat_result:
                 raise
             _copy_new(tmp, final)
     except FileExistsError:
-        raise ConfigError(f"{name} exists (it appeared during the run); {NO_OVERWRITE}; none of the run's "
-                          "output files were written") from None
+        raise _appeared(name) from None
     return os.stat(final, follow_symlinks=False)
+
+
+def _appeared(name: str) -> ConfigError:
+    """The error for a name that was free when checked and is taken now."""
+    return ConfigError(f"{name} exists (it appeared during the run); {NO_OVERWRITE}; none of the run's "
+                       "output files were written")
 
 
 def _copy_new(tmp: Path, final: Path) -> None:

@@ -187,6 +187,25 @@ def test_a_command_publishes_all_its_files_or_none(tmp_path):
     assert _listing(tmp_path) == ["race.csv"] and export.read_text() == "theirs"
 
 
+def test_a_file_that_appears_during_the_flight_is_kept_and_nothing_is_published(tmp_path, monkeypatch, capsys):
+    """Another process writes k.csv while this run flies: its file stays, this run publishes
+    neither k.rrd nor k.csv and says why in one line."""
+    from quadsim import sim
+
+    fly = sim.Rollout.run
+    argv, files = _run_with_outputs(tmp_path)
+
+    def someone_writes_k_csv(self, on_step=None):
+        result = fly(self, on_step=on_step)
+        files[1].write_bytes(PRECIOUS)
+        return result
+
+    monkeypatch.setattr(sim.Rollout, "run", someone_writes_k_csv)
+    one_line_error(capsys, argv, f"--export {files[1]} exists (it appeared during the run); {NO_OVERWRITE}; "
+                                 "none of the run's output files were written")
+    assert _listing(tmp_path) == ["k.csv"] and files[1].read_bytes() == PRECIOUS
+
+
 def test_without_hard_links_the_file_is_created_exclusively(tmp_path, monkeypatch):
     """A file system that refuses os.link (FAT, some network mounts): O_EXCL creation and a copy,
     so an existing name is still refused and never replaced."""
