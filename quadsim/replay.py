@@ -1,5 +1,5 @@
 """``quadsim replay FILE.rrd [--summary] [--export FILE.csv|FILE.parquet]``: open a saved flight in the
-rerun viewer, say what it holds, or write its per-step table.
+rerun viewer, say what it holds, or write its per-step table (both, given both flags).
 
 With a display (and without ``--summary``) the file is opened in the rerun viewer (the
 ``rerun`` binary shipped with rerun-sdk) on the layout it was saved with. Headless, or with
@@ -40,7 +40,8 @@ _INTERNAL = ("/__properties",)
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", metavar="FILE.rrd", help="a recording saved by `quadsim run --save`")
     parser.add_argument("--summary", action="store_true",
-                        help="print what the recording holds instead of opening the viewer")
+                        help="print what the recording holds instead of opening the viewer (with --export: "
+                             "as well as writing the table)")
     parser.add_argument("--export", metavar="FILE.csv|FILE.parquet",
                         help="write the flight's per-step table (as `quadsim run --export`) instead of "
                              "opening the viewer")
@@ -51,19 +52,24 @@ def main(args: argparse.Namespace) -> int:
 
     path = Path(args.file)
     if args.export is not None:
-        from quadsim.cli import output_file
         from quadsim.export import SUFFIXES, check_path, write_table
+        from quadsim.outputs import command_outputs
 
-        out = check_path(output_file(args.export, SUFFIXES))
-        if out.resolve() == path.resolve():
+        if Path(args.export).resolve() == path.resolve():
             raise RecordingError(f"--export {args.export} would overwrite the recording it reads")
+        outputs = command_outputs(args)
+        out = check_path(outputs.claim(args.export, SUFFIXES, "--export"))
         info = read_recording(path)
         cols = recording_table(info)
-        write_table(cols, out)
-        print(f"wrote {len(cols['t'])} rows x {len(cols)} columns to {out}")
-        if missing_wind(info):
-            print("note: the flight had wind but the recording holds no per-step wind (gusts saved without "
-                  "it): the table has no wind_x wind_y wind_z columns")
+        with outputs:
+            write_table(cols, out, outputs=outputs)
+            outputs.publish()
+            if args.summary:
+                print(format_summary(info))
+            print(f"wrote {len(cols['t'])} rows x {len(cols)} columns to {out}")
+            if missing_wind(info):
+                print("note: the flight had wind but the recording holds no per-step wind (gusts saved "
+                      "without it): the table has no wind_x wind_y wind_z columns")
         return 0
     if args.summary or not display_available():
         info = read_recording(path)
