@@ -30,7 +30,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                             metavar=f.metadata["metavar"], help=f.metadata["help"] + default)
     parser.add_argument("--motor-tau", type=float, metavar="S", dest="motor_tau",
                         help="motor time constant [s], spin-up and spin-down ([plant] motor_tau)")
-    parser.add_argument("--delay", type=float, metavar="S", help="command transport delay [s], whole physics steps, at most 10 ([plant] delay)")
+    parser.add_argument("--delay", type=float, metavar="S",
+                        help="command transport delay [s], whole physics steps, at most 10 ([plant] delay)")
     parser.add_argument("--plugin", action="append", metavar="FILE.py",
                         help="load a plugin file (controllers, fault kinds) first; repeatable")
 
