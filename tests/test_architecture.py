@@ -26,10 +26,13 @@ def test_controllers_import_without_mujoco():
         print(",".join(controllers.registered()))
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    import controllers
-
+    # Every built-in controller, as a fresh interpreter with MuJoCo importable registers them
+    # (this process may hold plugin controllers that an earlier test registered).
+    plain = subprocess.run([sys.executable, "-c", "import controllers; print(','.join(controllers.registered()))"],
+                           capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == ",".join(controllers.registered())  # every built-in controller
+    assert plain.returncode == 0, plain.stderr
+    assert out.stdout.strip() == plain.stdout.strip() and "mm-l1" in out.stdout.split(",")
 
 
 def test_the_loop_names_no_controller_or_fault():
