@@ -103,14 +103,14 @@ class SwitchingRule:
         if not isinstance(value, dict):
             raise ConfigError(f"switching must be a table of {', '.join(f.name for f in fields(cls))}, "
                               f"got {type(value).__name__}")
-        names = {f.name: f.type for f in fields(cls)}
+        names = [f.name for f in fields(cls)]
         for key, v in value.items():
             if key not in names:
                 raise ConfigError(f"switching has no field {key!r} (fields: {', '.join(names)})")
-            kind = bool if key.startswith("reset_") else float
-            if kind is bool and not isinstance(v, bool):
-                raise ConfigError(f"switching {key} must be true or false, got {v!r}")
-            if kind is float and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            if isinstance(getattr(base, key), bool):  # a flag
+                if not isinstance(v, bool):
+                    raise ConfigError(f"switching {key} must be true or false, got {v!r}")
+            elif isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"switching {key} must be a number, got {v!r}")
         return replace(base, **{k: (as_float(v, f"switching {k}") if not isinstance(v, bool) else v)
                                 for k, v in value.items()})

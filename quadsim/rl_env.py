@@ -71,7 +71,7 @@ from dm_env import specs
 from faults import FaultSchedule, parse_fault
 from quadsim import frames
 from quadsim.components import scenario_components
-from quadsim.errors import ConfigError
+from quadsim.errors import ConfigError, as_float
 from quadsim.hooks import HOOKS, Component, FlightContext
 from quadsim.loop_kernels import POSITION_LIMIT
 from quadsim.plant import vehicle_contacts, vehicle_geom_mask
@@ -272,10 +272,7 @@ def _number(name: str, value: Any) -> float:
     """``value`` as a float; ConfigError (one line) for a string, a bool or anything else."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigError(f"{name} must be a number, got {value!r}")
-    try:
-        return float(value)
-    except OverflowError:
-        raise ConfigError(f"{name} must be a finite number, got {value!r}") from None
+    return as_float(value, name)
 
 
 def _random_state(random: Any) -> np.random.RandomState:
