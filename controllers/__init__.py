@@ -5,11 +5,11 @@ Registered names: ``lqr``, ``l1``, ``mrac``, ``mm-l1``, ``mm-mrac``, ``l1-motor`
 """
 
 # Registration order is the order users see: baseline, single-model, multiple-model.
-from controllers import lqr  # noqa: F401, I001
-from controllers import l1, mrac  # noqa: F401
-from controllers import mm_l1, mm_mrac  # noqa: F401
-from controllers import motor_l1  # noqa: F401  (l1-motor, mm-l1-motor: the motor in the predictor)
-from controllers.base import CompiledStep, Controller, make, options_of, register, registered
-from controllers.design import Design, make_design
+from quadsim.controllers import lqr  # noqa: F401, I001
+from quadsim.controllers import l1, mrac  # noqa: F401
+from quadsim.controllers import mm_l1, mm_mrac  # noqa: F401
+from quadsim.controllers import motor_l1  # noqa: F401  (l1-motor, mm-l1-motor: the motor in the predictor)
+from quadsim.controllers.base import CompiledStep, Controller, make, options_of, register, registered
+from quadsim.controllers.design import Design, make_design
 
 __all__ = ["CompiledStep", "Controller", "Design", "make", "make_design", "options_of", "register", "registered"]

@@ -18,7 +18,7 @@ the same identifier, with the control computed from the estimates by certainty e
 
 Each control step, for the measured state x and reference r:
 
-1. every model's prediction error and adaptation (:class:`~controllers.estimator.PredictorBank`);
+1. every model's prediction error and adaptation (:class:`~quadsim.controllers.predictor.PredictorBank`);
 2. the switching costs J_i of Eq. (27) and, past the dwell time, a switch to the model with the
    lowest cost if it beats the active model's by the hysteresis factor;
 3. the active model's control law gives u_a, and the command
@@ -26,7 +26,7 @@ Each control step, for the measured state x and reference r:
 4. each model's applied adaptive input ``v_i = beta_i^-1 u_cmd - u_eq - K_l x`` drives its
    predictor; inactive models' filter states follow v_i, so a switch is bumpless.
 
-The arithmetic of a step is :func:`controllers.kernels.adaptive_command` (compiled loops over the
+The arithmetic of a step is :func:`quadsim.controllers.kernels.adaptive_command` (compiled loops over the
 models); this class validates the settings, owns the arrays and resets them.
 """
 
@@ -37,11 +37,11 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from controllers import kernels
-from controllers.base import CompiledStep, Controller
-from controllers.design import Design
-from controllers.estimator import AdaptationBounds, PredictorBank
-from controllers.models import ModelHypothesis
+from quadsim.controllers import kernels
+from quadsim.controllers.base import CompiledStep, Controller
+from quadsim.controllers.design import Design
+from quadsim.controllers.predictor import AdaptationBounds, PredictorBank
+from quadsim.controllers.models import ModelHypothesis
 from quadsim.errors import ConfigError, as_float
 
 UNMATCHED_MODES = ("none", "dc")
@@ -151,7 +151,7 @@ class AdaptiveController(Controller):
         self.switching = SwitchingRule.of(switching)
         m = len(self.models)
         self.bank = PredictorBank(design, m, gamma, bounds or AdaptationBounds())
-        # All arrays of the step live in one packed buffer (views below), see controllers.kernels.
+        # All arrays of the step live in one packed buffer (views below), see quadsim.controllers.kernels.
         self.packed = kernels.PackedArrays(kernels.controller_shapes(m))
         f = self.packed.views
         rule = self.switching
@@ -197,14 +197,14 @@ class AdaptiveController(Controller):
         self._mode[kernels.M_LAST_SWITCH] = -math.inf
 
     def compute(self, t: float, x: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """Steps 1-4 of the module docstring, in :func:`controllers.kernels.adaptive_command`."""
+        """Steps 1-4 of the module docstring, in :func:`quadsim.controllers.kernels.adaptive_command`."""
         return kernels.adaptive_command(float(t), np.asarray(x, dtype=float), np.asarray(r, dtype=float),
                                         self.bank.packed.buf, self.packed.buf)
 
     def design_checks(self) -> dict:
         """Per model: the Lyapunov solution P and, for the L1 law, condition (18) (MRAC has no
         filter, so no condition (18))."""
-        from controllers.checks import design_report
+        from quadsim.controllers.checks import design_report
 
         bounds = self.bank.bounds
         full = design_report(self.design, theta_max=bounds.theta, omega_box=bounds.omega, k_filter=self.k_filter)
@@ -217,7 +217,7 @@ class AdaptiveController(Controller):
         cls = type(self)
         if any(getattr(cls, n) is not getattr(AdaptiveController, n) for n in ("compute", "signals", "reset")):
             return None  # a subclass that changes the step runs its own Python code
-        return CompiledStep("controllers.kernels:adaptive_command", "controllers.kernels:adaptive_record",
+        return CompiledStep("quadsim.controllers.kernels:adaptive_command", "quadsim.controllers.kernels:adaptive_record",
                             self.bank.packed.buf, self.packed.buf, kernels.RECORD_J + max(len(self.models), 1))
 
     def decode_record(self, record: np.ndarray):

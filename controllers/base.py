@@ -1,6 +1,6 @@
 """The controller interface and the registry of controller names.
 
-A controller is designed on the analytic model only (:class:`~controllers.design.Design`:
+A controller is designed on the analytic model only (:class:`~quadsim.controllers.design.Design`:
 matrices, trim, limits) and never reads MuJoCo. Each control step the loop calls
 :meth:`Controller.compute` with the time, the paper-frame state x (body FRD / NED / ZYX Euler,
 see :mod:`quadsim.frames`) and the reference r = [X, Y, Z, psi] (NED [m], [rad]); it returns the
@@ -18,7 +18,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from controllers.design import Design
+from quadsim.controllers.design import Design
 from quadsim.errors import ConfigError
 
 

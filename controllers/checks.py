@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from controllers.design import Design
+from quadsim.controllers.design import Design
 
 
 def lyapunov_residual(design: Design, q: np.ndarray | None = None) -> float:

@@ -14,13 +14,13 @@ From the analytic model's A, B (Eq. 8) this computes once, at design time:
 - the zero-order-hold discretisation of A_m at the control period, for the state predictors.
 
 Discretisation: a design is made for the control period dt it runs at (the rate policy of
-:mod:`quadsim.rates`). What scales with dt: Phi = exp(A_m dt) and Gamma_d (the predictors'
+:mod:`quadsim.loop.rates`). What scales with dt: Phi = exp(A_m dt) and Gamma_d (the predictors'
 exact ZOH, here), the L1 filter's per-step decay exp(-K omega dt) and the switching cost's
-exp(-c3 dt) (:mod:`controllers.adaptive`), and the adaptation step dt Gamma (Euler,
-:func:`controllers.kernels.adapt`), which is held at its 1 kHz value for slower control: below
+exp(-c3 dt) (:mod:`quadsim.controllers.adaptive`), and the adaptation step dt Gamma (Euler,
+:func:`quadsim.controllers.kernels.adapt`), which is held at its 1 kHz value for slower control: below
 1 kHz, Gamma is scaled by (1 ms / dt) (:func:`adaptation_gain_scale`; Gamma = 100 instead of 1000
 at 100 Hz, where the Euler step of the paper's Gamma makes the sampled loop unstable). K, the
-bounds and the LQR gain K_l do not change with dt; :mod:`controllers.discrete` says whether the
+bounds and the LQR gain K_l do not change with dt; :mod:`quadsim.controllers.discrete` says whether the
 sampled loop is stable at that period (``quadsim design-check``).
 """
 
@@ -32,7 +32,7 @@ import control
 import numpy as np
 import scipy.linalg
 
-from quadsim.analytic import AnalyticModel, output_matrix
+from quadsim.vehicle.analytic import AnalyticModel, output_matrix
 from quadsim.errors import ConfigError
 
 #: LQR weights of the baseline (documented above and in the README).

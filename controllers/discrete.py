@@ -16,7 +16,7 @@ g = B^T P xtilde, with gains Gamma v0_j^2, Gamma |x0|^2 and Gamma per channel j,
 eta_j' = eta_j - dt gamma_j g_j with gamma_j = Gamma (1 + |x0|^2 + v0_j^2) (what remains of
 omega, theta and sigma are neutral integrators, left out). The loop state is
 z = [x (12), xhat (12), eta (4), sigma_u (8), u_f (4)] (deviations from the equilibrium) and one
-period of :func:`controllers.kernels.adaptive_command` is
+period of :func:`quadsim.controllers.kernels.adaptive_command` is
 
     xtilde  = xhat - x,  g = B^T P xtilde
     eta'    = eta - dt gamma * g                sigma_u' = sigma_u - dt Gamma B_u^T P xtilde
@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from controllers.design import Design
+from quadsim.controllers.design import Design
 
 
 def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

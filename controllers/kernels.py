@@ -3,9 +3,9 @@
 A control step of the adaptive controllers is a few hundred multiply-adds over 4-, 8- and 12-vectors
 per model. In numpy every one of those is a separate call (~1 us of overhead each: ~250 us a step
 for mm-l1); written here as plain loops and compiled by numba, the step costs well under a
-microsecond per model. :class:`~controllers.estimator.PredictorBank`,
-:class:`~controllers.adaptive.AdaptiveController` and :class:`~controllers.lqr.LQR` own the arrays
-and call these kernels; the simulator's compiled loop (:mod:`quadsim.sim`) calls the same kernels.
+microsecond per model. :class:`~quadsim.controllers.predictor.PredictorBank`,
+:class:`~quadsim.controllers.adaptive.AdaptiveController` and :class:`~quadsim.controllers.lqr.LQR` own the arrays
+and call these kernels; the simulator's compiled loop (:mod:`quadsim.loop.rollout`) calls the same kernels.
 
 Equations (numbers as in the paper, Souanef et al. 2023):
 
@@ -16,7 +16,7 @@ Equations (numbers as in the paper, Souanef et al. 2023):
 * :func:`switch` — the switching costs and rule, Eq. (27);
 * :func:`adaptive_command` — one step of the adaptive controllers: the above, then the L1 law
   Eqs. (16)-(17)/(25)-(26) or certainty equivalence, the command u_cmd = beta_a (u_eq + K_l x + u_a)
-  and every model's applied input v_i (:mod:`controllers.adaptive` says it in words).
+  and every model's applied input v_i (:mod:`quadsim.controllers.adaptive` says it in words).
 
 Argument packing. Numba unboxes every array argument of a call from Python (~80 ns each), and a
 controller has 25 arrays: ~2 us a step for that alone. So each owner keeps its arrays back to back
@@ -29,7 +29,7 @@ Compilation: ``cache=True`` keeps the machine code under ``__pycache__``; the fi
 checkout compiles (see the README for how long), later processes load it. A cached kernel calls
 only kernels of its own file: numba checks the source file of the cached function alone, so a
 cached call across files would keep stale machine code after the callee's file changed
-(:mod:`quadsim.sim` explains how its loop handles that).
+(:mod:`quadsim.loop.rollout` explains how its loop handles that).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from numba import njit
 from numpy.lib.stride_tricks import as_strided
 
 #: Boundary layer of the projection operator, as a fraction of the half-range: the default ``eps``
-#: of :func:`controllers.projection.proj` (a test checks they agree).
+#: of :func:`quadsim.controllers.projection.proj` (a test checks they agree).
 PROJECTION_EPS = 0.1
 
 JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
@@ -112,7 +112,7 @@ def clip(value, lo, hi):
 
 
 # --------------------------------------------------------------------------------------------
-# Projection operator (controllers.projection, scalar form)
+# Projection operator (quadsim.controllers.projection, scalar form)
 # --------------------------------------------------------------------------------------------
 
 
@@ -120,7 +120,7 @@ def clip(value, lo, hi):
 def bounded_update(theta, rate, dt, lo, hi, eps):
     """``clip(theta + dt * Proj(theta, rate), lo, hi)`` for one estimate in the box [lo, hi].
 
-    Proj as in :func:`controllers.projection.proj`: with c = (lo+hi)/2, h = (hi-lo)/2 and
+    Proj as in :func:`quadsim.controllers.projection.proj`: with c = (lo+hi)/2, h = (hi-lo)/2 and
     f = ((theta-c)^2/h^2 - (1-eps)^2) / (1 - (1-eps)^2), the rate is scaled by 1 - min(f, 1)
     when f > 0 and it points outward; the clip catches a single step's overshoot.
     """
@@ -447,7 +447,7 @@ def active_law(a, x, r, g, sigma_u, omega, u, k_g, ug, k_l, beta, limits, params
 
 @njit(**JIT)
 def adaptive_command(t, x, r, b, c):
-    """One control step of :class:`controllers.adaptive.AdaptiveController` from the bank's
+    """One control step of :class:`quadsim.controllers.adaptive.AdaptiveController` from the bank's
     buffer ``b`` and the controller's ``c``; returns the command (4,) [V^2] (the ``cmd`` field).
 
     1. prediction errors and adaptation of every model (Eq. 15/24);

@@ -4,11 +4,11 @@ Gamma = 1000, K = 160 I, D(s) = 1/s, omega in [0.25, 1.25], theta in [-25, 25], 
 
 from __future__ import annotations
 
-from controllers.adaptive import AdaptiveController
-from controllers.base import register
-from controllers.design import Design
-from controllers.estimator import AdaptationBounds
-from controllers.models import nominal
+from quadsim.controllers.adaptive import AdaptiveController
+from quadsim.controllers.base import register
+from quadsim.controllers.design import Design
+from quadsim.controllers.predictor import AdaptationBounds
+from quadsim.controllers.models import nominal
 
 PAPER_GAMMA = 1000.0
 PAPER_K = 160.0

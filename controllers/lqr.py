@@ -4,7 +4,7 @@ With A_m = A + B K_l Hurwitz and K_g = -(C A_m^-1 B)^-1 the linear closed loop h
 gain from r to y = [X, Y, Z, psi]. No adaptation and no integral action: a fault that changes
 the plant leaves a steady-state offset that the linear model predicts.
 
-The arithmetic is :func:`controllers.kernels.lqr_command` (shared with the simulator's compiled
+The arithmetic is :func:`quadsim.controllers.kernels.lqr_command` (shared with the simulator's compiled
 loop); the gains sit in one packed buffer.
 """
 
@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers import kernels
-from controllers.base import CompiledStep, Controller, register
-from controllers.design import Design
+from quadsim.controllers import kernels
+from quadsim.controllers.base import CompiledStep, Controller, register
+from quadsim.controllers.design import Design
 
 
 @register("lqr")
@@ -40,4 +40,4 @@ class LQR(Controller):
         cls = type(self)
         if any(getattr(cls, n) is not getattr(LQR, n) for n in ("compute", "signals", "reset")):
             return None  # a subclass that changes the step runs its own Python code
-        return CompiledStep("controllers.kernels:lqr_step", "", self.packed.buf, np.empty(0))
+        return CompiledStep("quadsim.controllers.kernels:lqr_step", "", self.packed.buf, np.empty(0))

@@ -3,12 +3,12 @@ set: nominal plus rotor i inverted (i = 1..4), the same A_m, B, K and Gamma for 
 
 from __future__ import annotations
 
-from controllers.adaptive import AdaptiveController, SwitchingRule
-from controllers.base import register
-from controllers.design import Design
-from controllers.estimator import AdaptationBounds
-from controllers.l1 import PAPER_GAMMA, PAPER_K
-from controllers.models import ModelHypothesis, paper_set
+from quadsim.controllers.adaptive import AdaptiveController, SwitchingRule
+from quadsim.controllers.base import register
+from quadsim.controllers.design import Design
+from quadsim.controllers.predictor import AdaptationBounds
+from quadsim.controllers.l1 import PAPER_GAMMA, PAPER_K
+from quadsim.controllers.models import ModelHypothesis, paper_set
 
 
 

@@ -3,12 +3,12 @@ switching rule of mm-l1, certainty-equivalence control, Gamma = 50."""
 
 from __future__ import annotations
 
-from controllers.adaptive import AdaptiveController, SwitchingRule
-from controllers.base import register
-from controllers.design import Design
-from controllers.estimator import AdaptationBounds
-from controllers.models import ModelHypothesis, paper_set
-from controllers.mrac import PAPER_GAMMA_MRAC
+from quadsim.controllers.adaptive import AdaptiveController, SwitchingRule
+from quadsim.controllers.base import register
+from quadsim.controllers.design import Design
+from quadsim.controllers.predictor import AdaptationBounds
+from quadsim.controllers.models import ModelHypothesis, paper_set
+from quadsim.controllers.mrac import PAPER_GAMMA_MRAC
 
 
 @register("mm-mrac")

@@ -1,10 +1,10 @@
-"""Compiled step of the motor-aware adaptive controllers (:mod:`controllers.motor_l1`).
+"""Compiled step of the motor-aware adaptive controllers (:mod:`quadsim.controllers.motor_l1`).
 
-The step is :func:`controllers.kernels.adaptive_command` with two changes. The state predictors
+The step is :func:`quadsim.controllers.kernels.adaptive_command` with two changes. The state predictors
 are driven by what the rotors *deliver*, not by what was commanded; and the switching costs may
 be computed on one-step residuals. The controller carries an
-internal copy of the motor law of :mod:`quadsim.motor` (the same function,
-:func:`quadsim.motor.motor_step`, stated once there), run on its own physical command u_cmd
+internal copy of the motor law of :mod:`quadsim.plant.motor` (the same function,
+:func:`quadsim.plant.motor.motor_step`, stated once there), run on its own physical command u_cmd
 [V^2] with the motor time constants and transport delay it was designed for:
 
     u_d(t_k)  = u_cmd(t_k - N dt)                            (N whole control steps of delay)
@@ -12,7 +12,7 @@ internal copy of the motor law of :mod:`quadsim.motor` (the same function,
     s_hat     <- exact solution of ds/dt = (v_d - s)/tau over dt (tau_up / tau_down, through zero)
     m_hat     = s_hat |s_hat|                                 [V^2], what the rotor delivers over
                                                               [t_k, t_k + dt) (the plant's
-                                                              actearly convention, quadsim.motor)
+                                                              actearly convention, quadsim.plant.motor)
 
 and every model i's predictor and adaptation see the delivered input in its coordinates, plus the
 yaw reaction of the rotors' inertia as an equivalent input,
@@ -33,7 +33,7 @@ with m_hat = m the nominal plant has no uncertainty left for the estimator to fi
 predictor, driven by u_cmd, explains the motor's lag as a fast-varying disturbance and the
 L1 filter then cancels it at bandwidth K through the lag itself (the reference loop
 C(s) = K/(s + K) around a lag tau is unstable for tau above 48.5 ms at K = 160,
-quadsim.margins). Here the nominal loop is the baseline's through the lag (tau_max 147 ms) and
+quadsim.analysis.margins). Here the nominal loop is the baseline's through the lag (tau_max 147 ms) and
 the L1 filter acts only on uncertainty the plant really has (a lost or inverted rotor).
 
 Switching detector (``detector = "residual"``, :func:`one_step_residuals`): the costs of Eq. (27)
@@ -44,16 +44,16 @@ predictors' errors xtilde_i (``"predictor"``, the paper's).
 Everything else is the paper's step: the adaptation laws, the projection, the switching rule
 of Eq. (27) and its dwell and hysteresis, the L1 filter and the bumpless update of the inactive filters (from v_i, the
 commanded input: a filter state is a command). Cross-file calls: the kernels here are compiled
-with ``cache=False`` (they call :mod:`controllers.kernels` and :mod:`quadsim.motor`, and numba's
+with ``cache=False`` (they call :mod:`quadsim.controllers.kernels` and :mod:`quadsim.plant.motor`, and numba's
 cache would not see those files change); the simulator's fused step, which is what a flight
-runs, is cached under a digest of every module it reaches (:mod:`quadsim.stepgen`).
+runs, is cached under a digest of every module it reaches (:mod:`quadsim.loop.stepgen`).
 """
 
 from __future__ import annotations
 
 from numba import njit
 
-from controllers.kernels import (
+from quadsim.controllers.kernels import (
     CP_DT,
     M_ACTIVE,
     active_law,
@@ -67,12 +67,12 @@ from controllers.kernels import (
     prediction_error,
     switch,
 )
-from quadsim.motor import motor_step
+from quadsim.plant.motor import motor_step
 
 JIT = {"cache": False, "nogil": True, "error_model": "numpy"}
 
 #: Index of the extra fields appended to the adaptive controller's packed buffer (after its
-#: :data:`controllers.kernels.CTRL_FIELDS`, whose indices stay valid).
+#: :data:`quadsim.controllers.kernels.CTRL_FIELDS`, whose indices stay valid).
 C_MOTOR, C_VM, C_RESID, C_XPREV = 14, 15, 16, 17
 #: Layout of the ``motor`` field: delay N in control steps, ring head, time constants tau_up (4)
 #: and tau_down (4) [s], the internal motor state s_hat (4) [V], the delivered input m_hat (4)
@@ -93,7 +93,7 @@ def motor_field_size(delay_steps: int) -> int:
 def internal_motor(cmd, mot, dt):
     """Advance the controller's motor model one control period dt [s] under the command cmd (4,)
     [V^2]: through the delay ring (the command of N steps ago comes out), then the motor law
-    over dt (:func:`quadsim.motor.motor_step`, which returns u itself for a rotor at its
+    over dt (:func:`quadsim.plant.motor.motor_step`, which returns u itself for a rotor at its
     command, so tau = 0 gives m_hat = the delayed command bit for bit). Writes m_hat into mot."""
     n = int(mot[MT_N])
     head = int(mot[MT_HEAD])
@@ -135,8 +135,8 @@ def one_step_residuals(x, xprev, vm, zoh, resid):
 
 @njit(**JIT)
 def motor_adaptive_command(t, x, r, b, c):
-    """One control step of :class:`controllers.motor_l1.MotorAwareController` (module docstring):
-    :func:`controllers.kernels.adaptive_command` with the predictors and the adaptation driven by
+    """One control step of :class:`quadsim.controllers.motor_l1.MotorAwareController` (module docstring):
+    :func:`quadsim.controllers.kernels.adaptive_command` with the predictors and the adaptation driven by
     the delivered input vm_i of the internal motor model. Returns the command (4,) [V^2]."""
     xhat, omega, theta, sigma, sigma_u, xtilde, zoh, gradient, bparams, g, xnew = bank_views(b)
     (u, v, cost_int, cost, cmd, mode, beta, beta_inv_t, k_l, k_g, ug, limits, params,

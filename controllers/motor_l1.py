@@ -1,12 +1,12 @@
 """Motor-aware L1 and multiple-model L1: the paper's controllers with the rotor motor in the predictor.
 
 Registered names: ``l1-motor`` (one model) and ``mm-l1-motor`` (Section 5's model set). Each is
-the paper's L1 / MM-L1 (:mod:`controllers.adaptive`: the same A_m, K_l, P, K_g, Gamma = 1000,
+the paper's L1 / MM-L1 (:mod:`quadsim.controllers.adaptive`: the same A_m, K_l, P, K_g, Gamma = 1000,
 K = 160, bounds, Eqs. 10-17 and 22-27) with two changes, equations in
-:mod:`controllers.motor_kernels`:
+:mod:`quadsim.controllers.motor_kernels`:
 
 1. every state predictor is driven by the input the rotors *deliver*, m_hat [V^2], from an
-   internal copy of the motor law (:func:`quadsim.motor.motor_step`) run on the controller's own
+   internal copy of the motor law (:func:`quadsim.plant.motor.motor_step`) run on the controller's own
    command, with the transport delay, plus the yaw reaction of the rotors' inertia as an
    equivalent pure-yaw input: vm_i = beta_i^-1 m_hat + y rho (b_R . ds_hat/dt) - u_eq - K_l x,
    where the paper has v_i = beta_i^-1 u_cmd - u_eq - K_l x;
@@ -41,15 +41,15 @@ import math
 
 import numpy as np
 
-from controllers import kernels, motor_kernels
-from controllers.adaptive import AdaptiveController, SwitchingRule
-from controllers.base import CompiledStep, register
-from controllers.design import Design, adaptation_gain_scale
-from controllers.estimator import AdaptationBounds
-from controllers.l1 import PAPER_GAMMA, PAPER_K
-from controllers.models import ModelHypothesis, nominal, paper_set
+from quadsim.controllers import kernels, motor_kernels
+from quadsim.controllers.adaptive import AdaptiveController, SwitchingRule
+from quadsim.controllers.base import CompiledStep, register
+from quadsim.controllers.design import Design, adaptation_gain_scale
+from quadsim.controllers.predictor import AdaptationBounds
+from quadsim.controllers.l1 import PAPER_GAMMA, PAPER_K
+from quadsim.controllers.models import ModelHypothesis, nominal, paper_set
 from quadsim.errors import ConfigError
-from quadsim.plant_settings import PRESETS
+from quadsim.plant.settings import PRESETS
 
 _REALISTIC = PRESETS["realistic"]
 #: The motor the defaults are designed for: the realistic preset's [s].
@@ -62,7 +62,7 @@ DEFAULT_INERTIA_RATIO = _REALISTIC.rotor_inertia * _REALISTIC.rotor_speed_consta
 #: Rows of the paper state: body rates P, Q, R and the vertical velocity W (quadsim.frames order).
 _W, _R = 2, 5
 #: Switching detectors: the paper's (each model's predictor error) or one-step residuals
-#: (:func:`controllers.motor_kernels.one_step_residuals`).
+#: (:func:`quadsim.controllers.motor_kernels.one_step_residuals`).
 DETECTORS = ("predictor", "residual")
 #: mm-l1-motor's switching rule: Eq. (27) on one-step residuals with a 10 ms memory (c3 = 100
 #: 1/s instead of 2); dwell 1 s and hysteresis 0.5 as the paper set's default. Measured at the
@@ -72,7 +72,7 @@ MOTOR_SWITCHING = SwitchingRule(c3=100.0)
 
 
 class MotorAwareController(AdaptiveController):
-    """:class:`~controllers.adaptive.AdaptiveController` whose predictors see the delivered rotor
+    """:class:`~quadsim.controllers.adaptive.AdaptiveController` whose predictors see the delivered rotor
     input m_hat of an internal motor model (module docstring).
 
     Args (besides those of AdaptiveController):
@@ -82,7 +82,7 @@ class MotorAwareController(AdaptiveController):
         rotor_inertia_ratio: rho = J_r k_omega / k_tau [V s], the yaw reaction of the rotors'
             inertia per unit of motor-state rate (0: none).
         detector: what the switching costs are computed on, "predictor" (each model's predictor
-            error, the paper's) or "residual" (one-step residuals, :mod:`controllers.motor_kernels`).
+            error, the paper's) or "residual" (one-step residuals, :mod:`quadsim.controllers.motor_kernels`).
     """
 
     def __init__(self, design: Design, models: list[ModelHypothesis], law: str, gamma: float,
@@ -105,7 +105,7 @@ class MotorAwareController(AdaptiveController):
         self.motor_tau_up, self.motor_tau_down = float(motor_tau_up), float(motor_tau_down)
         self.motor_delay, self.delay_steps = float(motor_delay), int(steps)
         # The paper's packed buffer, extended by four fields (the kernel indices of the first
-        # fourteen stay valid, so controllers.kernels.adaptive_record reads it unchanged):
+        # fourteen stay valid, so quadsim.controllers.kernels.adaptive_record reads it unchanged):
         # motor (the internal motor), vm (M, 4) the delivered inputs, resid (M, 12) the one-step
         # residuals, xprev (12,) the last measured state.
         m = len(self.models)
@@ -133,7 +133,7 @@ class MotorAwareController(AdaptiveController):
 
     def reset(self, x0: np.ndarray) -> None:
         """The paper's reset, and the internal motor at rest on the trim command u_eq (the
-        state the plant's motors start in, quadsim.actuators.Motor.reset): s_hat = sqrt(u_eq),
+        state the plant's motors start in, quadsim.plant.actuators.Motor.reset): s_hat = sqrt(u_eq),
         m_hat = u_eq, the delay line full of u_eq; so vm_i = v_i at the start."""
         super().reset(x0)
         u_eq = self.design.u_eq
@@ -149,7 +149,7 @@ class MotorAwareController(AdaptiveController):
 
     def design_checks(self) -> dict:
         """The paper's checks (P, condition (18) per model) and the motor model the design assumes.
-        quadsim.margins analyses this controller's loop as the paper's L1 reference loop: with the
+        quadsim.analysis.margins analyses this controller's loop as the paper's L1 reference loop: with the
         motor in the predictor the nominal loop is instead the baseline's through the motor."""
         return {**super().design_checks(),
                 "motor_model": {"tau_up_s": self.motor_tau_up, "tau_down_s": self.motor_tau_down,
@@ -165,7 +165,7 @@ class MotorAwareController(AdaptiveController):
         cls = type(self)
         if any(getattr(cls, n) is not getattr(MotorAwareController, n) for n in ("compute", "signals", "reset")):
             return None
-        return CompiledStep("controllers.motor_kernels:motor_adaptive_command", "controllers.kernels:adaptive_record",
+        return CompiledStep("quadsim.controllers.motor_kernels:motor_adaptive_command", "quadsim.controllers.kernels:adaptive_record",
                             self.bank.packed.buf, self.packed.buf, kernels.RECORD_J + max(len(self.models), 1))
 
     def delivered(self) -> np.ndarray:
@@ -175,7 +175,7 @@ class MotorAwareController(AdaptiveController):
 
 def _gamma(design: Design, gamma: float | None) -> float:
     """The adaptation gain: as given, else the paper's 1000 held at its 1 kHz Euler step
-    (:func:`controllers.design.adaptation_gain_scale`: 100 at 100 Hz), the rule quadsim.rates
+    (:func:`quadsim.controllers.design.adaptation_gain_scale`: 100 at 100 Hz), the rule quadsim.loop.rates
     applies to the built-in adaptive controllers by name."""
     return PAPER_GAMMA * adaptation_gain_scale(design.dt) if gamma is None else gamma
 

@@ -3,11 +3,11 @@ control by certainty equivalence; estimates bounded by the same projection boxes
 
 from __future__ import annotations
 
-from controllers.adaptive import AdaptiveController
-from controllers.base import register
-from controllers.design import Design
-from controllers.estimator import AdaptationBounds
-from controllers.models import nominal
+from quadsim.controllers.adaptive import AdaptiveController
+from quadsim.controllers.base import register
+from quadsim.controllers.design import Design
+from quadsim.controllers.predictor import AdaptationBounds
+from quadsim.controllers.models import nominal
 
 PAPER_GAMMA_MRAC = 50.0
 

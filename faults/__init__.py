@@ -5,9 +5,9 @@ actuator), ``com``, ``mass`` (the body) and ``wind`` (the air). Build faults fro
 :func:`parse_fault`; apply them with :class:`FaultSchedule`.
 """
 
-from faults import actuator, body, environment  # noqa: F401  (registration)
-from faults.base import Fault, ModelEdit, fault_class, kinds, register
-from faults.schedule import FaultSchedule
-from faults.spec import fault_from_table, parse_fault
+from quadsim.faults import actuator, body, environment  # noqa: F401  (registration)
+from quadsim.faults.base import Fault, ModelEdit, fault_class, kinds, register
+from quadsim.faults.schedule import FaultSchedule
+from quadsim.faults.spec import fault_from_table, parse_fault
 
 __all__ = ["Fault", "FaultSchedule", "ModelEdit", "fault_class", "fault_from_table", "kinds", "parse_fault", "register"]

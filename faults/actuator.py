@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from faults import kernels
-from faults.base import ROTOR, Fault, Key, ModelEdit, register, scaled
-from quadsim.hooks import Kernel
+from quadsim.faults import kernels
+from quadsim.faults.base import ROTOR, Fault, Key, ModelEdit, register, scaled
+from quadsim.loop.hooks import Kernel
 
 
 @register
@@ -70,7 +70,7 @@ class ThrustCoefficient(Fault):
 @register
 class StuckRotor(Fault):
     """``stuck:rotor=R``: the rotor's command is frozen at its value at the fault's start (a
-    command-hook fault: :func:`faults.kernels.hold`)."""
+    command-hook fault: :func:`quadsim.faults.kernels.hold`)."""
 
     kind = "stuck"
     example = "stuck:rotor=1@1"
@@ -83,7 +83,7 @@ class StuckRotor(Fault):
         self._p = np.array([self.rotor_index, kernels.HOLD_OFF, 0.0])
 
     def kernel(self) -> Kernel:
-        return Kernel("faults.kernels:hold", self._p)
+        return Kernel("quadsim.faults.kernels:hold", self._p)
 
     def set_level(self, level: float) -> None:
         if level <= 0.0:

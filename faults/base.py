@@ -1,18 +1,18 @@
 """The fault interface and the registry of fault kinds.
 
 A fault has a start time, an optional end time and an optional ramp (gradual onset over
-``ramp`` seconds), and acts at one hook of the flight loop (:mod:`quadsim.hooks`), its
+``ramp`` seconds), and acts at one hook of the flight loop (:mod:`quadsim.loop.hooks`), its
 ``hook``:
 
 * ``"model"`` and ``"environment"`` faults contribute an edit of the MuJoCo model
   (:class:`ModelEdit`: gears, body, air) at their current ``level`` in [0, 1] (0 = no effect,
-  1 = full effect). The :class:`~faults.schedule.FaultSchedule` composes the edits of all active
+  1 = full effect). The :class:`~quadsim.faults.schedule.FaultSchedule` composes the edits of all active
   faults on a pristine copy of the model fields, so several faults on one rotor multiply, and
   reverting (a fault ending) restores the model bit-exactly.
 * ``"command"`` and ``"sensing"`` faults are loop components themselves
-  (:class:`quadsim.hooks.Component`): the schedule tells them their level
-  (:meth:`Fault.set_level`) and the loop calls their :meth:`~quadsim.hooks.Component.filter` or
-  :meth:`~quadsim.hooks.Component.sense` every step (compiled when they offer a kernel).
+  (:class:`quadsim.loop.hooks.Component`): the schedule tells them their level
+  (:meth:`Fault.set_level`) and the loop calls their :meth:`~quadsim.loop.hooks.Component.filter` or
+  :meth:`~quadsim.loop.hooks.Component.sense` every step (compiled when they offer a kernel).
 
 A new kind is one class with ``@register``; nothing in the loop names it. Faults know only the
 MuJoCo model and data they edit, or the signal they filter; never the controller.
@@ -29,7 +29,7 @@ from typing import ClassVar
 import numpy as np
 
 from quadsim.errors import SpecError
-from quadsim.hooks import Component
+from quadsim.loop.hooks import Component
 
 
 @dataclass
@@ -175,7 +175,7 @@ _REGISTRY: dict[str, type[Fault]] = {}
 def register(cls: type[Fault]) -> type[Fault]:
     """Class decorator adding a fault kind under ``cls.kind``; a duplicate kind, a hook that is
     not one of the loop's, or a missing ``example`` spec of the kind raises ValueError."""
-    from quadsim.hooks import HOOKS
+    from quadsim.loop.hooks import HOOKS
 
     if not cls.kind or cls.kind in _REGISTRY:
         raise ValueError(f"fault kind {cls.kind!r} is empty or already registered")

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from faults.base import Fault, Key, ModelEdit, register, scaled
+from quadsim.faults.base import Fault, Key, ModelEdit, register, scaled
 from quadsim.frames import T_FLIP
 
 #: Largest CoM shift [m] and mass factor a spec may give: far beyond any vehicle, and small

@@ -9,7 +9,7 @@ Outside the fault the model's own air (the X-pro's file: none) is restored. With
 velocity grows linearly over the ramp; several wind faults add up.
 
 ``gust:intensity=W20[,speed=V,altitude=H,density=..]@START[-END]``: Dryden turbulence
-(MIL-F-8785C, low altitude; :mod:`quadsim.dryden`) added to the steady wind, seeded by the
+(MIL-F-8785C, low altitude; :mod:`quadsim.plant.dryden`) added to the steady wind, seeded by the
 flight's generator. ``intensity`` is W20 [m/s], the mean wind at 20 ft that sets the turbulence
 level (the specification's light, moderate and severe: 7.7, 15.4 and 23.1 m/s); ``speed`` [m/s]
 the speed V at which the turbulence is carried past the vehicle, at least 1 m/s
@@ -18,10 +18,10 @@ the speed V at which the turbulence is carried past the vehicle, at least 1 m/s
 The longitudinal component lies along the steady wind at START (north if there is none), the
 lateral one across it, the vertical one down. A ramp fades the turbulence in. The schedule only
 gives the air its density while a gust blows; the turbulent velocity itself is written every
-step by :class:`quadsim.air.AirWind`, which the scenario's builder makes from the gust specs
+step by :class:`quadsim.plant.air.AirWind`, which the scenario's builder makes from the gust specs
 (environment faults are model edits to the schedule, which runs no kernel of theirs).
 
-Without the air model (:mod:`quadsim.air`), the drag acts only while a wind or gust fault does,
+Without the air model (:mod:`quadsim.plant.air`), the drag acts only while a wind or gust fault does,
 at the largest density they give. With it (``[plant] density`` / ``rotor_drag``), the air's
 density is the ``[plant]`` one for the whole flight and these faults' ``density`` keys do not
 apply.
@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from faults.base import Fault, Key, ModelEdit, register
+from quadsim.faults.base import Fault, Key, ModelEdit, register
 
 #: [kg/m^3] air density of a wind fault that gives none (ISA sea level, 20 C).
 AIR_DENSITY = 1.204
@@ -98,6 +98,6 @@ class Gust(Fault):
     }
 
     def edit(self, edit: ModelEdit, level: float) -> None:
-        # The velocity is the turbulence component's (quadsim.air.AirWind); the schedule gives
+        # The velocity is the turbulence component's (quadsim.plant.air.AirWind); the schedule gives
         # the air its density while the gust blows, as for a wind.
         edit.density = max(edit.density or 0.0, self.values["density"])

@@ -6,7 +6,7 @@ fault's level changes (onset, ramp, end), it rebuilds those fields from the pris
 the edits of all active model and environment faults, in schedule order, and calls
 ``mj_setConst`` if the body changed. Faults on one rotor therefore compose by multiplication,
 and with no fault active the fields are the pristine values again, bit for bit. Command and
-sensing faults are told their new level (:meth:`faults.base.Fault.set_level`) at the same
+sensing faults are told their new level (:meth:`quadsim.faults.base.Fault.set_level`) at the same
 events; the loop runs them as components of their own hooks (:meth:`FaultSchedule.components`).
 """
 
@@ -17,11 +17,11 @@ from collections.abc import Iterable
 import mujoco
 import numpy as np
 
-from faults.base import Fault, ModelEdit
+from quadsim.faults.base import Fault, ModelEdit
 from quadsim.errors import SpecError
 from quadsim.frames import T_FLIP
-from quadsim.hooks import Component
-from quadsim.vehicle import Vehicle
+from quadsim.loop.hooks import Component
+from quadsim.vehicle.model import Vehicle
 
 #: Hooks whose faults the schedule composes into one edit of the model.
 EDIT_HOOKS = ("environment", "model")

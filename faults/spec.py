@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from faults.base import Fault, fault_class
+from quadsim.faults.base import Fault, fault_class
 from quadsim.errors import SpecError
 
 

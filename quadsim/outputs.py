@@ -21,7 +21,7 @@ arrives while the links are made is held, and undoes them; from the end of publi
 
 Two outputs are reopened on purpose and are not written here: the campaign database (``--out``
 resumes a campaign's own SQLite file) and a paper directory, whose earlier ``quadsim paper``
-files are replaced (:mod:`quadsim.paper`, with :func:`written_in_place` for its manifest).
+files are replaced (:mod:`quadsim.report.paper`, with :func:`written_in_place` for its manifest).
 """
 
 from __future__ import annotations

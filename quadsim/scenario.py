@@ -32,9 +32,10 @@ from typing import Any
 
 import numpy as np
 
-from faults import Fault, fault_from_table, parse_fault
+from quadsim import builtins  # noqa: F401  (registers the built-in plant and sensing components)
+from quadsim.faults import Fault, fault_from_table, parse_fault
 from quadsim.errors import ConfigError, SpecError
-from quadsim.vehicle import ROTOR_DIRECTIONS
+from quadsim.vehicle.model import ROTOR_DIRECTIONS
 
 
 def _flag(default: Any, help: str, *, choices: tuple[str, ...] | None = None, metavar: str | None = None):
@@ -48,7 +49,7 @@ class Scenario:
 
     Attributes:
         controller: registry name (lqr, l1, mrac, mm-l1, mm-mrac).
-        faults: fault specs in the grammar of :mod:`faults.spec`.
+        faults: fault specs in the grammar of :mod:`quadsim.faults.spec`.
         duration: flight time [s].
         climb: altitude gain of the reference [m]; X, Y and psi are held.
         climb_start: when the climb starts [s].
@@ -58,11 +59,11 @@ class Scenario:
         model: MJCF file, or None for the Draganfly X-pro.
         seed: seed of the rollout's random generator (sensor noise).
         control_rate: controller rate [Hz]; the control period is a whole number of physics
-            steps (see :mod:`quadsim.rates` for the default's policy when it is not).
+            steps (see :mod:`quadsim.loop.rates` for the default's policy when it is not).
         sensor_noise: standard deviation of Gaussian noise on the measured state.
         unmatched: realisation of the unmatched term in L1 laws ("none" or "dc").
         models: model set of a multiple-model controller, e.g. "nominal,1,2,3,4,1+2" (see
-            :func:`controllers.models.parse_model_set`); "" for the controller's default
+            :func:`quadsim.controllers.models.parse_model_set`); "" for the controller's default
             (Section 5's nominal + four single-rotor inversions).
         controller_params: options of the controller's factory, from a ``[controller]`` table
             (``[controller]`` with ``name = "l1"``, ``gamma = 500.0``, ``k_filter = 40.0``...),
@@ -70,7 +71,7 @@ class Scenario:
         plugins: plugin files (``.py``) to load before the flight (see :mod:`quadsim.plugins`).
         timestep: physics step [s], or None (default) for the model file's own.
         plant: plant preset, "paper" (the ideal actuator of the paper, today's plant bit for bit),
-            "realistic" (see :mod:`quadsim.plant_settings`), or None (default): the model file's
+            "realistic" (see :mod:`quadsim.plant.settings`), or None (default): the model file's
             own ``<custom>`` motor numerics (the X-pro has none: the paper's plant).
         plant_params: overrides from a ``[plant]`` table (motor_tau, delay, ...), as sorted pairs.
         sensors: sensing preset, "ideal" (the true state) or another registered one.
@@ -135,7 +136,7 @@ class Scenario:
         if not isinstance(self.models, str):
             raise ConfigError(f"models must be a string like 'nominal,1,2,3,4', got {self.models!r}")
         if self.models:
-            from controllers.models import parse_model_set
+            from quadsim.controllers.models import parse_model_set
 
             parse_model_set(self.models, mixing=np.eye(4))  # syntax only; the vehicle's comes later
         if self.unmatched not in ("none", "dc"):
@@ -152,7 +153,7 @@ class Scenario:
         for key in ("plant", "sensors"):
             if not isinstance(getattr(self, key), str) and not (key == "plant" and self.plant is None):
                 raise ConfigError(f"{key} must be a preset name, got {_short(getattr(self, key))}")
-        from quadsim.components import check_settings
+        from quadsim.loop.components import check_settings
 
         check_settings(self)
         object.__setattr__(self, "plugins", tuple(self.plugins))
@@ -168,7 +169,7 @@ class Scenario:
         if self.unmatched != "none":
             options.setdefault("unmatched", self.unmatched)
         if self.models:
-            from controllers.models import parse_model_set
+            from quadsim.controllers.models import parse_model_set
 
             options.setdefault("models", parse_model_set(self.models, mixing=np.eye(4) if mixing is None else mixing))
         return options

@@ -12,9 +12,9 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 @pytest.fixture(scope="session")
 def fly():
     """fly(controller, *faults, duration=30.0, **scenario_keys) -> (summary dict, RolloutResult), cached."""
-    from quadsim.metrics import summarise
+    from quadsim.analysis.metrics import summarise
     from quadsim.scenario import Scenario
-    from quadsim.sim import run_scenario
+    from quadsim.loop.rollout import run_scenario
 
     cache: dict = {}
 

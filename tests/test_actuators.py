@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadsim.cli import main
-from quadsim.motor import simulate
+from quadsim.cli.app import main
+from quadsim.plant.motor import simulate
 from quadsim.scenario import Scenario
-from quadsim.sim import Rollout
+from quadsim.loop.rollout import Rollout
 
 FAULT = ("invert:rotor=1,factor=0.5@0.5",)
 
@@ -46,7 +46,7 @@ def test_motor_and_delay_fly_compiled_and_agree_with_the_generic_loop(keys):
 
 def test_the_flown_thrust_obeys_the_motor_law_for_the_applied_commands():
     """thrust_k = gear_z k_f-scaled s|s| of the state the law gives after step k (the actuator's
-    convention, quadsim.motor), with the fault's gear: rotor 1 at -0.5 k_f after the onset."""
+    convention, quadsim.plant.motor), with the fault's gear: rotor 1 at -0.5 k_f after the onset."""
     tau_up, tau_down = 0.03, 0.08
     ro, res = _fly(plant_params={"motor_tau_up": tau_up, "motor_tau_down": tau_down})
     kf = ro.vehicle.params.thrust_coefficients

@@ -1,4 +1,4 @@
-"""The air (quadsim.air, quadsim.dryden, the gust fault) against closed forms.
+"""The air (quadsim.plant.air, quadsim.plant.dryden, the gust fault) against closed forms.
 
 Closed forms written out here, independently of the modules:
 
@@ -24,13 +24,14 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from faults import parse_fault
-from quadsim import air, dryden, frames
-from quadsim.cli import main
+from quadsim.faults import parse_fault
+from quadsim.plant import air, dryden
+from quadsim import frames
+from quadsim.cli.app import main
 from quadsim.errors import ConfigError, SpecError
 from quadsim.scenario import Scenario
-from quadsim.sim import Rollout
-from quadsim.vehicle import DEFAULT_MODEL, load_vehicle
+from quadsim.loop.rollout import Rollout
+from quadsim.vehicle.model import DEFAULT_MODEL, load_vehicle
 
 AIR = (("density", air.AIR_DENSITY), ("rotor_drag", air.XPRO_ROTOR_DRAG))
 NORTH_WIND = "wind:vx=-3,vy=0,vz=0@0"  # 3 m/s *from* the north: the air moves south
@@ -46,11 +47,11 @@ def vehicle():
 
 def test_no_air_key_builds_nothing_and_a_wind_fault_flies_as_before():
     """Without an air key nothing of the air is built: a wind fault is today's model edit."""
-    from quadsim.components import scenario_components
+    from quadsim.loop.components import scenario_components
 
     v = load_vehicle()
     plain = Scenario(controller="l1", faults=("wind:vx=-3,vy=0,vz=0@1",), duration=1.0)
-    assert not [c for c in scenario_components(plain, v, 0.001, 0.001) if type(c).__module__ == "quadsim.air"]
+    assert not [c for c in scenario_components(plain, v, 0.001, 0.001) if type(c).__module__ == "quadsim.plant.air"]
     with_air = Scenario(controller="l1", faults=("wind:vx=-3,vy=0,vz=0@1",), duration=1.0, plant_params=AIR)
     kinds = [type(c).__name__ for c in scenario_components(with_air, v, 0.001, 0.001)]
     assert {"AirProbe", "AirWind", "AirLoads"} <= set(kinds)
@@ -357,7 +358,7 @@ GUSTY = Scenario(controller="mm-l1", faults=(NORTH_WIND, "gust:intensity=15.4@0.
 def test_air_stays_on_the_compiled_path_and_both_loops_agree():
     ro = Rollout(GUSTY)
     path, what = ro.loop_path()
-    assert path == "compiled" and "quadsim.air:rotor_drag_kernel" in what and "quadsim.air:wind_step" in what
+    assert path == "compiled" and "quadsim.plant.air:rotor_drag_kernel" in what and "quadsim.plant.air:wind_step" in what
     a, b = ro.run(), ro.run(compiled=False)
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.u, b.u)
@@ -452,7 +453,7 @@ def test_the_papers_l1_keeps_the_closed_form_offset_downwind():
 
 
 def test_compare_reports_each_effect_smaller_with_the_drag_terms(vehicle):
-    from quadsim.compare import AirCase, compare
+    from quadsim.analysis.compare import AirCase, compare
 
     out = compare(vehicle, duration=0.3, air=AirCase(air.AIR_DENSITY, air.XPRO_ROTOR_DRAG, (-3.0, 0.0, 0.0)))
     effects = out["air"]["effects"]
@@ -468,7 +469,7 @@ def test_compare_reports_each_effect_smaller_with_the_drag_terms(vehicle):
 def test_saved_recording_draws_the_wind_at_the_vehicle(tmp_path):
     from rerun.chunk import RrdReader
 
-    from quadsim.rerun_log import WIND_SCALE, save_rrd
+    from quadsim.viz.log import WIND_SCALE, save_rrd
 
     ro = Rollout(Scenario(controller="lqr", faults=(NORTH_WIND, "gust:intensity=7.7@0.2"), duration=0.5,
                           climb=0.0, plant_params=AIR))
@@ -494,7 +495,7 @@ def test_saved_recording_draws_the_wind_at_the_vehicle(tmp_path):
 
 
 def test_after_the_fault_means_after_the_vehicle_fault_and_wind_only_flights_measure_from_the_wind():
-    from quadsim.metrics import fault_onset, summarise
+    from quadsim.analysis.metrics import fault_onset, summarise
 
     both = Rollout(Scenario(controller="l1", faults=("wind:vx=-3,vy=0,vz=0@0.2", "loe:rotor=1,factor=0.5@0.6"),
                             duration=1.0, climb=0.0, plant_params=AIR)).run()

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadsim import compare as compare_mod
+from quadsim.analysis import compare as compare_mod
 from quadsim import frames
-from quadsim.analytic import AnalyticModel, output_matrix
-from quadsim.compare import compare
+from quadsim.vehicle.analytic import AnalyticModel, output_matrix
+from quadsim.analysis import compare
 from quadsim.frames import P, PHI, PSI, Q, R, THETA, U, V, W, X, Y, Z
-from quadsim.vehicle import load_vehicle
+from quadsim.vehicle.model import load_vehicle
 
 # Section 5 numbers, typed here so the structure checks do not depend on the parameter reader.
 MASS, IX, IY, IZ, ARM, K_F, K_TAU, G = 2.356, 0.1676, 0.1676, 0.29743, 0.5, 0.11, 0.052, 9.81
@@ -256,7 +256,7 @@ def test_compare_leaves_the_callers_model_alone(vehicle):
 
 
 def test_compare_cli_json_and_plot(tmp_path, capsys):
-    from quadsim import cli
+    from quadsim.cli import app as cli
 
     png = tmp_path / "residuals.png"
     status = cli.main(["compare", "--json", "--duration", "0.3", "--seed", "2", "--plot", str(png)])
@@ -280,7 +280,7 @@ def test_compare_cli_json_and_plot(tmp_path, capsys):
     ],
 )
 def test_compare_cli_bad_flags_exit_2(argv, words, capsys):
-    from quadsim import cli
+    from quadsim.cli import app as cli
 
     status = cli.main(["compare", *argv])
     err = capsys.readouterr().err.strip().splitlines()
@@ -324,7 +324,7 @@ def test_compare_flies_the_files_options_and_lists_what_the_analytic_model_leave
 
 
 def test_compare_timestep_and_integrator_flags_override_the_file(capsys):
-    from quadsim import cli
+    from quadsim.cli import app as cli
 
     assert cli.main(["compare", "--json", "--model", str(X_QUAD), "--duration", "0.2", "--timestep", "0.001",
                      "--integrator", "rk4"]) == 0
@@ -366,8 +366,8 @@ def test_the_motor_models_timing_matters(vehicle):
     it misses by far more."""
     import mujoco
 
-    from quadsim import motor
-    from quadsim.plant_settings import PlantSettings
+    from quadsim.plant import motor
+    from quadsim.plant.settings import PlantSettings
 
     st = PlantSettings(motor_tau_up=0.06, motor_tau_down=0.12, delay=0.002)
     flown = compare_mod.fly_both(vehicle, seed=0, duration=2.0)
@@ -421,7 +421,7 @@ def test_without_a_motor_every_effect_is_the_rigid_body_check(comparison):
 
 
 def test_compare_cli_motor_flags(capsys):
-    from quadsim import cli
+    from quadsim.cli import app as cli
 
     assert cli.main(["compare", "--json", "--duration", "0.2", "--motor-tau", "0.02", "--delay", "0.003"]) == 0
     r = json.loads(capsys.readouterr().out)
@@ -443,7 +443,7 @@ def test_compare_cli_motor_flags(capsys):
     (["--delay", "nan"], "--delay must be a finite number"),
 ])
 def test_compare_cli_bad_motor_flags_exit_2(argv, words, capsys):
-    from quadsim import cli
+    from quadsim.cli import app as cli
 
     assert cli.main(["compare", "--duration", "0.1", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -19,7 +19,7 @@ from pathlib import Path
 import distributed
 import pytest
 
-from quadsim import cli
+from quadsim.cli import app as cli
 from quadsim.errors import SpecError
 from quadsim.campaign import (
     RECOVERY_TOLERANCE,
@@ -171,7 +171,7 @@ def test_sigkill_then_rerun_resumes_without_loss_or_duplicates(pool_db, spec_fil
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     args = ["campaign", str(spec_file), "--out", str(db), "--workers", "2"]
     log = open(tmp_path / "stderr.txt", "wb")  # a file, not a pipe: MuJoCo warnings cannot block it
-    proc = subprocess.Popen([sys.executable, "-m", "quadsim.cli", *args], env=env, stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen([sys.executable, "-m", "quadsim.cli.app", *args], env=env, stdout=subprocess.DEVNULL,
                             stderr=log, start_new_session=True)
     try:
         deadline = time.monotonic() + 300  # a guard against a hang, not a timing assertion
@@ -257,7 +257,7 @@ faults = ["invert:rotor=1,factor=0.5@0.75", "none"]
 def test_campaign_saves_a_recording_per_rollout_named_by_its_row_key(tmp_path, capsys):
     """--save-rrd DIR: one .rrd per rollout flown, KEY.rrd, holding that row's scenario and
     outcome; --save-rrd-for not-recovered keeps only the flights that did not recover."""
-    from quadsim.replay import read_recording
+    from quadsim.viz.replay import read_recording
 
     spec = tmp_path / "rec.toml"
     spec.write_text(RECORD_SPEC)
@@ -374,7 +374,7 @@ def test_plant_and_sensors_are_built_once_per_distinct_setting_and_valid_ones_pa
     """The check builds what `quadsim run` builds, but once per distinct settings and set of fault
     kinds, not once per row: here 2 x 2 x (1 + 4) x 2 = 40 rows, 2 x 2 builds (two control
     rates, the fault-free and the loe rows), whatever the controllers, rotors and seeds."""
-    import quadsim.components as components
+    import quadsim.loop.components as components
 
     builds = []
     real = components.scenario_components
@@ -526,7 +526,7 @@ def _campaign_process(args: list[str], log) -> subprocess.Popen:
     """`quadsim campaign ARGS` in its own process group (so the test can find every process it
     starts); run through -c so the pool's forkserver does not re-run a __main__ module."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-    code = "import sys; from quadsim.cli import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; from quadsim.cli.app import main; sys.exit(main(sys.argv[1:]))"
     return subprocess.Popen([sys.executable, "-c", code, "campaign", *args], env=env, stdout=subprocess.DEVNULL,
                             stderr=log, start_new_session=True)
 

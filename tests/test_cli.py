@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from quadsim.cli import main
+from quadsim.cli.app import main
 
 CONTRACT_KEYS = {"controller", "faults", "duration", "rotor_direction", "diverged", "diverged_at",
                  "max_position_error_after_fault", "final_position_error", "rms_position_error",
@@ -164,7 +164,7 @@ def test_faults_given_as_one_string_are_one_spec_not_characters(tmp_path, capsys
 
 
 def test_an_exponent_in_a_fault_time_is_a_number_and_a_negative_start_is_named():
-    from faults import parse_fault
+    from quadsim.faults import parse_fault
 
     f = parse_fault("loe:rotor=1,factor=0.5@1e-3")
     assert (f.start, f.end) == (1e-3, None)
@@ -199,7 +199,7 @@ def test_hostile_flags_are_one_line_errors_before_flying(capsys, argv, needle):
 def test_memory_budget_compares_the_need_with_what_the_machine_has():
     import re
 
-    from quadsim.budget import ROLLOUT_BYTES_PER_MODEL, ROLLOUT_BYTES_PER_STEP, check_flight, format_bytes
+    from quadsim.loop.budget import ROLLOUT_BYTES_PER_MODEL, ROLLOUT_BYTES_PER_STEP, check_flight, format_bytes
     from quadsim.errors import ConfigError
 
     gib = 1024**3
@@ -234,7 +234,7 @@ def test_a_mujoco_warning_leaves_no_log_file_in_the_working_directory(tmp_path, 
 
 
 def test_numba_cache_falls_back_to_a_private_per_user_directory(tmp_path):
-    from quadsim.numba_cache import ensure_cache_dir
+    from quadsim.loop.numba_cache import ensure_cache_dir
 
     env = {"HOME": str(tmp_path / "home")}
     got = ensure_cache_dir(env, package_dirs=[Path("/proc/quadsim/__pycache__")])  # never writable
@@ -264,9 +264,9 @@ def test_design_check_on_a_read_only_install_with_no_writable_home(tmp_path):
     (tmp_path / "tmp").mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME", "PYTHONPATH")}
     env.update(HOME=str(tmp_path / "home"), TMPDIR=str(tmp_path / "tmp"), PYTHONDONTWRITEBYTECODE="1")
-    code = f"import sys; sys.path.insert(0, {str(tree)!r}); from quadsim.cli import main; sys.exit(main(sys.argv[1:]))"
-    bare = subprocess.run([sys.executable, "-c", code.replace("from quadsim.cli import main; sys.exit(main(sys.argv[1:]))",
-                                                               "import controllers.kernels")],
+    code = f"import sys; sys.path.insert(0, {str(tree)!r}); from quadsim.cli.app import main; sys.exit(main(sys.argv[1:]))"
+    bare = subprocess.run([sys.executable, "-c", code.replace("from quadsim.cli.app import main; sys.exit(main(sys.argv[1:]))",
+                                                               "import quadsim.controllers.kernels")],
                           env=env, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
     assert bare.returncode != 0 and "cannot cache function" in bare.stderr  # the failure this guards against
     run = subprocess.run([sys.executable, "-c", code, "design-check", "--json"], env=env, cwd=tmp_path,
@@ -309,7 +309,7 @@ def _results(base: Path, files: dict[str, str]) -> Path:
 
 def test_paper_outputs_replace_only_what_an_earlier_run_wrote(tmp_path):
     from quadsim.errors import ConfigError
-    from quadsim.paper import MANIFEST, check_out_dir, place_outputs
+    from quadsim.report.paper import MANIFEST, check_out_dir, place_outputs
 
     out = tmp_path / "paper_out"
     first = _results(tmp_path, {"REPORT.md": "1", "fig.png": "1", "recordings/a.rrd": "1"})

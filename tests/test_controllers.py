@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-import controllers
-from controllers.projection import bounded_step, proj
-from quadsim.analytic import AnalyticModel
-from quadsim.vehicle import load_vehicle
+from quadsim import controllers
+from quadsim.controllers.projection import bounded_step, proj
+from quadsim.vehicle.analytic import AnalyticModel
+from quadsim.vehicle.model import load_vehicle
 
 LOSS = "loe:rotor=1,factor=0.5@13"
 INVERSION = "invert:rotor=1,factor=0.5@13"
@@ -45,7 +45,7 @@ def test_lqr_cost_of_a_linear_rollout_equals_x0_S_x0(design):
     """dm_control-style optimality check: int (x'Qx + u'Ru) dt = x0' S x0 for u = K_l x."""
     import control
 
-    from controllers.design import LQR_Q, LQR_R
+    from quadsim.controllers.design import LQR_Q, LQR_R
 
     _, s, _ = control.lqr(design.a, design.b, LQR_Q, LQR_R)
     rng = np.random.default_rng(3)
@@ -71,7 +71,7 @@ def test_zoh_discretisation_matches_the_matrix_exponential(design):
 def test_l1_norm_of_gbar_matches_python_control_impulse_response(design):
     import control
 
-    from controllers.checks import l1_norm_gbar
+    from quadsim.controllers.checks import l1_norm_gbar
 
     omega, k = 0.25, 160.0
     wk = omega * k
@@ -87,7 +87,7 @@ def test_l1_norm_of_gbar_matches_python_control_impulse_response(design):
 
 
 def test_unknown_controller_is_a_config_error(design):
-    with pytest.raises(controllers.base.ConfigError, match="unknown controller 'pid'"):
+    with pytest.raises(quadsim.controllers.base.ConfigError, match="unknown controller 'pid'"):
         controllers.make("pid", design)
 
 
@@ -173,9 +173,9 @@ def test_l1_after_half_loss_commands_the_unique_hover_and_lowers_omega_1(fly):
 
 
 def test_same_seed_gives_identical_results_and_noise_depends_on_it(fly):
-    from quadsim.metrics import summarise
+    from quadsim.analysis.metrics import summarise
     from quadsim.scenario import Scenario
-    from quadsim.sim import run_scenario
+    from quadsim.loop.rollout import run_scenario
 
     def once(seed):
         res = run_scenario(Scenario(controller="l1", faults=("loe:rotor=2,factor=0.6@1",), duration=2.0,

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from quadsim.frames import T_FLIP
-from quadsim.paper import render_report, vehicle_claims
-from quadsim.plant import Plant
-from quadsim.vehicle import ASSETS_DIR, describe, load_vehicle
+from quadsim.report.paper import render_report, vehicle_claims
+from quadsim.plant.physics import Plant
+from quadsim.vehicle.model import ASSETS_DIR, describe, load_vehicle
 
 CF2 = ASSETS_DIR / "crazyflie2" / "scene.xml"
 # Published values (README: Förster 2015; Luis & Le Ny 2016), typed here on purpose.

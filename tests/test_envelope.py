@@ -1,4 +1,4 @@
-"""The robustness envelope (quadsim.envelope) and the design beyond the paper (mm-l1-motor).
+"""The robustness envelope (quadsim.report.envelope) and the design beyond the paper (mm-l1-motor).
 
 Structure tests fly short flights; the physics tests fly the realistic preset on the MuJoCo plant
 (tau_up 60 ms, tau_down 120 ms, 2 ms delay, rotor inertia), 20 s with the fault at 13 s.
@@ -12,15 +12,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import controllers
-from controllers.adaptive import SwitchingRule
-from quadsim import envelope, envelope_air
+from quadsim import controllers
+from quadsim.controllers.adaptive import SwitchingRule
+from quadsim.report import envelope, envelope_air
 from quadsim.campaign import RECOVERY_TOLERANCE, local_pool
 from quadsim.errors import ConfigError
-from quadsim.metrics import summarise
-from quadsim.paper_runs import paper_runs
+from quadsim.analysis.metrics import summarise
+from quadsim.report import paper_runs
 from quadsim.scenario import Scenario
-from quadsim.sim import Rollout
+from quadsim.loop.rollout import Rollout
 
 INVERSION = "invert:rotor={k},factor=0.5@13"
 LOSS = "loe:rotor=1,factor=0.5@13"
@@ -52,7 +52,7 @@ def test_the_default_envelope_is_both_axes_of_the_issue_grid_four_interior_point
     assert faults == {"none": (), "a": ("loe:rotor=1,factor=0.5@8",), "b": ("invert:rotor=1,factor=0.5@8",)}
     assert {r.scenario.duration for r in runs} == {envelope.DURATION} and envelope.ONSET == 8.0
     # Each plant is what its label says, resolved as the flight resolves it.
-    from quadsim.actuators import plant_settings_of
+    from quadsim.plant.actuators import plant_settings_of
 
     seen = set()
     for r in runs:
@@ -242,9 +242,9 @@ def test_each_change_of_the_design_is_needed(realistic):
 
 
 def test_motor_options_are_checked_with_one_line_errors():
-    from controllers.design import make_design
-    from quadsim.analytic import AnalyticModel
-    from quadsim.vehicle import load_vehicle
+    from quadsim.controllers.design import make_design
+    from quadsim.vehicle.analytic import AnalyticModel
+    from quadsim.vehicle.model import load_vehicle
 
     design = make_design(AnalyticModel(load_vehicle(None).params), 1e-3)
     for options, message in (({"motor_tau_up": -0.01}, "motor_tau_up must be a finite number >= 0"),

@@ -1,7 +1,7 @@
-"""The estimator (quadsim.estimator) against closed forms, driven by measurements made here.
+"""The estimator (quadsim.sensing.estimator) against closed forms, driven by measurements made here.
 
 Each test builds the estimator's buffer with :class:`EstimatorLayout`, feeds
-:func:`quadsim.estimator.estimate` noise-free measurements of a motion whose answer is known, and
+:func:`quadsim.sensing.estimator.estimate` noise-free measurements of a motion whose answer is known, and
 compares. Closed forms (small-angle where said; derived in docs/sensing.md):
 
 * static vehicle, gyro bias b, k_I > 0: the bias estimate converges to b (all three axes, the
@@ -23,8 +23,8 @@ import math
 import numpy as np
 import pytest
 
-from quadsim import estimator
-from quadsim.estimator import AxisFilter, EstimatorGains, EstimatorLayout, kalman_gain, transition
+from quadsim.sensing import estimator
+from quadsim.sensing.estimator import AxisFilter, EstimatorGains, EstimatorLayout, kalman_gain, transition
 
 DT = 1e-3
 G = 9.81

@@ -1,4 +1,4 @@
-"""The per-step table (quadsim.export, ``quadsim run --export``, ``quadsim replay --export``): exact
+"""The per-step table (quadsim.report.export, ``quadsim run --export``, ``quadsim replay --export``): exact
 columns, values that round-trip, thrusts that obey the motor law, outputs checked before flying,
 atomic writes."""
 
@@ -10,12 +10,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadsim import cli, export, frames, motor
+from quadsim.cli import app as cli
+from quadsim.report import export
+from quadsim import frames
+from quadsim.plant import motor
 from quadsim.errors import ConfigError, RecordingError
-from quadsim.plant_settings import preset
+from quadsim.plant.settings import preset
 from quadsim.scenario import Scenario
-from quadsim.sim import RolloutResult, run_scenario
-from quadsim.vehicle import load_vehicle
+from quadsim.loop.rollout import RolloutResult, run_scenario
+from quadsim.vehicle.model import load_vehicle
 
 STATE = ["x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r"]
 BASE = ["t", *STATE, "ref_x", "ref_y", "ref_z", "ref_psi", "u1", "u2", "u3", "u4", "f1", "f2", "f3", "f4"]
@@ -168,7 +171,7 @@ def test_run_export_writes_exactly_the_contracts_columns(tmp_path, capsys, contr
 def test_exported_thrusts_of_a_motor_flight_obey_the_motor_law(tmp_path, capsys):
     """The realistic preset (tau_up 60 ms, tau_down 120 ms, 2 ms delay, rotor inertia), fault free,
     through a climb: the exported commands replayed through the motor law from the hover command
-    (quadsim.motor.simulate; no second delay: the exported u is what reached the motors) give the
+    (quadsim.plant.motor.simulate; no second delay: the exported u is what reached the motors) give the
     exported thrusts k_f s|s|, to 1e-9 relative. The delay is in the commands (the first rows are
     the hover command the line started full of) and the motor really lags (f is not k_f u)."""
     path = tmp_path / "motor.csv"
@@ -236,12 +239,12 @@ def test_a_flight_on_an_estimate_exports_the_estimate_columns_from_run_and_repla
 def test_run_export_is_checked_before_flying(tmp_path, capsys, monkeypatch, target, words):
     (tmp_path / "adir.csv").mkdir()
     (tmp_path / "adir.csv" / "keep").write_text("x")
-    import quadsim.sim
+    import quadsim.loop.rollout
 
     def no_flight(*a, **k):
         raise AssertionError("flew before checking the output")
 
-    monkeypatch.setattr(quadsim.sim, "Rollout", no_flight)
+    monkeypatch.setattr(quadsim.loop.rollout, "Rollout", no_flight)
     assert cli.main(["run", "--duration", "0.05", "--export", str(tmp_path / target)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("quadsim run: error: ") and words in err[0]
@@ -250,9 +253,9 @@ def test_run_export_is_checked_before_flying(tmp_path, capsys, monkeypatch, targ
 
 
 def test_parquet_without_pyarrow_is_refused_before_flying(tmp_path, capsys, monkeypatch):
-    import quadsim.sim
+    import quadsim.loop.rollout
 
-    monkeypatch.setattr(quadsim.sim, "Rollout",
+    monkeypatch.setattr(quadsim.loop.rollout, "Rollout",
                         lambda *a, **k: pytest.fail("flew before checking the output"))
     monkeypatch.setitem(sys.modules, "pyarrow", None)
     monkeypatch.setitem(sys.modules, "pyarrow.parquet", None)
@@ -304,8 +307,8 @@ WINDY = Scenario(controller="lqr", faults=("wind:vx=-3,vy=0,vz=0@0", "gust:inten
 
 @pytest.fixture(scope="module")
 def windy_flight():
-    from quadsim.air import flight_wind
-    from quadsim.sim import Rollout
+    from quadsim.plant.air import flight_wind
+    from quadsim.loop.rollout import Rollout
 
     rollout = Rollout(WINDY)
     result = rollout.run()
@@ -315,10 +318,10 @@ def windy_flight():
 @pytest.mark.parametrize("suffix", [".csv", ".parquet"])
 def test_run_and_replay_export_the_same_table_with_gusts(tmp_path, capsys, windy_flight, suffix):
     """A north wind with Dryden gusts, body and rotor drag: the table ``run --export`` writes (the
-    rollout's wind, :func:`quadsim.air.flight_wind`) and the one ``replay --export`` rebuilds from the
+    rollout's wind, :func:`quadsim.plant.air.flight_wind`) and the one ``replay --export`` rebuilds from the
     recording saved with that wind (``plots/wind``, float64) are the same file content, wind columns
     included, and the gusts are in them."""
-    from quadsim.rerun_log import save_rrd
+    from quadsim.viz.log import save_rrd
 
     rollout, result, wind = windy_flight
     rrd, direct, replayed = tmp_path / "f.rrd", tmp_path / f"run{suffix}", tmp_path / f"replay{suffix}"
@@ -339,7 +342,7 @@ def test_a_gust_flight_saved_without_its_wind_exports_no_wind_columns(tmp_path, 
     """Saved without ``wind_ned`` the recording holds only the steady wind's arrow, not the gusts:
     replay --export leaves the wind columns out (rather than write the steady part as the flight's
     wind) and says so."""
-    from quadsim.rerun_log import save_rrd
+    from quadsim.viz.log import save_rrd
 
     rollout, result, _ = windy_flight
     rrd, out = tmp_path / "f.rrd", tmp_path / "replay.csv"

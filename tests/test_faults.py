@@ -9,10 +9,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from faults import FaultSchedule, fault_class, kinds, parse_fault
+from quadsim.faults import FaultSchedule, fault_class, kinds, parse_fault
 from quadsim.errors import SpecError
 from quadsim.frames import T_FLIP
-from quadsim.vehicle import load_vehicle
+from quadsim.vehicle.model import load_vehicle
 
 KF, KTAU, ARM = 0.11, 0.052, 0.5
 
@@ -125,7 +125,7 @@ def test_com_shift_gives_the_moment_arms_of_eq19(vehicle, dx, dy):
 
 
 def test_com_shift_moves_xipos_in_flight(vehicle):
-    from quadsim.plant import Plant
+    from quadsim.plant.physics import Plant
 
     plant = Plant(vehicle)
     plant.reset()
@@ -241,7 +241,7 @@ def test_every_registered_kind_flies_the_same_on_both_loops(kind):
     """Each kind's example, moved to 0.5 s, in a 1.5 s l1 flight: the compiled and the generic
     loop agree bit for bit, and the fault changes the flight (it acts on the plant)."""
     from quadsim.scenario import Scenario
-    from quadsim.sim import Rollout
+    from quadsim.loop.rollout import Rollout
 
     spec = fault_class(kind).example.rsplit("@", 1)[0] + "@0.5"
     ro = Rollout(Scenario(controller="l1", faults=(spec,), duration=1.5, climb_start=0.2, climb_time=1.0))
@@ -256,10 +256,10 @@ def test_lqr_with_a_shifted_com_settles_level_at_the_predicted_offset():
     """A CoM shift in flight: LQR (no integral action) must settle level (phi = theta = 0, or
     the vehicle would accelerate sideways) with the position/yaw offset p that makes the
     shifted-CoM mixing balance: mix' (u_eq + K_l x_ss + K_g r) = [m g, 0, 0, 0]."""
-    import controllers
-    from quadsim.analytic import AnalyticModel
+    from quadsim import controllers
+    from quadsim.vehicle.analytic import AnalyticModel
     from quadsim.scenario import Scenario
-    from quadsim.sim import Rollout
+    from quadsim.loop.rollout import Rollout
 
     ro = Rollout(Scenario(controller="lqr", faults=("com:dx=0.03,dy=-0.02@3",), duration=25.0, climb=0.0))
     res = ro.run()
@@ -279,7 +279,7 @@ def test_lqr_with_a_shifted_com_settles_level_at_the_predicted_offset():
 
 
 def read_params_now(vehicle):
-    from quadsim.vehicle import read_params
+    from quadsim.vehicle.model import read_params
 
     return read_params(vehicle.model, vehicle.body_id, vehicle.actuator_ids, vehicle.site_ids,
                        vehicle.rotor_direction)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faults import FaultSchedule, parse_fault
-from quadsim.feasibility import hover_feasibility
-from quadsim.vehicle import load_vehicle, read_params
+from quadsim.faults import FaultSchedule, parse_fault
+from quadsim.analysis.feasibility import hover_feasibility
+from quadsim.vehicle.model import load_vehicle, read_params
 
 U_MAX = 14.8**2
 U_EQ = 2.356 * 9.81 / (4 * 0.11)

@@ -5,7 +5,7 @@ The property, for every generated input: ``quadsim`` exits 0, or exits 2 with ex
 line on stderr; never a traceback; no file changes anywhere but at the output paths the
 command line names (an input refused with exit 2 changes nothing at all); and a user's file is
 never changed, even when it is named as an output. Each example runs
-in a fresh directory holding a user's files, through the in-process ``quadsim.cli.main``.
+in a fresh directory holding a user's files, through the in-process ``quadsim.cli.app.main``.
 
 Bounded and seeded: ``derandomize=True`` (the same examples every run, no example database
 written), few examples per test, and inputs drawn so that a valid flight is at most a few
@@ -31,10 +31,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import faults
-from quadsim import cli
+from quadsim import faults
+from quadsim.cli import app as cli
 from quadsim.errors import SpecError
-from quadsim.sensor_settings import KEYS as SENSOR_KEYS
+from quadsim.sensing.settings import KEYS as SENSOR_KEYS
 
 
 def fuzz(examples: int) -> settings:
@@ -135,7 +135,7 @@ class _ThreadExecutor:
 
 @pytest.fixture
 def in_process_campaigns(monkeypatch):
-    import quadsim.campaign.cli as campaign_cli
+    import quadsim.cli.campaign as campaign_cli
 
     monkeypatch.setattr(campaign_cli, "_Executor", _ThreadExecutor)
 
@@ -163,7 +163,7 @@ VALID_TIMES = st.sampled_from(["0", "0.005", "1e-3", "5e-3-8e-3", "0.002-0.006",
 def valid_fault_specs(draw) -> str:
     """Well-formed specs (a kind's own keys, in-range values), so the checks past parsing run."""
     kind = draw(st.sampled_from(KINDS))
-    cls = faults.base._REGISTRY[kind]
+    cls = quadsim.faults.base._REGISTRY[kind]
     items = [f"{k}={draw(VALID_VALUES.get(k, st.just('1')))}" for k in cls.keys
              if cls.keys[k].default is None or draw(st.booleans())]
     return kind + (":" + ",".join(items) if items else "") + "@" + draw(VALID_TIMES)
@@ -172,7 +172,7 @@ def valid_fault_specs(draw) -> str:
 @st.composite
 def hostile_fault_specs(draw) -> str:
     kind = draw(st.sampled_from(KINDS + ["explode", "", "LOE", "loe "]))
-    cls = faults.base._REGISTRY.get(kind.strip())
+    cls = quadsim.faults.base._REGISTRY.get(kind.strip())
     names = list(cls.keys) if cls is not None else []
     keys = draw(st.lists(st.sampled_from(names + ["ramp", "rotor", "bogus", ""]), max_size=4))
     items = ",".join(f"{k}={draw(NUMBER_TEXT)}" for k in keys)

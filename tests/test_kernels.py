@@ -1,11 +1,11 @@
-"""The compiled kernels of :mod:`controllers.kernels` against closed forms (python-control style).
+"""The compiled kernels of :mod:`quadsim.controllers.kernels` against closed forms (python-control style).
 
 Every check here calls the compiled code itself (through the public constructors and buffers,
 or the kernel directly) and compares it with an equation, never with a numpy twin of the same
 arithmetic:
 
 - ``bounded_update``: the projection operator's defining properties (Pomet & Praly; Lavretsky &
-  Wise, Def. 11.3, as documented in :mod:`controllers.projection`) and its discrete analogue;
+  Wise, Def. 11.3, as documented in :mod:`quadsim.controllers.projection`) and its discrete analogue;
 - the state predictor (Eq. 14/23): one step is the exact zero-order hold, ``expm`` of the
   augmented block [[A_m, B, B_u], [0, 0, 0]] dt, and n steps are the continuous solution;
 - the L1 filter (Eqs. 16-17, D(s) = 1/s): the first-order step response 1 - exp(-omega K t);
@@ -26,12 +26,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-import controllers
-from controllers import kernels
-from controllers.adaptive import SwitchingRule
-from controllers.estimator import AdaptationBounds, PredictorBank
-from quadsim.analytic import AnalyticModel
-from quadsim.vehicle import load_vehicle
+from quadsim import controllers
+from quadsim.controllers import kernels
+from quadsim.controllers.adaptive import SwitchingRule
+from quadsim.controllers.predictor import AdaptationBounds, PredictorBank
+from quadsim.vehicle.analytic import AnalyticModel
+from quadsim.vehicle.model import load_vehicle
 
 DT = 1e-3  # control period [s]
 EPS = kernels.PROJECTION_EPS
@@ -152,11 +152,11 @@ def test_bounded_update_is_never_farther_from_an_admissible_parameter_than_the_e
 
 
 def test_the_compiled_and_the_documented_boundary_layer_are_the_same():
-    """kernels.PROJECTION_EPS is controllers.projection.proj's default eps (its documented
+    """kernels.PROJECTION_EPS is quadsim.controllers.projection.proj's default eps (its documented
     operator), and the compiled update applies it (a different eps moves the layer)."""
     import inspect
 
-    from controllers.projection import proj
+    from quadsim.controllers.projection import proj
 
     assert inspect.signature(proj).parameters["eps"].default == EPS
     theta = 1.25 - 0.5 * 0.5 * EPS  # half-way through the layer of eps = 0.1

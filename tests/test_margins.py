@@ -1,4 +1,4 @@
-"""quadsim.margins against closed forms (python-control style), then on the X-pro.
+"""quadsim.analysis.margins against closed forms (python-control style), then on the X-pro.
 
 Closed forms: an integrator loop K/s (gain margin inf, delay margin (pi/2)/K), K/(s+1)^3
 (gain margin 8/K), K/(s - a) (lower gain margin a/K, phase margin atan(w_c/a)), a PD loop on a
@@ -18,10 +18,10 @@ import control
 import numpy as np
 import pytest
 
-import controllers
-from quadsim import margins
-from quadsim.analytic import AnalyticModel
-from quadsim.vehicle import load_vehicle
+from quadsim import controllers
+from quadsim.analysis import margins
+from quadsim.vehicle.analytic import AnalyticModel
+from quadsim.vehicle.model import load_vehicle
 
 
 @pytest.fixture(scope="module")
@@ -141,7 +141,7 @@ def test_lqr_loop_of_the_xpro_has_the_lqr_guaranteed_margins_at_every_rotor(desi
     """R diagonal (R = 1e-3 I): each input channel of an LQR loop tolerates gains in [1/2, inf)
     and phase lags up to 60 deg (Safonov & Athans), so at every rotor gain_margin_up is inf
     (None), gain_margin_down <= 1/2, PM >= 60 deg."""
-    from controllers.design import LQR_R
+    from quadsim.controllers.design import LQR_R
 
     assert np.count_nonzero(LQR_R - np.diag(np.diag(LQR_R))) == 0
     rep = margins.controller_margins("lqr", design)
@@ -249,7 +249,7 @@ def test_multiple_model_controllers_have_their_active_models_loop(design):
 
 
 def test_a_controller_without_a_linear_model_is_reported_not_raised(design, monkeypatch):
-    from controllers.base import _REGISTRY, Controller
+    from quadsim.controllers.base import _REGISTRY, Controller
 
     class Hold(Controller):
         name = "hold"

@@ -1,4 +1,4 @@
-"""The motor law (quadsim.motor) against its closed forms, and the plant settings that configure it.
+"""The motor law (quadsim.plant.motor) against its closed forms, and the plant settings that configure it.
 
 Closed forms are written out here independently of the module: after a command step the motor
 state is s(t) = v + (s0 - v) e^(-t/tau) with tau_up or tau_down by regime, and a reversal spins
@@ -13,11 +13,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from faults import FaultSchedule, parse_fault
-from quadsim import motor
+from quadsim.faults import FaultSchedule, parse_fault
+from quadsim.plant import motor
 from quadsim.errors import ConfigError
-from quadsim.plant import Plant
-from quadsim.plant_settings import (
+from quadsim.plant.physics import Plant
+from quadsim.plant.settings import (
     KEYS,
     PRESETS,
     PlantSettings,
@@ -25,7 +25,7 @@ from quadsim.plant_settings import (
     preset,
     resolve_plant_settings,
 )
-from quadsim.vehicle import DEFAULT_MODEL, load_spec, load_vehicle
+from quadsim.vehicle.model import DEFAULT_MODEL, load_spec, load_vehicle
 
 H = 0.001  # physics step of the X-pro [s]
 TAU_UP, TAU_DOWN = 0.06, 0.1  # deliberately different, so a wrong regime shows

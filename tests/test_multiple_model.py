@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.models import ModelHypothesis, inverted, nominal, pairs_set, paper_set
+from quadsim.controllers.models import ModelHypothesis, inverted, nominal, pairs_set, paper_set
 from quadsim.errors import ConfigError
 
 LOSS = "loe:rotor=1,factor=0.5@13"
@@ -64,7 +64,7 @@ def test_no_fault_for_60_s_never_switches(fly):
 def test_inversion_before_the_dwell_time_is_answered(fly, onset):
     """The dwell time separates switches; it does not hold back the first one. A fault sooner
     after take-off than the 1 s dwell is met by a switch to the right model."""
-    from controllers.adaptive import SwitchingRule
+    from quadsim.controllers.adaptive import SwitchingRule
 
     assert SwitchingRule().dwell == 1.0 > onset
     s, _ = fly("mm-l1", f"invert:rotor=1,factor=0.5@{onset}", duration=8.0)
@@ -82,9 +82,9 @@ def test_unidirectional_motors_cannot_survive_the_inversion(fly):
 def test_a_user_added_model_needs_no_new_code():
     """Rotors 1 and 2 inverted together: the 11-model set (pairs added as data) picks model
     'rotor 1+2 inverted' and recovers."""
-    from quadsim.metrics import summarise
+    from quadsim.analysis.metrics import summarise
     from quadsim.scenario import Scenario
-    from quadsim.sim import Rollout
+    from quadsim.loop.rollout import Rollout
 
     models = pairs_set()
     target = [h.name for h in models].index("rotor 1+2 inverted")
@@ -108,7 +108,7 @@ def test_model_set_from_the_command_line(capsys):
     """The same two-rotor case from the CLI: the set is data, given as text."""
     import json
 
-    from quadsim.cli import main
+    from quadsim.cli.app import main
 
     assert main(["run", "--controller", "mm-l1", "--models", "nominal,1,2,3,4,1+2", "--duration", "8",
                  "--fault", "invert:rotor=1@4", "--fault", "invert:rotor=2@4", "--json"]) == 0
@@ -123,8 +123,8 @@ def test_model_set_from_the_command_line(capsys):
 
 
 def test_torque_inversion_hypothesis_makes_the_faulty_mixing_nominal():
-    from controllers.models import torque_inverted
-    from quadsim.vehicle import load_vehicle
+    from quadsim.controllers.models import torque_inverted
+    from quadsim.vehicle.model import load_vehicle
 
     mix = load_vehicle().params.mixing
     for k in (1, 2, 3, 4):
@@ -157,7 +157,7 @@ def test_a_warm_up_stops_the_noise_switch_at_take_off_on_mocap_sensing():
     a warm-up of 1/c3 = 0.5 s lets the integrals fill: the same flight stays on model 0 until the
     inversion at 1 s, then picks model 1. A fault inside the warm-up is answered at its end."""
     from quadsim.scenario import Scenario
-    from quadsim.sim import Rollout
+    from quadsim.loop.rollout import Rollout
 
     def flight(warmup: float, onset: float):
         sc = Scenario(controller="mm-l1", faults=(f"invert:rotor=1,factor=0.5@{onset:g}",), duration=1.6,
@@ -174,9 +174,9 @@ def test_a_warm_up_stops_the_noise_switch_at_take_off_on_mocap_sensing():
 
 
 def test_switching_tables_from_a_scenario_file_are_checked(tmp_path, capsys):
-    from controllers.adaptive import SwitchingRule
-    from controllers.motor_l1 import MOTOR_SWITCHING
-    from quadsim.cli import main
+    from quadsim.controllers.adaptive import SwitchingRule
+    from quadsim.controllers.motor_l1 import MOTOR_SWITCHING
+    from quadsim.cli.app import main
 
     # A partial table replaces only its fields, of the controller's own default rule.
     assert SwitchingRule.of({"warmup": 0.5}) == SwitchingRule(warmup=0.5)

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from quadsim import cli, outputs
+from quadsim.cli import app as cli
+from quadsim import outputs
 from quadsim.errors import ConfigError
 from quadsim.outputs import NO_OVERWRITE, Outputs, new_file
 
@@ -36,7 +37,8 @@ def one_line_error(capsys, argv, needle) -> str:
 @pytest.fixture
 def no_flight(monkeypatch):
     """Any flight, recording read or campaign run fails the test: refusals come before them."""
-    from quadsim import replay, sim
+    from quadsim.viz import replay
+    from quadsim.loop import rollout as sim
     from quadsim.campaign import cli as campaign_cli
 
     def forbidden(*args, **kwargs):
@@ -190,7 +192,7 @@ def test_a_command_publishes_all_its_files_or_none(tmp_path):
 def test_a_file_that_appears_during_the_flight_is_kept_and_nothing_is_published(tmp_path, monkeypatch, capsys):
     """Another process writes k.csv while this run flies: its file stays, this run publishes
     neither k.rrd nor k.csv and says why in one line."""
-    from quadsim import sim
+    from quadsim.loop import rollout as sim
 
     fly = sim.Rollout.run
     argv, files = _run_with_outputs(tmp_path)
@@ -248,7 +250,7 @@ def _interrupted(capsys, argv) -> None:
 
 
 def test_an_interrupt_during_the_flight_leaves_nothing(tmp_path, monkeypatch, capsys):
-    from quadsim import sim
+    from quadsim.loop import rollout as sim
 
     fly = sim.Rollout.run
 
@@ -268,7 +270,8 @@ def test_an_interrupt_during_the_flight_leaves_nothing(tmp_path, monkeypatch, ca
 def test_an_interrupt_while_writing_any_output_leaves_none_of_them(stage, tmp_path, monkeypatch, capsys):
     """The review's finding: k.rrd complete, k.csv missing. Each file is written to a temporary
     file first; an interrupt while writing any of them removes every one."""
-    from quadsim import export, plotting, rerun_log
+    from quadsim.report import export, plotting
+    from quadsim.viz import log as rerun_log
 
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt
@@ -307,8 +310,8 @@ def test_a_sigint_while_publishing_undoes_what_was_published(tmp_path, monkeypat
 def test_a_sigint_after_publishing_is_too_late(tmp_path, monkeypatch, capsys):
     """Once every file is published the run has finished: a Ctrl-C while the summary is printed
     changes nothing (exit 0, every file whole), and the usual handler is back afterwards."""
-    from quadsim import run_cmd
-    from quadsim.export import read_table
+    from quadsim.cli import run as run_cmd
+    from quadsim.report.export import read_table
 
     summary = run_cmd.format_summary
 
@@ -338,7 +341,7 @@ def test_replay_summary_and_export_together_do_both(recording, tmp_path, capsys)
 def test_the_program_ignores_a_ctrl_c_once_its_files_are_published(tmp_path, monkeypatch, capsys):
     """As the ``quadsim`` program (no argv), SIGINT is left ignored from publishing on, so
     neither the command's return nor the interpreter's exit can be interrupted."""
-    from quadsim import run_cmd
+    from quadsim.cli import run as run_cmd
 
     summary = run_cmd.format_summary
 
@@ -371,7 +374,7 @@ def test_an_interrupt_that_left_a_string_exec_still_exits_130(tmp_path):
     plugin.write_text('exec("raise KeyboardInterrupt")\n')
     repo = Path(__file__).resolve().parent.parent
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.run([sys.executable, "-m", "quadsim.cli", "run", "--plugin", str(plugin), *SHORT,
+    proc = subprocess.run([sys.executable, "-m", "quadsim.cli.app", "run", "--plugin", str(plugin), *SHORT,
                            "--export", str(tmp_path / "k.csv")],
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600, check=False)
     assert (proc.returncode, proc.stderr) == (130, "quadsim run: interrupted\n")
@@ -401,7 +404,7 @@ def test_a_ctrl_c_a_c_callback_could_not_raise_still_ends_as_an_interrupt(tmp_pa
     import gc
     import sys
 
-    from quadsim import sim
+    from quadsim.loop import rollout as sim
 
     class InterruptedCallback:
         def __del__(self):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from quadsim.cli import main
+from quadsim.cli.app import main
 
 
 def test_paper_writes_figures_summary_and_a_report_from_its_own_runs(tmp_path, capsys):

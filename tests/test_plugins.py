@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadsim.cli import main
+from quadsim.cli.app import main
 
 ROOT = Path(__file__).resolve().parents[1]
 HOOK_PLUGINS = Path(__file__).parent / "plugins"
@@ -49,8 +49,8 @@ def test_a_users_controller_and_fault_fly_from_their_own_file(my_plugin, capsys)
 
 
 def test_a_users_controller_is_benched(my_plugin):
-    import controllers
-    from quadsim.bench import measure
+    from quadsim import controllers
+    from quadsim.analysis.bench import measure
     from quadsim.plugins import load_plugin_file
 
     load_plugin_file(my_plugin)
@@ -78,7 +78,7 @@ def test_the_same_file_named_twice_loads_once_and_a_clash_is_one_line(my_plugin,
 def test_a_command_hook_plugin_edits_the_applied_command(capsys):
     from quadsim.plugins import load_plugin_file
     from quadsim.scenario import Scenario
-    from quadsim.sim import Rollout
+    from quadsim.loop.rollout import Rollout
 
     load_plugin_file(HOOK_PLUGINS / "command_offset.py")
     ro = Rollout(Scenario(controller="lqr", faults=("offset:rotor=1,delta=5@1",), duration=1.5, climb=0.0))
@@ -94,7 +94,7 @@ def test_a_sensing_hook_plugin_is_what_the_controller_sees():
     from quadsim.frames import X
     from quadsim.plugins import load_plugin_file
     from quadsim.scenario import Scenario
-    from quadsim.sim import Rollout
+    from quadsim.loop.rollout import Rollout
 
     load_plugin_file(HOOK_PLUGINS / "sensing_bias.py")
     result = Rollout(Scenario(controller="l1", faults=("xbias:dx=0.2@1",), duration=10.0, climb=0.0)).run()
@@ -106,7 +106,7 @@ def test_an_environment_hook_plugin_moves_the_air():
     from quadsim.frames import Z
     from quadsim.plugins import load_plugin_file
     from quadsim.scenario import Scenario
-    from quadsim.sim import Rollout
+    from quadsim.loop.rollout import Rollout
 
     load_plugin_file(HOOK_PLUGINS / "environment_updraft.py")
     ro = Rollout(Scenario(controller="lqr", faults=("updraft:speed=4@1",), duration=6.0, climb=0.0))
@@ -130,7 +130,7 @@ def test_an_installed_package_registers_through_its_entry_points(tmp_path):
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
                     "--no-index", "--target", str(target), str(pkg)], check=True, capture_output=True)
     env = {"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
-    proc = subprocess.run([sys.executable, "-m", "quadsim.cli", "run", "--controller", "hover-pd",
+    proc = subprocess.run([sys.executable, "-m", "quadsim.cli.app", "run", "--controller", "hover-pd",
                            "--fault", "weak:rotor=1,factor=0.9@1", "--duration", "2", "--json"],
                           capture_output=True, text=True, env={**env, "QUADSIM_CACHE_DIR": str(tmp_path / "c")},
                           cwd=tmp_path)

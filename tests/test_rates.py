@@ -11,16 +11,16 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-import controllers
-from controllers.design import adaptation_gain_scale
-from controllers.discrete import discrete_loop, spectral_radius
-from quadsim import cli
-from quadsim.analytic import AnalyticModel
+from quadsim import controllers
+from quadsim.controllers.design import adaptation_gain_scale
+from quadsim.controllers.discrete import discrete_loop, spectral_radius
+from quadsim.cli import app as cli
+from quadsim.vehicle.analytic import AnalyticModel
 from quadsim.errors import ConfigError
-from quadsim.rates import DEFAULT_CONTROL_RATE, plan_rates
+from quadsim.loop.rates import DEFAULT_CONTROL_RATE, plan_rates
 from quadsim.scenario import Scenario, scenario_from_dict
-from quadsim.sim import Rollout
-from quadsim.vehicle import load_vehicle
+from quadsim.loop.rollout import Rollout
+from quadsim.vehicle.model import load_vehicle
 
 X_QUAD = Path(__file__).resolve().parent / "fixtures" / "x_quad_100hz.xml"
 
@@ -88,7 +88,7 @@ def test_baseline_sampled_loop_is_exp_of_a_m_for_small_periods():
 
 @pytest.mark.parametrize(("path", "dt", "gamma", "steps"), [(None, 1e-3, 1000.0, 400), (X_QUAD, 0.01, 1000.0, 6)])
 def test_discrete_loop_linearisation_matches_the_controller_kernel(path, dt, gamma, steps):
-    """The linear map of controllers.discrete against the L1 controller's own compiled step on the
+    """The linear map of quadsim.controllers.discrete against the L1 controller's own compiled step on the
     exactly sampled linear plant, from a 1e-9 perturbation of the hover at Z = -3 m: the same
     trajectory (to second order). The second case is a design unstable at its period (the paper's
     Gamma at 100 Hz): it grows as the map says. (Two-way limits: no command is clipped.)"""

@@ -18,12 +18,14 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from quadsim import cli, frames, rerun_live, rerun_log
+from quadsim.cli import app as cli
+from quadsim import frames
+from quadsim.viz import live as rerun_live, log as rerun_log
 from quadsim.errors import ConfigError
-from quadsim.replay import read_recording
-from quadsim.rerun_log import LiveStreamer, RecordingError, save_rrd, viewer_url
+from quadsim.viz.replay import read_recording
+from quadsim.viz.log import LiveStreamer, RecordingError, save_rrd, viewer_url
 from quadsim.scenario import Scenario
-from quadsim.sim import Rollout
+from quadsim.loop.rollout import Rollout
 
 SCENARIO = Scenario(controller="mm-l1", faults=("invert:rotor=1,factor=0.5@2",), duration=4.0)
 
@@ -50,7 +52,7 @@ def recording(saved):
 
 @pytest.fixture
 def replay_cli(monkeypatch):
-    """``quadsim.cli.main`` with only the replay subcommand registered, so this test depends
+    """``quadsim.cli.app.main`` with only the replay subcommand registered, so this test depends
     on the dispatcher and replay alone, not on every other subcommand importing."""
     monkeypatch.setattr(cli, "COMMANDS", {"replay": cli.COMMANDS["replay"]})
     return cli.main
@@ -313,7 +315,7 @@ def test_motor_state_is_the_kernels_and_sets_the_thrust(motor_flight):
     """The recorded motor state s is the Motor component's, exactly (its last row is the kernel's
     state at the end of the flight, bit for bit), and the thrust MuJoCo applied over each step is
     g_z s|s| with the gear as faulted (rotor 1 at -0.5 k_f from 1 s)."""
-    from quadsim.actuators import Motor
+    from quadsim.plant.actuators import Motor
 
     rollout, result, _, recording = motor_flight
     s = _series(recording, "/plots/motor", *[f"rotor {i} motor state [V]" for i in range(1, 5)])
@@ -362,7 +364,7 @@ MOCAP_SCENARIO = Scenario(controller="lqr", sensors="mocap", seed=3, duration=1.
 
 @pytest.fixture(scope="module")
 def mocap_flight(tmp_path_factory):
-    from quadsim.sensors import position_samples
+    from quadsim.sensing.sensors import position_samples
 
     rollout = Rollout(MOCAP_SCENARIO)
     result = rollout.run()
@@ -375,7 +377,7 @@ def test_position_samples_are_points_at_the_sensors_rate(mocap_flight, recording
     """The mocap preset's position sensor (200 Hz, 6 ms latency, 1 mm noise): the recording holds
     duration x rate (+-1) samples at 1 / rate apart, the first taken at 0, each the recorded sample
     drawn z-up; each is the true position at the time it was taken plus the sensor's noise."""
-    from quadsim.sensors import sensor_settings
+    from quadsim.sensing.sensors import sensor_settings
 
     rollout, result, got = mocap_flight
     settings = sensor_settings(MOCAP_SCENARIO)
@@ -514,7 +516,7 @@ def test_live_streamer_given_the_rollout_streams_thrust_estimate_and_samples(tmp
     """Given the rollout it observes, a live stream carries at each frame the actual rotor thrusts
     (a motor lags them behind the commanded ones) and the estimate the controller was given, the
     same values as the result's (float64 series), and every position sample; on both loops."""
-    from quadsim.sensors import position_samples
+    from quadsim.sensing.sensors import position_samples
 
     rollout = Rollout(Scenario(controller="l1", sensors="mocap", plant="realistic",
                                faults=("loe:rotor=2,factor=0.6@0.3",), seed=4, duration=1.0))

@@ -8,7 +8,7 @@ import pytest
 
 from quadsim import frames
 from quadsim.errors import ConfigError, SpecError
-from quadsim.rl_env import make_env
+from quadsim.rl.env import make_env
 
 DT = 0.01  # [s] control timestep used below
 
@@ -76,7 +76,7 @@ def test_inversion_fault_changes_acceleration_as_eq6_says():
     """Rotor 1 inverted (factor 1) under the hover command: thrust drops by 2 k_f u_h, so the
     body accelerates down at g/2, and the front rotor's moment change 2 k_f u_h l pitches the
     nose down at 2 k_f u_h l / I_yy (FRD: Q decreases). Before the onset nothing moves."""
-    onset = 0.045  # between control steps: the fault acts from the step starting at 0.05 s
+    onset = 0.045  # between agent steps: the fault acts from the physics step starting at 0.045 s
     faulty = make_env(faults=["invert:rotor=1@0.045"], random=0, initial_offset=0.0, control_timestep=DT)
     nominal = make_env(random=0, initial_offset=0.0, control_timestep=DT)
     u = hover_command(faulty)
@@ -87,11 +87,14 @@ def test_inversion_fault_changes_acceleration_as_eq6_says():
     for _ in range(6):
         obs_f.append(faulty.step(u).observation["state"])
         obs_n.append(nominal.step(u).observation["state"])
-    n_before = int(np.ceil(onset / DT))
+    n_before = int(np.floor(onset / DT))  # the last observation before the onset
     for k in range(n_before + 1):
         np.testing.assert_array_equal(obs_f[k], obs_n[k])  # identical until the onset
-    dw = obs_f[n_before + 1][frames.W] - obs_f[n_before][frames.W]
-    dq = obs_f[n_before + 1][frames.Q] - obs_f[n_before][frames.Q]
+    # Within the agent step that holds the onset, the fault acts from the onset's physics step on:
+    assert obs_f[n_before + 1][frames.W] != obs_n[n_before + 1][frames.W]
+    # Over the next agent step, faulty throughout:
+    dw = obs_f[n_before + 2][frames.W] - obs_f[n_before + 1][frames.W]
+    dq = obs_f[n_before + 2][frames.Q] - obs_f[n_before + 1][frames.Q]
     assert dw / DT == pytest.approx(g / 2, rel=1e-3)  # W is body-down velocity: falling
     assert dq / DT == pytest.approx(-2 * k_f * u[0] * arm / i_yy, rel=1e-3)
     assert abs(obs_n[-1][frames.W]) < 1e-9 and abs(obs_n[-1][frames.Q]) < 1e-9  # nominal hover stays put
@@ -143,10 +146,10 @@ def test_malformed_fault_is_a_spec_error():
 
 
 def test_the_environment_ends_an_episode_by_the_loops_own_divergence_test():
-    """Upside down (tilt > 90 deg) is a lost flight for the loop (quadsim.sim.divergence_code),
+    """Upside down (tilt > 90 deg) is a lost flight for the loop (quadsim.loop.rollout.divergence_code),
     and the environment ends the episode on the same test, with discount 0."""
-    from quadsim.rl_env import make_env
-    from quadsim.sim import DIVERGENCE_REASONS, divergence_code
+    from quadsim.rl.env import make_env
+    from quadsim.loop.rollout import DIVERGENCE_REASONS, divergence_code
 
     env = make_env(time_limit=2.0, random=0)
     env.reset()
@@ -184,11 +187,11 @@ def flown(env, actions):
 
 
 def loop_flight(monkeypatch, actions, faults=(), **scenario_keys):
-    """quadsim.sim.Rollout at the physics rate with an open-loop controller that sends action K
+    """quadsim.loop.rollout.Rollout at the physics rate with an open-loop controller that sends action K
     over physics steps [K N_SUB, (K + 1) N_SUB): the loop's own flight of the same commands."""
-    from controllers.base import _REGISTRY, Controller
+    from quadsim.controllers.base import _REGISTRY, Controller
     from quadsim.scenario import Scenario
-    from quadsim.sim import Rollout
+    from quadsim.loop.rollout import Rollout
 
     class OpenLoop(Controller):
         def reset(self, x0):
@@ -210,8 +213,7 @@ def random_actions(n, seed=0):
 
 def test_the_default_environment_builds_no_plant_component():
     for env in (make_env(random=0), make_env(random=0, plant="paper")):
-        assert env.task.components == [] and env.task.plant_steps is None
-        assert env.physics.plant_steps is None
+        assert env.task.components == [env.task.schedule]  # the fault schedule alone, no plant component
     actions = random_actions(10)
     a, _ = flown(make_env(random=4, control_timestep=DT), actions)
     b, _ = flown(make_env(random=4, control_timestep=DT, plant="paper"), actions)
@@ -219,7 +221,7 @@ def test_the_default_environment_builds_no_plant_component():
 
 
 def test_motor_lag_follows_the_closed_form_after_a_step_in_the_action():
-    """Motor law (quadsim/motor.py): s(t) = v + (s0 - v) e^(-t/tau), tau_up while |s| grows toward
+    """Motor law (quadsim/plant/motor.py): s(t) = v + (s0 - v) e^(-t/tau), tau_up while |s| grows toward
     |v|, tau_down while it falls; thrust k_f s|s| over each physics step from s at its end. After
     a step in the action at an agent step, the thrust at the end of each later agent step is that
     closed form at m agent periods, to rounding; without the motor it jumps at once."""
@@ -248,15 +250,16 @@ def test_motor_lag_follows_the_closed_form_after_a_step_in_the_action():
 
 
 @pytest.mark.parametrize("keys, faults", [
+    ({}, ("invert:rotor=1,factor=0.5@0.0125", "stuck:rotor=2@0.02")),  # the paper's plant
     ({"plant": "realistic"}, ()),
     ({"plant_params": {"density": 1.204, "rotor_drag": 0.138}},
      ("wind:vx=3,vy=-2@0", "gust:intensity=7.7@0.05")),
     ({"sensors": "mocap", "seed": 3}, ()),
     ({"sensors": "gnss", "plant": "realistic", "plant_params": {"rotor_drag": 0.138}, "seed": 5},
      ("wind:vx=3,vy=-2,ramp=0.05@0.013", "invert:rotor=1,factor=0.5@0.045", "stuck:rotor=3@0.07")),
-], ids=["realistic", "air+wind+gust", "mocap", "gnss+realistic+faults-between-agent-steps"])
+], ids=["paper+faults", "realistic", "air+wind+gust", "mocap", "gnss+realistic+faults-between-agent-steps"])
 def test_the_environment_flies_the_loops_plant_bit_for_bit(monkeypatch, keys, faults):
-    """The env and quadsim.sim.Rollout (the loop at the physics rate, an open-loop controller
+    """The env and quadsim.loop.rollout.Rollout (the loop at the physics rate, an open-loop controller
     holding each action over the agent period) fly the same commands: the same true states,
     rotor thrusts and measured states, bit for bit (motor, delay, rotor inertia, drag, wind,
     gusts and sensor noise from the same seed; faults at physics steps between agent steps)."""
@@ -274,11 +277,11 @@ def test_the_environment_flies_the_loops_plant_bit_for_bit(monkeypatch, keys, fa
 def test_a_steady_wind_drags_the_vehicle_as_the_analytic_air_says():
     """A 3.6 m/s wind (NED (3, -2, 0)) with the air on: over the first agent period from hover at
     rest, the NED horizontal velocity gained is the analytic body plus rotor drag
-    (quadsim.air_terms.air_wrench at the hover state and command) over the mass, to 1 % (the drag
+    (quadsim.plant.air_terms.air_wrench at the hover state and command) over the mass, to 1 % (the drag
     falls by ~0.3 % as the vehicle picks up speed), and it points downwind."""
-    from quadsim.air import AirSettings
-    from quadsim.air_terms import AnalyticAir, air_wrench
-    from quadsim.vehicle import load_vehicle
+    from quadsim.plant.air import AirSettings
+    from quadsim.plant.air_terms import AnalyticAir, air_wrench
+    from quadsim.vehicle.model import load_vehicle
 
     wind = np.array([3.0, -2.0, 0.0])
     env = make_env(faults=["wind:vx=3,vy=-2@0"], random=0, initial_offset=0.0, control_timestep=DT,
@@ -303,7 +306,7 @@ def test_mocap_observations_carry_noise_of_the_configured_size_and_the_seed_fixe
     true position by white noise of the preset's 1 mm (heading 5 mrad), the observed state is the
     estimate (within a few mm of the truth, never equal to it), the truth is in ``true_state``,
     and the same seeds give the same observations while another sensor seed does not."""
-    from quadsim.sensors import PRESETS, Sensing
+    from quadsim.sensing.sensors import PRESETS, Sensing
 
     n = 100
     env = make_env(random=0, initial_offset=0.0, control_timestep=DT, sensors="mocap", seed=3)

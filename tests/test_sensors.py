@@ -1,4 +1,4 @@
-"""The sensor models (quadsim.sensors) and their place in the loop.
+"""The sensor models (quadsim.sensing.sensors) and their place in the loop.
 
 * the measurement streams: noise statistics against the configured density / std (chi-square,
   fixed seed), bias random walk, sample-and-hold at the configured rate, latency in whole steps;
@@ -17,14 +17,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from quadsim.cli import main
+from quadsim.cli.app import main
 from quadsim.errors import ConfigError
-from quadsim.hooks import FlightContext
-from quadsim.plant import Plant
+from quadsim.loop.hooks import FlightContext
+from quadsim.plant.physics import Plant
 from quadsim.scenario import Scenario, scenario_from_dict
-from quadsim.sensors import NOISE_BLOCK, PRESETS, Sensing, SensorSettings, position_samples, sensor_settings
-from quadsim.sim import Rollout
-from quadsim.vehicle import load_vehicle
+from quadsim.sensing.sensors import NOISE_BLOCK, PRESETS, Sensing, SensorSettings, position_samples, sensor_settings
+from quadsim.loop.rollout import Rollout
+from quadsim.vehicle.model import load_vehicle
 
 DT = 1e-3
 NOISELESS = {k: 0.0 for k in ("gyro_noise_density", "gyro_random_walk", "accel_noise_density", "accel_random_walk",
@@ -164,7 +164,7 @@ def test_ideal_is_todays_flight_bit_for_bit():
 ])
 def test_compiled_loop_is_the_generic_loop_bit_for_bit(preset, controller, faults):
     ro = Rollout(Scenario(controller=controller, faults=faults, duration=1.5, sensors=preset, seed=11))
-    assert ro.loop_path() == ("compiled", "controllers.kernels:adaptive_command + quadsim.sensors:sense")
+    assert ro.loop_path() == ("compiled", "quadsim.controllers.kernels:adaptive_command + quadsim.sensing.sensors:sense")
     a, b = ro.run(), ro.run(compiled=False)
     for name in ("x", "u", "thrust", "measured"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
@@ -210,7 +210,7 @@ def test_noise_free_sensors_reproduce_the_truth_through_a_tilting_flight():
 
 
 def test_metrics_stay_on_the_truth():
-    from quadsim.metrics import summarise
+    from quadsim.analysis.metrics import summarise
 
     r = Rollout(Scenario(controller="l1", duration=1.2, sensors="gnss", seed=1)).run()
     s = summarise(r)
@@ -302,7 +302,7 @@ def test_extreme_values_are_refused_at_the_scenario_naming_the_bound(params, nee
 def test_every_bound_itself_builds_the_sensors(preset):
     """The bounds are not crash values themselves: each key at its limit, the others as the
     preset has them, builds the component (the filter's gains solve) at the control rate."""
-    from quadsim.sensor_settings import BOUNDS
+    from quadsim.sensing.settings import BOUNDS
 
     vehicle = load_vehicle()
     for key, bound in BOUNDS.items():
@@ -320,7 +320,7 @@ def test_a_riccati_failure_is_one_config_error_naming_the_noises(monkeypatch, fa
     (measured: a 1 km position noise, 20 m/s^2/sqrt(Hz) acceleration noise and 1e-6 bias noise at
     5 Hz with a 250 Hz control rate, on this machine's LAPACK). Whatever the solver does then,
     raise or return NaN, the flight is refused before it flies with one line."""
-    from quadsim import estimator
+    from quadsim.sensing import estimator
 
     def broken(*args):
         if failure == "raises":
@@ -368,8 +368,8 @@ def test_presets_resolve_and_tables_override():
 
 
 def test_rerun_draws_the_estimate_beside_the_truth_only_when_they_differ(tmp_path):
-    from quadsim.replay import read_recording
-    from quadsim.rerun_log import save_rrd
+    from quadsim.viz.replay import read_recording
+    from quadsim.viz.log import save_rrd
 
     found = {}
     for preset in ("ideal", "mocap"):
@@ -382,8 +382,8 @@ def test_rerun_draws_the_estimate_beside_the_truth_only_when_they_differ(tmp_pat
 
 
 def test_estimate_columns_for_the_per_step_table():
-    from quadsim.export import STATE_COLUMNS
-    from quadsim.sensors import estimate_columns
+    from quadsim.report.export import STATE_COLUMNS
+    from quadsim.sensing.sensors import estimate_columns
 
     ideal = Rollout(Scenario(controller="lqr", duration=0.1)).run()
     assert estimate_columns(ideal, STATE_COLUMNS) == {}

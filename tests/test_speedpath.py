@@ -22,19 +22,19 @@ import math
 import numpy as np
 import pytest
 
-import controllers
-from controllers import kernels
-from controllers.adaptive import AdaptiveController, SwitchingRule
-from controllers.base import Controller
-from controllers.estimator import AdaptationBounds, PredictorBank
-from controllers.models import ModelHypothesis, pairs_set, paper_set
-from controllers.projection import bounded_step, proj
+from quadsim import controllers
+from quadsim.controllers import kernels
+from quadsim.controllers.adaptive import AdaptiveController, SwitchingRule
+from quadsim.controllers.base import Controller
+from quadsim.controllers.predictor import AdaptationBounds, PredictorBank
+from quadsim.controllers.models import ModelHypothesis, pairs_set, paper_set
+from quadsim.controllers.projection import bounded_step, proj
 from quadsim import frames
-from quadsim.analytic import AnalyticModel
-from quadsim.metrics import summarise
+from quadsim.vehicle.analytic import AnalyticModel
+from quadsim.analysis.metrics import summarise
 from quadsim.scenario import Scenario
-from quadsim.sim import Rollout, climb_reference, climb_reference_table
-from quadsim.vehicle import load_vehicle
+from quadsim.loop.rollout import Rollout, climb_reference, climb_reference_table
+from quadsim.vehicle.model import load_vehicle
 
 CONTROLLERS = ["lqr", "l1", "mrac", "mm-l1", "mm-mrac"]
 FAULTS = {"none": (), "loe": ("loe:rotor=1,factor=0.5@1",), "invert": ("invert:rotor=1,factor=0.5@1",)}
@@ -61,7 +61,7 @@ class NumpyLQR(Controller):
 
 class NumpyAdaptive(Controller):
     """The adaptive controllers' equations in numpy, as they were before the compiled kernels:
-    predictor Eq. (14)/(23), adaptation Eq. (15)/(24) with controllers.projection, switching
+    predictor Eq. (14)/(23), adaptation Eq. (15)/(24) with quadsim.controllers.projection, switching
     Eq. (27), the L1 law Eqs. (16)-(17)/(25)-(26) or certainty equivalence."""
 
     def __init__(self, design, models, law, gamma, k_filter=160.0, bounds=None, switching=None,
@@ -206,7 +206,7 @@ def assert_same_flight(a, b, exact=False):
 def test_compiled_path_matches_the_numpy_equations(design, name, fault):
     scenario = Scenario(controller=name, faults=FAULTS[fault], duration=DURATION)
     fast = Rollout(scenario)
-    kernel = "controllers.kernels:" + ("lqr_step" if name == "lqr" else "adaptive_command")
+    kernel = "quadsim.controllers.kernels:" + ("lqr_step" if name == "lqr" else "adaptive_command")
     assert fast.loop_path() == ("compiled", kernel)
     slow = Rollout(scenario)
     slow.controller = numpy_reference(name, slow.design)
@@ -261,7 +261,7 @@ def test_on_step_observer_sees_the_same_flight_on_both_loops():
 
 def test_stuck_rotors_fly_compiled_and_overridden_controllers_take_the_generic_path(design):
     ro = Rollout(Scenario(controller="l1", faults=("stuck:rotor=2@1-1.8",), duration=DURATION))
-    assert ro.loop_path() == ("compiled", "controllers.kernels:adaptive_command + faults.kernels:hold")
+    assert ro.loop_path() == ("compiled", "quadsim.controllers.kernels:adaptive_command + quadsim.faults.kernels:hold")
     result = ro.run()
     assert result.u[1799, 1] == result.u[1000, 1]  # frozen from the onset to the end
     assert len(np.unique(result.u[1000:1800, 1])) == 1 and result.u[1800, 1] != result.u[1000, 1]
@@ -376,8 +376,8 @@ def test_reference_table_is_the_reference_function():
 
 
 def test_bench_reports_every_entry_as_a_ratio():
-    import controllers
-    from quadsim.bench import measure
+    from quadsim import controllers
+    from quadsim.analysis.bench import measure
 
     fig = measure(steps=200, rounds=1, rerun=False, campaign=False)
     every = controllers.registered()
@@ -394,7 +394,7 @@ def test_bench_reports_the_cost_of_saving_a_recording():
     median of save time / flight time over the rounds."""
     import statistics
 
-    from quadsim.bench import SAVE_OVERHEAD_TARGET, measure
+    from quadsim.analysis.bench import SAVE_OVERHEAD_TARGET, measure
 
     fig = measure(steps=200, rounds=1, campaign=False, rerun_duration=0.5, rerun_rounds=3)
     r = fig["rerun"]
@@ -405,7 +405,7 @@ def test_bench_reports_the_cost_of_saving_a_recording():
 
 
 def test_bench_rejects_a_too_short_run(capsys):
-    from quadsim.cli import main
+    from quadsim.cli.app import main
 
     assert main(["bench", "--steps", "10"]) == 2
     assert "bench needs --steps >= 100" in capsys.readouterr().err

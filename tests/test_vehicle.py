@@ -11,11 +11,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadsim import cli
+from quadsim.cli import app as cli
 from quadsim.errors import ModelError
 from quadsim.frames import T_FLIP
-from quadsim.plant import Plant
-from quadsim.vehicle import ASSETS_DIR, DEFAULT_MODEL, load_vehicle
+from quadsim.plant.physics import Plant
+from quadsim.vehicle.model import ASSETS_DIR, DEFAULT_MODEL, load_vehicle
 
 VEHICLE_XML = ASSETS_DIR / "draganfly_xpro" / "xpro.xml"
 

@@ -15,9 +15,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadsim import cli
+from quadsim.cli import app as cli
 from quadsim.errors import ModelError
-from quadsim.vehicle import CONDITION_WARNING, describe, load_vehicle, mixing_rank
+from quadsim.vehicle.model import CONDITION_WARNING, describe, load_vehicle, mixing_rank
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 X_QUAD = FIXTURES / "x_quad_100hz.xml"

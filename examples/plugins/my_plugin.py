@@ -1,9 +1,9 @@
 """A complete quadsim plugin: a controller and a fault kind, in one file of your own."""
 import numpy as np
 
-import controllers
-import faults
-from faults.base import ROTOR, Key
+from quadsim import controllers
+from quadsim import faults
+from quadsim.faults.base import ROTOR, Key
 
 
 @controllers.register("hover-pd")

@@ -51,7 +51,7 @@ Results: table ``rollouts`` in SQLite, one row per configuration: ``key`` (the f
 digits of the SHA-256 of the canonical configuration JSON), ``template``, ``axes`` (JSON of the
 axis values), ``config`` (JSON: the Scenario and the wind), ``status`` (``ok``, ``diverged``
 or ``error``), ``error`` (one line), then one column per key of ``quadsim run --json``
-(:func:`quadsim.metrics.summarise`), lists as JSON text, booleans as 0/1. Rows are written by
+(:func:`quadsim.analysis.metrics.summarise`), lists as JSON text, booleans as 0/1. Rows are written by
 the parent process as each rollout finishes, one transaction per row, and never rewritten:
 rerunning the same command skips every configuration already present, so a killed campaign
 resumes with nothing lost and nothing duplicated (an ``error`` row is not retried either:
@@ -85,11 +85,10 @@ running finishes on its worker, unrecorded.
 Modules: :mod:`~quadsim.campaign.spec` (the spec, its templates and axes),
 :mod:`~quadsim.campaign.worker` (one rollout, with its wind), :mod:`~quadsim.campaign.db` (the
 results database), :mod:`~quadsim.campaign.executors` (local pool, Dask, the run loop),
-:mod:`~quadsim.campaign.summary` (recovery table and heatmap) and :mod:`~quadsim.campaign.cli`
-(the command); every public name is importable from ``quadsim.campaign``.
+:mod:`~quadsim.campaign.summary` (recovery table and heatmap); every public name is importable from
+``quadsim.campaign``. The command is :mod:`quadsim.cli.campaign`.
 """
 
-from quadsim.campaign.cli import configure, main
 from quadsim.campaign.db import BASE_COLUMNS, METRIC_COLUMNS, ResultsDB, metrics_of
 from quadsim.campaign.executors import (
     BLAS_THREAD_VARIABLES,
@@ -124,7 +123,7 @@ from quadsim.campaign.worker import RECORD_CHOICES, run_config
 __all__ = [
     "AIR_DENSITY", "BASE_COLUMNS", "BLAS_THREAD_VARIABLES", "IN_FLIGHT_PER_WORKER", "METRIC_COLUMNS",
     "NO_FAULT", "RECORD_CHOICES", "RECOVERY_TOLERANCE", "SETTING_KEYS", "TOP_KEYS", "CampaignReport",
-    "CampaignSpec", "Configuration", "Progress", "ResultsDB", "check_workers", "config_key", "configure", "default_workers",
-    "format_summary", "load_campaign", "local_pool", "main", "metrics_of", "plot_heatmap", "recovered",
+    "CampaignSpec", "Configuration", "Progress", "ResultsDB", "check_workers", "config_key", "default_workers",
+    "format_summary", "load_campaign", "local_pool", "metrics_of", "plot_heatmap", "recovered",
     "run_campaign", "run_config", "stop_pool", "summary_table",
 ]

@@ -128,7 +128,7 @@ def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_fl
                 record_outcome(fut)
             fill()
     except KeyboardInterrupt:
-        # Ctrl-C (or SIGTERM, see quadsim.campaign.cli): keep every rollout already flown, then stop.
+        # Ctrl-C (or SIGTERM, see quadsim.cli.campaign): keep every rollout already flown, then stop.
         for fut in [f for f in pending if f.done() and not f.cancelled()]:
             record_outcome(fut)
         report.interrupted = True
@@ -172,7 +172,7 @@ def local_pool(workers: int) -> cf.ProcessPoolExecutor:
     """A process pool whose workers fork from a fresh "forkserver" that has imported quadsim:
     cheap worker starts, and safe even when the caller has threads (a fork of a threaded
     process can deadlock). As with any spawn/forkserver pool, a script that calls this (or
-    :func:`quadsim.bench.parallel_efficiency`) must keep its top-level work under
+    :func:`quadsim.analysis.bench.parallel_efficiency`) must keep its top-level work under
     ``if __name__ == "__main__":``, since the server imports the main module."""
     import multiprocessing
 
@@ -184,7 +184,7 @@ def local_pool(workers: int) -> cf.ProcessPoolExecutor:
     for var in BLAS_THREAD_VARIABLES:
         os.environ.setdefault(var, "1")
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["quadsim.campaign", "quadsim.sim", "quadsim.metrics"])
+    ctx.set_forkserver_preload(["quadsim.campaign", "quadsim.loop.rollout", "quadsim.analysis.metrics"])
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_start,
                                   initargs=(os.getpid(),))
 

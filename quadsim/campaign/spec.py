@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from faults.environment import MAX_DENSITY, MAX_WIND
+from quadsim.faults.environment import MAX_DENSITY, MAX_WIND
 from quadsim.errors import QuadsimError, SpecError, one_line
 from quadsim.scenario import SCENARIO_KEYS, read_toml, scenario_from_dict
 
@@ -127,7 +127,7 @@ class CampaignSpec:
                 file or a control rate that is not a whole number of physics steps is a
                 SpecError before any rollout.
         """
-        import controllers
+        from quadsim import controllers
 
         unknown = [k for k in data if k not in TOP_KEYS]
         if unknown:
@@ -258,7 +258,7 @@ def _fill(template: str, values: dict[str, Any], source: str) -> str:
 
 
 def _parse_spec(text: str) -> str:
-    from faults import parse_fault
+    from quadsim.faults import parse_fault
 
     return parse_fault(text).spec()
 
@@ -353,7 +353,7 @@ def _file_direction(model: str | None) -> str | None:
     "the file's" (the X-pro: "bidirectional"); None if the model cannot be read (the design check
     reports that)."""
     from quadsim.errors import QuadsimError
-    from quadsim.vehicle import load_vehicle
+    from quadsim.vehicle.model import load_vehicle
 
     try:
         return load_vehicle(model).rotor_direction
@@ -364,7 +364,7 @@ def _file_direction(model: str | None) -> str | None:
 #: Scenario keys that shape the vehicle's controller design (one design built per distinct tuple).
 DESIGN_KEYS = ("controller", "controller_params", "model", "rotor_direction", "control_rate", "timestep",
                "unmatched", "models")
-#: Scenario keys the plant and sensing components are built from (quadsim.components' builders
+#: Scenario keys the plant and sensing components are built from (quadsim.loop.components' builders
 #: read these and the faults' kinds: the air builder looks for wind and gust faults); one build
 #: per distinct tuple and set of fault kinds.
 BUILD_KEYS = ("model", "rotor_direction", "control_rate", "timestep", "duration", "sensor_noise", "plant",
@@ -374,17 +374,17 @@ BUILD_KEYS = ("model", "rotor_direction", "control_rate", "timestep", "duration"
 def _check_designs(configs: Iterable[Configuration], source: str) -> None:
     """Build what ``quadsim run`` builds before it flies, without flying: each distinct vehicle and
     controller design once (unreadable model, control period not a whole number of physics
-    steps), every configuration's step count and memory (:func:`quadsim.budget.check_flight`) and
-    its faults' combined edits (:func:`quadsim.budget.check_fault_edits`), and each distinct set of
-    plant and sensing components once (:func:`quadsim.components.scenario_components`: a sensor
+    steps), every configuration's step count and memory (:func:`quadsim.loop.budget.check_flight`) and
+    its faults' combined edits (:func:`quadsim.loop.budget.check_fault_edits`), and each distinct set of
+    plant and sensing components once (:func:`quadsim.loop.components.scenario_components`: a sensor
     rate that does not divide the control rate, a latency or delay that is not whole steps, a
     sensor the model lacks). So a setting ``quadsim run`` refuses is a SpecError before any
     database exists, not a column of ``error`` rows."""
-    from faults import parse_fault
-    from quadsim.budget import check_fault_edits, check_flight
-    from quadsim.components import scenario_components
+    from quadsim.faults import parse_fault
+    from quadsim.loop.budget import check_fault_edits, check_flight
+    from quadsim.loop.components import scenario_components
     from quadsim.scenario import Scenario
-    from quadsim.sim import Rollout
+    from quadsim.loop.rollout import Rollout
 
     built: dict[str, Rollout] = {}
     components_built: set[str] = set()

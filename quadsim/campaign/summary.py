@@ -15,7 +15,7 @@ RECOVERY_TOLERANCE = 0.05
 
 def recovered(row: dict[str, Any], tolerance: float = RECOVERY_TOLERANCE) -> bool:
     """Flown, not diverged, and final_position_error < tolerance [m]. ``row`` is a database row
-    or a :func:`quadsim.metrics.summarise` dict (an ``error`` row has no final error)."""
+    or a :func:`quadsim.analysis.metrics.summarise` dict (an ``error`` row has no final error)."""
     fpe = row.get("final_position_error")
     return not row.get("diverged") and fpe is not None and fpe < tolerance
 

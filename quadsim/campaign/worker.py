@@ -32,8 +32,8 @@ def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> 
     as flown.
     """
     try:
-        from quadsim.metrics import summarise
-        from quadsim.sim import Rollout
+        from quadsim.analysis.metrics import summarise
+        from quadsim.loop.rollout import Rollout
 
         rollout = Rollout(scenario_from_dict(config["scenario"], source="campaign configuration"))
         on_step = _wind_switch(rollout, config["wind"]) if config.get("wind") else None
@@ -45,7 +45,7 @@ def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> 
     outcome: dict[str, Any] = {"status": status, "error": None, "summary": summary}
     if record is not None and (record["when"] == "all" or not recovered(summary)):
         try:
-            from quadsim.rerun_log import save_rrd
+            from quadsim.viz.log import save_rrd
 
             outcome["recording"] = str(save_rrd(result, rollout.vehicle,
                                                 Path(record["dir"]) / f"{config_key(config)}.rrd"))

@@ -1,7 +1,7 @@
 """Example plugin at the command hook: a fault kind that adds a constant to one rotor's command
 (an ESC calibration error). Python only, so the loop takes its generic path."""
-import faults
-from faults.base import ROTOR, Key
+from quadsim import faults
+from quadsim.faults.base import ROTOR, Key
 
 
 @faults.register

@@ -1,7 +1,7 @@
 """Example plugin at the environment hook: a fault kind for a steady updraft, written as an edit
 of the air (ModelEdit.wind_ned, NED: up is negative z) like the built-in wind."""
-import faults
-from faults.base import Key
+from quadsim import faults
+from quadsim.faults.base import Key
 
 
 @faults.register

@@ -3,8 +3,8 @@ mocap calibration error). The controller then holds the *measured* X on the refe
 vehicle settles ``dx`` metres south of it."""
 import numpy as np
 
-import faults
-from faults.base import Key
+from quadsim import faults
+from quadsim.faults.base import Key
 from quadsim import frames
 
 

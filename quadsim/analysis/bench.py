@@ -1,0 +1,309 @@
+"""``quadsim bench``: speed figures as ratios to a bare plant step, measured in one run.
+
+The floor is MuJoCo itself: the same MjModel stepped by ``mujoco.mj_step`` in a Python loop with
+constant commands (the hover keyframe), nothing else. In rounds, floor and entries are timed
+alternately (floor, entry, floor, entry, ...) and each entry's cost per control step is divided
+by the mean of the floors just before and after it, so a change in machine load hits both sides
+of the ratio alike; the report gives the median over rounds:
+
+=====================  ========================================================================
+entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim run`` does)
+=====================  ========================================================================
+``lqr`` ... ``mm-mrac``  each registered controller (a plugin's too), no fault
+``NAME+fault``         the same with the paper's inversion ``invert:rotor=1,factor=0.5`` at
+                       min(13 s, half the flight) (lqr and l1 lose the vehicle: timed until then)
+``mm-l1-11models``     mm-l1 with the 11-model set (paper's 5 + the six two-rotor inversions)
+``l1-generic-loop``    l1 on the generic Python loop (what a user's own controller runs on)
+``mm-l1+realistic``    mm-l1 at the ``realistic`` plant preset: the command delay and the motor law
+                       with rotor inertia, compiled kernels at the command and actuator hooks; the
+                       same MjModel as the others (the motor is loop components, not a model
+                       edit), so its ratio is to the same bare-step floor
+``mm-l1+rerun``        a 30 s mm-l1 flight plus saving it to an .rrd file (every control step),
+                       in 5 rounds after the others (3 with ``--quick``), each between two floors;
+                       ``rerun.save_overhead`` is the median of save time / flight time
+=====================  ========================================================================
+
+Also the campaign's parallel efficiency (``quadsim.analysis.bench.parallel_efficiency``), steps per
+second and the real-time factor (simulated seconds per wall second) of every entry, and the
+machine. Absolute times are noisy on a shared machine; the ratios are the figures to compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from quadsim.errors import ConfigError
+
+#: The issue's targets: entry -> largest acceptable ratio to the floor.
+TARGETS = {"lqr": 1.5, "l1": 1.5, "mm-l1": 2.0, "mm-l1+realistic": 2.0, "mm-l1+mocap+air": 2.0}
+#: Air for the ``mm-l1+mocap+air`` entry: a 3 m/s wind from the north with moderate Dryden gusts,
+#: MuJoCo's fluid model at sea-level density and rotor drag (its floor is the same model, fluid on).
+AIR_FAULTS = ("wind:vx=-3,vy=0,vz=0@0", "gust:intensity=15.4@0")
+AIR_PLANT = (("density", 1.204), ("rotor_drag", 0.138))
+#: Growing mm-l1 from 5 to 11 models may cost at most this much more per step.
+MODELS_GROWTH_TARGET = 1.5
+#: Saving a flight to an .rrd file may add at most this fraction to the flight's wall time.
+SAVE_OVERHEAD_TARGET = 0.20
+
+
+def parallel_efficiency(workers: int = 2, n: int = 24, duration: float = 2.0, controller: str = "l1"
+                        ) -> dict[str, Any]:
+    """Throughput of the campaign machinery with 1 and with ``workers`` processes on the same
+    ``n`` short rollouts (``controller``, loss-of-effectiveness faults), pools warmed first.
+
+    Returns:
+        {"workers", "rollouts", "serial_s", "parallel_s", "speedup", "efficiency",
+        "machine_efficiency"} where efficiency = serial_s / (workers * parallel_s), and
+        machine_efficiency is the same ratio for a pure-Python busy loop on the same pools: the
+        ceiling this machine offers at the moment (other load on a shared machine lowers both).
+    """
+    from quadsim.campaign import (IN_FLIGHT_PER_WORKER, CampaignSpec, ResultsDB, local_pool, run_campaign,
+                                  run_config)
+
+    factors = [round(0.2 + 0.7 * i / max(1, (n + 3) // 4 - 1), 6) for i in range((n + 3) // 4)]
+    data = {"duration": duration, "controllers": [controller],
+            "faults": ["loe:rotor={rotor},factor={factor}@1.0"],
+            "axes": {"rotor": [1, 2, 3, 4], "factor": factors}, "sample": {"size": n, "seed": 0}}
+    spec = CampaignSpec.from_dict(data, source="parallel_efficiency")
+    times, busy = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for w in (1, workers):
+            with local_pool(w) as ex:
+                warm = spec.configurations[:w]
+                list(ex.map(run_config, [c.config for c in warm] * 2))
+                with ResultsDB(Path(tmp) / f"bench{w}.sqlite") as db:
+                    t0 = time.perf_counter()
+                    run_campaign(spec, db, ex, IN_FLIGHT_PER_WORKER * w)
+                    times[w] = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                list(ex.map(_busy, [2_000_000] * (2 * workers)))
+                busy[w] = time.perf_counter() - t0
+    serial, parallel = times[1], times[workers]
+    return {"workers": workers, "rollouts": len(spec.configurations), "serial_s": serial,
+            "parallel_s": parallel, "speedup": serial / parallel, "efficiency": serial / (workers * parallel),
+            "machine_efficiency": busy[1] / (workers * busy[workers])}
+
+
+def _busy(n: int) -> int:
+    """A pure-Python CPU load (the machine's parallel ceiling in :func:`parallel_efficiency`)."""
+    s = 0
+    for i in range(n):
+        s += i * i
+    return s
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="control steps per timed flight (default 10000)")
+    parser.add_argument("--rounds", type=int, default=None, help="interleaved rounds (default 5)")
+    parser.add_argument("--quick", action="store_true",
+                        help="short run (2000 steps, 3 rounds, small campaign): noisier figures")
+    parser.add_argument("--plugin", action="append", metavar="FILE.py",
+                        help="load a plugin file first; its controllers are timed too (repeatable)")
+
+
+def _machine() -> dict[str, Any]:
+    import numba
+
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpus": os.cpu_count(), "cpu": model, "platform": platform.platform(),
+            "python": platform.python_version(), "numpy": np.__version__, "mujoco": mujoco.__version__,
+            "numba": numba.__version__}
+
+
+def _floor_us(model: mujoco.MjModel, steps: int) -> float:
+    """Bare plant loop: the same model from the hover keyframe, constant commands."""
+    data = mujoco.MjData(model)
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "hover")
+    if key >= 0:
+        mujoco.mj_resetDataKeyframe(model, data, key)
+    step = mujoco.mj_step
+    started = time.perf_counter()
+    for _ in range(steps):
+        step(model, data)
+    return (time.perf_counter() - started) / steps * 1e6
+
+
+def _flight_us(rollout, compiled: bool | None = None) -> float:
+    result = rollout.run(compiled=compiled)
+    return result.wall_time / max(1, len(result.t) - 1) * 1e6
+
+
+def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: bool = True,
+            campaign_n: int = 24, rerun_duration: float = 30.0, rerun_rounds: int = 5) -> dict[str, Any]:
+    """All figures of the bench as a dict (see the module docstring)."""
+    from quadsim import controllers
+    from quadsim.controllers.models import pairs_set
+    from quadsim.scenario import Scenario
+    from quadsim.loop.rollout import Rollout
+
+    if steps < 100 or rounds < 1:
+        raise ConfigError("bench needs --steps >= 100 and --rounds >= 1")
+    duration = steps / 1000.0
+    onset = min(13.0, duration / 2)
+    fault = (f"invert:rotor=1,factor=0.5@{onset:g}",)
+    started = time.perf_counter()
+    entries: dict[str, tuple[Any, bool | None]] = {}
+    for name in controllers.registered():
+        entries[name] = (Rollout(Scenario(controller=name, duration=duration)), None)
+        entries[name + "+fault"] = (Rollout(Scenario(controller=name, duration=duration, faults=fault)), None)
+    eleven = Rollout(Scenario(controller="mm-l1", duration=duration), models=pairs_set())
+    entries["mm-l1-11models"] = (eleven, None)
+    entries["l1-generic-loop"] = (Rollout(Scenario(controller="l1", duration=duration)), False)
+    realistic = Rollout(Scenario(controller="mm-l1", duration=duration, plant="realistic"))
+    entries["mm-l1+realistic"] = (realistic, None)
+    windy = Rollout(Scenario(controller="mm-l1", duration=duration, sensors="mocap", faults=AIR_FAULTS,
+                             plant_params=AIR_PLANT))
+    entries["mm-l1+mocap+air"] = (windy, None)
+    notes = []
+    for name, ro in (("mm-l1+realistic", realistic), ("mm-l1+mocap+air", windy)):
+        if ro.loop_path()[0] != "compiled":
+            notes.append(f"{name} is not on the compiled path: {ro.loop_path()[1]}")
+    dt = entries["lqr"][0].dt
+    # First flights load (or, in a fresh checkout, compile) the numba kernels; not timed below.
+    warm = time.perf_counter()
+    for rollout, compiled in entries.values():
+        rollout.run(compiled=compiled)
+    first_flights_s = time.perf_counter() - warm
+    floor_model = entries["lqr"][0].plant.model  # never edited by a fault
+    #: Entries whose floor is their own model (one the plain X-pro's floor would flatter).
+    own_floor = {"mm-l1+mocap+air": windy.plant.model}
+
+    # floor, entry, floor, entry, ...: each entry is divided by the mean of the floors timed just
+    # before and just after it, so a change in machine load hits both sides of the ratio alike.
+    floors: list[float] = [_floor_us(floor_model, steps)]
+    costs: dict[str, list[float]] = {name: [] for name in entries}
+    ratios: dict[str, list[float]] = {name: [] for name in entries}
+    names = list(entries)
+    for r in range(rounds):
+        for name in names[r % len(names):] + names[: r % len(names)]:  # rotate the order each round
+            rollout, compiled = entries[name]
+            if name in own_floor:  # its own floor before and after, so the ratio compares like with like
+                before = _floor_us(own_floor[name], steps)
+                us = _flight_us(rollout, compiled)
+                after = _floor_us(own_floor[name], steps)
+                floors.append(_floor_us(floor_model, steps))
+                costs[name].append(us)
+                ratios[name].append(us / (0.5 * (before + after)))
+                continue
+            us = _flight_us(rollout, compiled)
+            floors.append(_floor_us(floor_model, steps))
+            costs[name].append(us)
+            ratios[name].append(us / (0.5 * (floors[-2] + floors[-1])))
+
+    floor_us = statistics.median(floors)
+    out: dict[str, Any] = {
+        "floor_us_per_step": floor_us,
+        "ratios": {name: statistics.median(v) for name, v in ratios.items()},
+        "us_per_step": {name: statistics.median(v) for name, v in costs.items()},
+        "ratios_by_round": ratios,
+        "notes": notes,
+    }
+    if rerun:
+        try:
+            from quadsim.viz.log import save_rrd
+        except ImportError as exc:  # another part of quadsim; the bench reports what it can
+            out["notes"].append(f"mm-l1+rerun left out: quadsim.viz.log.save_rrd is not importable ({exc})")
+        else:
+            ro = Rollout(Scenario(controller="mm-l1", duration=rerun_duration))
+            flights, saves, per_step, overheads = [], [], [], []
+            with tempfile.TemporaryDirectory() as tmp:
+                save_rrd(ro.run(), ro.vehicle, Path(tmp) / "warm.rrd")  # first use: rerun's lazy setup
+                for r in range(rerun_rounds):
+                    before = _floor_us(floor_model, steps)
+                    t0 = time.perf_counter()
+                    result = ro.run()
+                    t1 = time.perf_counter()
+                    save_rrd(result, ro.vehicle, Path(tmp) / f"bench{r}.rrd")
+                    t2 = time.perf_counter()
+                    after = _floor_us(floor_model, steps)
+                    flown = max(1, len(result.t) - 1)
+                    flights.append(t1 - t0)
+                    saves.append(t2 - t1)
+                    overheads.append((t2 - t1) / (t1 - t0))
+                    per_step.append(((t2 - t0) / flown * 1e6, (t2 - t0) / flown * 1e6 / (0.5 * (before + after))))
+            out["us_per_step"]["mm-l1+rerun"] = statistics.median(u for u, _ in per_step)
+            out["ratios"]["mm-l1+rerun"] = statistics.median(q for _, q in per_step)
+            out["rerun"] = {"flight_s": statistics.median(flights), "save_s": statistics.median(saves),
+                            "steps": flown, "rounds": rerun_rounds,
+                            "save_overhead": statistics.median(overheads),
+                            "save_overhead_by_round": overheads}
+    out["steps_per_second"] = {name: 1e6 / us for name, us in out["us_per_step"].items()}
+    out["steps_per_second"]["floor"] = 1e6 / floor_us
+    out["real_time_factor"] = {name: sps * dt for name, sps in out["steps_per_second"].items()}
+    if campaign:
+        # 6 s flights: each rollout is ~75 ms of work, so the figure measures the pool and
+        # not the fixed cost of starting and collecting a 25 ms one.
+        out["campaign"] = parallel_efficiency(workers=min(2, os.cpu_count() or 1), n=campaign_n,
+                                              duration=6.0)
+    rat = out["ratios"]
+    out["targets"] = {f"{name} <= {limit:g}x floor": rat[name] <= limit for name, limit in TARGETS.items()}
+    if "rerun" in out:
+        out["targets"][f"saving a flight to .rrd <= +{SAVE_OVERHEAD_TARGET:.0%} wall time"] = (
+            out["rerun"]["save_overhead"] <= SAVE_OVERHEAD_TARGET)
+    growth = rat["mm-l1-11models"] / rat["mm-l1"]
+    out["mm_l1_11_vs_5_models"] = growth
+    out["targets"][f"mm-l1 11 vs 5 models <= {MODELS_GROWTH_TARGET:g}x"] = growth <= MODELS_GROWTH_TARGET
+    out.update(steps=steps, rounds=rounds, control_period_s=dt, first_flights_s=first_flights_s,
+               bench_s=time.perf_counter() - started, machine=_machine())
+    return out
+
+
+def _print_table(fig: dict[str, Any]) -> None:
+    m = fig["machine"]
+    print(f"quadsim bench: {fig['rounds']} interleaved rounds of {fig['steps']} steps; "
+          f"{m['cpus']} cpus, {m['cpu']}")
+    print(f"python {m['python']}, numpy {m['numpy']}, mujoco {m['mujoco']}, numba {m['numba']}")
+    print(f"floor (bare mj_step): {fig['floor_us_per_step']:.2f} us/step")
+    print(f"{'entry':18s} {'us/step':>8s} {'x floor':>8s} {'steps/s':>9s} {'x real time':>11s}")
+    for name, ratio in fig["ratios"].items():
+        us = fig["us_per_step"][name]
+        print(f"{name:18s} {us:8.2f} {ratio:8.2f} {fig['steps_per_second'][name]:9.0f} "
+              f"{fig['real_time_factor'][name]:11.1f}")
+    print(f"mm-l1, 11 vs 5 models: x{fig['mm_l1_11_vs_5_models']:.2f} per step")
+    if "rerun" in fig:
+        r = fig["rerun"]
+        print(f"rerun: {r['steps']} steps flown in {r['flight_s']:.3f} s, saved in {r['save_s']:.3f} s "
+              f"(medians of {r['rounds']} rounds): saving adds {r['save_overhead']:+.1%} to the flight")
+    if "campaign" in fig:
+        c = fig["campaign"]
+        print(f"campaign: {c['rollouts']} rollouts, {c['workers']} workers: speedup {c['speedup']:.2f}, "
+              f"parallel efficiency {c['efficiency']:.2f}")
+    for target, ok in fig["targets"].items():
+        print(f"target {target}: {'met' if ok else 'NOT met'}")
+    for note in fig["notes"]:
+        print(f"note: {note}")
+
+
+def main(args: argparse.Namespace) -> int:
+    from quadsim.cli.app import print_json
+    from quadsim.plugins import load_plugins
+
+    load_plugins(args.plugin or ())
+    steps = args.steps if args.steps is not None else (2000 if args.quick else 10000)
+    rounds = args.rounds if args.rounds is not None else (3 if args.quick else 5)
+    fig = measure(steps=steps, rounds=rounds, campaign_n=8 if args.quick else 32,
+                  rerun_duration=5.0 if args.quick else 30.0, rerun_rounds=3 if args.quick else 5)
+    if args.json:
+        print_json(fig)
+    else:
+        _print_table(fig)
+    return 0

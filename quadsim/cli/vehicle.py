@@ -1,0 +1,77 @@
+"""``quadsim vehicle [PATH] [--json]``: what quadsim reads from a model, and what it refuses or
+warns about.
+
+Prints mass, inertia, CoM, each rotor's position, spin direction, k_f, k_tau and command limits
+(and whether they are one-way), the mixing matrix (Eq. 6 times k_f) with its rank and condition
+number, the hover command and its margin to the limits, the roll/pitch/yaw authority at hover,
+and the physics timestep and integrator. A model that cannot be flown exits 2 with one line
+naming the rotor or axis (the same check ``run``, ``compare`` and ``design-check`` make);
+warnings go to stderr, one line each. The Python API is :func:`quadsim.vehicle.model.describe`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("path", nargs="?", help="MJCF file (default the Draganfly X-pro)")
+    parser.add_argument("--rotor-direction", choices=("bidirectional", "unidirectional"),
+                        help="command limits to assume (default: as the file writes them)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def print_warnings(command: str, warnings: list[str] | tuple[str, ...], kind: str = "warning") -> None:
+    """Warnings (or notes) on stderr, one line each (used by every command that loads a vehicle)."""
+    for w in warnings:
+        print(f"quadsim {command}: {kind}: {w}", file=sys.stderr)
+
+
+def _vec(v, fmt: str = ".4g") -> str:
+    return "[" + ", ".join(format(float(x), fmt) for x in v) + "]"
+
+
+def format_report(d: dict) -> str:
+    """Human-readable lines of a :func:`quadsim.vehicle.model.describe` dict."""
+    ph = d["physics"]
+    lines = [
+        f"model      {d['model']}",
+        f"frame      {d['frame']}",
+        f"mass       {d['mass']:.6g} kg, gravity {d['gravity']:.6g} m/s^2",
+        f"inertia    {_vec(d['inertia'][0])} {_vec(d['inertia'][1])} {_vec(d['inertia'][2])} kg m^2",
+        f"com        {_vec(d['com'])} m (from the body origin)",
+        f"rotors     {d['rotor_direction']} (file: {d['file_rotor_direction']}); "
+        f"limits {'one-way' if d['one_way'] else 'two-way'}",
+    ]
+    for r in d["rotors"]:
+        lines.append(f"  {r['rotor']} {r['actuator']!r:12s} at {_vec(r['position'], '.4f')} m, arm {r['arm']:.4g} m, "
+                     f"k_f {r['k_f']:.4g}, k_tau {r['k_tau']:+.4g}, spins {r['spin']} (from above), "
+                     f"ctrl {_vec(r['ctrl_range'])}{' one-way' if r['one_way'] else ''}")
+    cond = d["mixing_condition"]
+    lines.append(f"mixing     rank {d['mixing_rank']}, condition {cond:.4g} (row-normalised); rows T, L, M, N:"
+                 if math.isfinite(cond) else f"mixing     rank {d['mixing_rank']}")
+    lines += [f"  {name} {_vec(row)}" for name, row in zip("TLMN", d["mixing"])]
+    lines.append(f"hover      command {_vec(d['hover_command'])}, margin {d['hover_margin']:.4g} "
+                 f"({100 * d['hover_margin_fraction']:.1f} % of the command range)")
+    a = d["authority"]
+    lines.append("authority  at hover [N m]: " + ", ".join(f"{k} {v[0]:.4g}..{v[1]:.4g}" for k, v in a.items()))
+    lines.append(f"physics    timestep {ph['timestep']:g} s ({1 / ph['timestep']:g} Hz), integrator {ph['integrator']}, "
+                 f"density {ph['density']:g}, viscosity {ph['viscosity']:g}")
+    lines.append(f"warnings   {len(d['warnings'])}")
+    return "\n".join(lines) + "\n"
+
+
+def main(args: argparse.Namespace) -> int:
+    from quadsim.cli.app import print_json
+    from quadsim.vehicle.model import describe, load_vehicle
+
+    vehicle = load_vehicle(args.path, args.rotor_direction)
+    report = describe(vehicle)
+    print_warnings("vehicle", vehicle.warnings)
+    if args.json:
+        print_json(report)
+    else:
+        sys.stdout.write(format_report(report))
+    return 0

@@ -1,0 +1,243 @@
+"""Plant settings: the motor, the command delay and the rotor inertia of the true plant.
+
+The same keys in a scenario's ``[plant]`` table, as flags, and as ``<custom><numeric>`` entries
+of the vehicle's MJCF file (so a user's model carries its own motors)::
+
+    <custom>
+      <numeric name="motor_tau" data="0.05"/>            <!-- [s], sets both time constants -->
+      <numeric name="motor_tau_down" data="0.08"/>       <!-- [s], overrides motor_tau for spin-down -->
+      <numeric name="delay" data="0.002"/>               <!-- [s], whole physics steps, <= 10 s -->
+      <numeric name="rotor_inertia" data="8e-4"/>        <!-- [kg m^2] -->
+      <numeric name="rotor_speed_constant" data="22"/>   <!-- [rad/s per V] -->
+    </custom>
+
+Resolution (:func:`resolve_plant_settings`), lowest to highest precedence: every key 0 (the paper's
+ideal plant), the model file's numerics, a named preset (:data:`PRESETS`: ``paper`` is all zero,
+today's plant bit for bit; ``realistic`` is the Draganfly X-pro with a motor of its size, values
+and sources in ``assets/draganfly_xpro/README.md``), then explicit overrides. Within one layer,
+``motor_tau`` sets both ``motor_tau_up`` and ``motor_tau_down``, and an explicit ``motor_tau_up`` or
+``motor_tau_down`` of the same layer wins over it. The motor law itself is in :mod:`quadsim.plant.motor`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from quadsim.errors import ConfigError, as_float
+
+if TYPE_CHECKING:
+    import mujoco
+
+#: Every plant-setting key, as in the ``[plant]`` table and the MJCF numerics.
+KEYS = ("motor_tau", "motor_tau_up", "motor_tau_down", "delay", "rotor_inertia", "rotor_speed_constant")
+_UNITS = {"motor_tau": "s", "motor_tau_up": "s", "motor_tau_down": "s", "delay": "s",
+          "rotor_inertia": "kg m^2", "rotor_speed_constant": "rad/s per V"}
+#: [s] the longest command delay. Real links from the flight controller through the ESC to the
+#: motor take milliseconds (the realistic preset: 2 ms); a command 10 s late is a lost link,
+#: not an actuator, and the delay line holds one row per physics step (10 s at 1 kHz: 10^4 rows;
+#: 1e300 s would be more rows than memory can index).
+MAX_DELAY = 10.0
+
+
+def _check(key: str, value: Any) -> float:
+    """A setting's value as a float; ConfigError (one line naming key and value) unless it is a
+    finite number >= 0."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"plant setting {key} must be a number [{_UNITS[key]}], got {value!r}")
+    value = as_float(value, f"plant setting {key}")
+    if not math.isfinite(value) or value < 0:
+        raise ConfigError(f"plant setting {key} must be a finite number >= 0 [{_UNITS[key]}], got {value!r}")
+    if key == "delay" and value > MAX_DELAY:
+        raise ConfigError(f"plant setting delay must be <= {MAX_DELAY:g} s (a command that late is a lost "
+                          f"link, not an actuator), got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """Motor, delay and rotor inertia of the plant; all zero is the paper's ideal actuator.
+
+    Attributes:
+        motor_tau: both motor time constants [s], unless motor_tau_up/down are given; None if unset.
+        motor_tau_up: spin-up time constant [s] (|s| growing toward |v|, same side of zero).
+        motor_tau_down: spin-down time constant [s] (toward a smaller |v|, and down through zero).
+        delay: command transport delay [s]; must be a whole number of physics steps, at most
+            :data:`MAX_DELAY` (10 s).
+        rotor_inertia: J_r of each rotor (propeller + motor rotor) about its axis [kg m^2].
+        rotor_speed_constant: k_omega, rotor speed per unit motor state [rad/s per V]; needed (> 0)
+            when rotor_inertia > 0.
+
+    Every value is checked at construction (ConfigError naming the key and value). After it,
+    ``motor_tau_up`` and ``motor_tau_down`` are always set (``motor_tau`` fills the one not given,
+    else 0) and ``motor_tau`` is their common value or None.
+    """
+
+    motor_tau: float | None = None
+    motor_tau_up: float | None = None
+    motor_tau_down: float | None = None
+    delay: float = 0.0
+    rotor_inertia: float = 0.0
+    rotor_speed_constant: float = 0.0
+
+    def __post_init__(self) -> None:
+        for key in KEYS:
+            value = getattr(self, key)
+            if value is None and key in ("motor_tau", "motor_tau_up", "motor_tau_down"):
+                continue
+            object.__setattr__(self, key, _check(key, value))
+        # Normal form: both time constants set; motor_tau is their common value, or None if they
+        # differ. So equal settings compare equal however they were spelled (use with_overrides,
+        # not dataclasses.replace, to change motor_tau afterwards).
+        up, down = _first(self.motor_tau_up, self.motor_tau), _first(self.motor_tau_down, self.motor_tau)
+        object.__setattr__(self, "motor_tau_up", up)
+        object.__setattr__(self, "motor_tau_down", down)
+        object.__setattr__(self, "motor_tau", up if up == down else None)
+        if self.rotor_inertia > 0 and self.rotor_speed_constant <= 0:
+            raise ConfigError(
+                f"plant setting rotor_inertia = {self.rotor_inertia!r} needs rotor_speed_constant > 0 "
+                "[rad/s per V] (the rotor speed is k_omega times the motor state)"
+            )
+
+    @property
+    def tau_up(self) -> float:
+        """Spin-up time constant [s] (a float: ``motor_tau_up`` after construction)."""
+        return float(self.motor_tau_up)
+
+    @property
+    def tau_down(self) -> float:
+        """Spin-down time constant [s]."""
+        return float(self.motor_tau_down)
+
+    @property
+    def has_motor(self) -> bool:
+        """Whether the rotors lag their commands (either time constant > 0)."""
+        return self.tau_up > 0 or self.tau_down > 0
+
+    @property
+    def has_rotor_inertia(self) -> bool:
+        return self.rotor_inertia > 0
+
+    @property
+    def is_ideal(self) -> bool:
+        """True for the paper's plant: no lag, no delay, no rotor inertia."""
+        return not (self.has_motor or self.delay > 0 or self.has_rotor_inertia)
+
+    def delay_steps(self, timestep: float) -> int:
+        """The delay in physics steps of ``timestep`` [s]; ConfigError if it is not a whole number."""
+        if not math.isfinite(timestep) or timestep <= 0:
+            raise ConfigError(f"physics timestep must be a positive number of seconds, got {timestep!r}")
+        n = round(self.delay / timestep)
+        if not math.isclose(n * timestep, self.delay, rel_tol=1e-9, abs_tol=1e-12):
+            raise ConfigError(
+                f"plant setting delay = {self.delay!r} s is not a whole number of physics steps "
+                f"of {timestep!r} s"
+            )
+        return int(n)
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> PlantSettings:
+        """A copy with ``overrides`` (key -> value) applied as one layer (see the module docstring):
+        ``motor_tau`` there resets both time constants unless the same mapping gives them."""
+        unknown = [k for k in overrides if k not in KEYS]
+        if unknown:
+            raise ConfigError(f"unknown plant setting {unknown[0]!r}; known: {', '.join(KEYS)}")
+        values = {"motor_tau_up": self.tau_up, "motor_tau_down": self.tau_down, "delay": self.delay,
+                  "rotor_inertia": self.rotor_inertia, "rotor_speed_constant": self.rotor_speed_constant}
+        if "motor_tau" in overrides:
+            tau = _check("motor_tau", overrides["motor_tau"])
+            values["motor_tau_up"] = values["motor_tau_down"] = tau
+        for key, value in overrides.items():
+            if key != "motor_tau":
+                values[key] = value
+        return PlantSettings(**values)
+
+    def as_dict(self) -> dict[str, float]:
+        """The values by key (motor_tau only when both time constants are equal), for JSON."""
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+def _first(*values: float | None) -> float:
+    for v in values:
+        if v is not None:
+            return float(v)
+    return 0.0
+
+
+#: Named presets. Each gives every key, so a preset replaces what the model file says.
+#: ``realistic`` is the X-pro with a motor and propeller of its size (0.258 m radius, 5.8 N hover
+#: thrust per rotor, 14.8 V): each value's source and how well it is pinned down are in
+#: assets/draganfly_xpro/README.md, "Motor and rotor (the realistic preset)".
+PRESETS: dict[str, PlantSettings] = {
+    "paper": PlantSettings(motor_tau_up=0.0, motor_tau_down=0.0, delay=0.0, rotor_inertia=0.0,
+                           rotor_speed_constant=0.0),
+    "realistic": PlantSettings(motor_tau_up=0.060, motor_tau_down=0.120, delay=0.002, rotor_inertia=6.0e-4,
+                               rotor_speed_constant=22.4),
+}
+
+
+def preset(name: str) -> PlantSettings:
+    """A preset by name; ConfigError naming it if there is no such preset."""
+    try:
+        return PRESETS[name]
+    except (KeyError, TypeError):
+        raise ConfigError(f"unknown plant preset {name!r}; choose one of {', '.join(PRESETS)}") from None
+
+
+def file_settings(model: mujoco.MjModel) -> dict[str, float]:
+    """The plant settings a compiled model carries as ``<custom><numeric>`` entries, by key.
+
+    MuJoCo exposes custom numerics as ``model.numeric_adr``/``numeric_size`` into
+    ``model.numeric_data``, looked up by name (``mj_name2id(..., mjOBJ_NUMERIC, key)``). Each must
+    hold one value; ConfigError (one line, naming the key) otherwise or if it is not >= 0.
+    """
+    import mujoco  # here, not at the top: the controllers import this module's presets, never MuJoCo
+
+    found: dict[str, float] = {}
+    for key in KEYS:
+        i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, key)
+        if i < 0:
+            continue
+        adr, size = int(model.numeric_adr[i]), int(model.numeric_size[i])
+        if size != 1:
+            raise ConfigError(f"model numeric {key!r} must hold one value, it holds {size}")
+        found[key] = _check(key, float(model.numeric_data[adr]))
+    return found
+
+
+def resolve_plant_settings(
+    model: mujoco.MjModel | None = None,
+    preset_name: str | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    timestep: float | None = None,
+) -> PlantSettings:
+    """The plant settings of a flight: zeros < the model's numerics < a preset < overrides.
+
+    Args:
+        model: the compiled vehicle model whose ``<custom>`` numerics give the defaults (None: none).
+        preset_name: "paper", "realistic", or None for the model's own values.
+        overrides: scenario ``[plant]`` keys / flags (only :data:`KEYS`; the caller handles ``plant``
+            and ``timestep``); None values are ignored, so unset flags can be passed through.
+        timestep: physics step [s] the delay must divide; default the model's (if a model is given).
+
+    Raises:
+        ConfigError: an unknown preset or key, a negative or non-finite value, a delay that is not
+            a whole number of physics steps, rotor inertia without a speed constant.
+    """
+    settings = PlantSettings()
+    if model is not None:
+        settings = settings.with_overrides(file_settings(model))
+    if preset_name is not None:
+        settings = preset(preset_name)
+    if overrides:
+        settings = settings.with_overrides({k: v for k, v in overrides.items() if v is not None})
+    if timestep is None and model is not None:
+        timestep = float(model.opt.timestep)
+    if timestep is not None:
+        settings.delay_steps(timestep)
+    return settings

@@ -1,0 +1,2 @@
+"""Reports: ``quadsim paper`` (Section 5's runs, claims, the envelope), plots and the per-step
+export table."""

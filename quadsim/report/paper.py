@@ -1,0 +1,260 @@
+"""``quadsim paper``: Section 5 of the paper reproduced on the MuJoCo plant, and extended.
+
+Runs, all 30 s with the climb of 1 m and faults at 13 s (bidirectional rotors unless said):
+
+- the paper's two scenarios, (a) ``loe:rotor=1,factor=0.5@13`` and (b)
+  ``invert:rotor=1,factor=0.5@13``, for l1, mrac, mm-l1 and mm-mrac (Figs. 4-12);
+- beyond the paper: (b) on every rotor k = 2..4 for l1, mrac and mm-l1; the fault-free flight of
+  mm-l1 for 60 s (it must never switch); (b) with unidirectional motors, where no hover exists.
+
+and writes into ``--out`` (default ``paper_out/``): PNG figures analogous to Figs. 4-12,
+``summary.json`` (metrics of every run) and ``REPORT.md`` (each claim of the paper beside the
+numbers measured in *this* invocation, marked reproduced or not). Nothing is read from stored
+values. Runs go to a process pool (``--workers``, default 2).
+
+``--model PATH`` flies the same runs on another vehicle (e.g. ``assets/crazyflie2/scene.xml``),
+with designs derived from its own MJCF and its motors as its file says. With one-way motors the
+inversion cannot be recovered (no hover exists, :mod:`quadsim.analysis.feasibility`): the report says so
+and shows the hover LP's verdict.
+
+This module holds the command (:func:`configure`, :func:`main`) and the handling of the
+``--out`` directory; the runs are defined in :mod:`quadsim.report.paper_runs` and the claims, figures
+and report text are made in :mod:`quadsim.report.paper_report` (issue #13: no file over about 500
+lines). Their names are importable from here too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from quadsim.errors import ConfigError
+from quadsim.outputs import writable_dir
+from quadsim.report.paper_report import (  # noqa: F401  (the claims, figures and report, importable from here)
+    FINAL_ERROR_RECOVERED,
+    LOST_ERROR,
+    MAX_ERROR_RECOVERED,
+    SWITCH_DEADLINE,
+    _fmt_run,
+    _lost,
+    _m,
+    _recovered,
+    _switched_to,
+    _vehicle_facts,
+    _worst,
+    evaluate_claims,
+    evaluate_sweep,
+    render_report,
+    sweep_table,
+    vehicle_claims,
+    write_figures,
+    write_sweep_figure,
+)
+from quadsim.report.paper_runs import (  # noqa: F401  (the runs, importable from here)
+    FAULT_KINDS,
+    INVERSION,
+    LOSS,
+    ONSET,
+    SWEEP_CONTROLLERS,
+    SWEEP_DURATION,
+    SWEEP_FACTORS,
+    SWEEP_ONSETS,
+    TORQUE_MODEL_SET,
+    Run,
+    _fly,
+    _summary_only,
+    _sweep_runs,
+    paper_runs,
+    sweep_runs,
+)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="paper_out", help="output directory (default paper_out/)")
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes (default 2)")
+    parser.add_argument("--save-rrd", action="store_true", help="also save a rerun recording of every run")
+    parser.add_argument("--model", help="MJCF file of the vehicle (default the Draganfly X-pro)")
+
+
+#: The list of files ``quadsim paper`` wrote into its --out directory (relative paths): only
+#: these it may replace or remove there on a later run.
+MANIFEST = ".quadsim-paper.json"
+
+
+def _read_manifest(out: Path) -> tuple[set[str], set[str]]:
+    """(files, directories) quadsim wrote into ``out`` by an earlier run, from its manifest."""
+    path = out / MANIFEST
+    if not path.exists():
+        return set(), set()
+    try:
+        data = json.loads(path.read_text())
+        files, dirs = data["files"], data.get("dirs", [])
+        if not (isinstance(files, list) and isinstance(dirs, list)
+                and all(isinstance(f, str) for f in files + dirs)):
+            raise ValueError("not lists of names")
+    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError):
+        raise ConfigError(f"--out {out}: {MANIFEST} is not the list of files quadsim wrote; "
+                          "give an empty or new directory") from None
+    return set(files), set(dirs)
+
+
+def _files_in(d: Path) -> list[str]:
+    """Every file (and symlink) under ``d``, as paths relative to it, sorted."""
+    out = []
+    for root, dirnames, names in os.walk(d):
+        rel = Path(root).relative_to(d)
+        out += [str(rel / n) if str(rel) != "." else n for n in names]
+        out += [str(rel / n) if str(rel) != "." else n for n in dirnames if (Path(root) / n).is_symlink()]
+    return sorted(out)
+
+
+def check_out_dir(out: Path) -> tuple[set[str], set[str]]:
+    """Before any flight: ``out`` is a new or empty directory, or holds only what an earlier
+    ``quadsim paper`` wrote (its manifest's files), and can be written. Returns the earlier
+    run's (files, directories). ConfigError otherwise: quadsim never deletes a user's files."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} exists and is not a directory")
+    existing = out
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir() or not writable_dir(existing):
+        raise ConfigError(f"--out {out}: directory {existing} is not writable")
+    if not out.exists():
+        return set(), set()
+    files, dirs = _read_manifest(out)
+    foreign = [f for f in _files_in(out) if f != MANIFEST and f not in files]
+    if foreign:
+        more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+        raise ConfigError(f"--out {out} holds files quadsim did not write ({foreign[0]}{more}); give an empty "
+                          "or new directory (quadsim never deletes or replaces a user's files)")
+    if not writable_dir(out):
+        raise ConfigError(f"--out {out}: the directory is not writable")
+    return files, dirs
+
+
+def _write_manifest(d: Path, files: set[str], dirs: set[str]) -> None:
+    from quadsim.outputs import written_in_place
+
+    payload = {"written_by": "quadsim paper", "files": sorted(files), "dirs": sorted(dirs)}
+    with written_in_place(d / MANIFEST) as tmp:
+        tmp.write_text(json.dumps(payload, indent=1) + "\n")
+
+
+def place_outputs(tmp: Path, out: Path, previous: tuple[set[str], set[str]]) -> None:
+    """Move the files written in ``tmp`` (a fresh directory beside ``out``) into ``out``.
+
+    A new ``out`` is ``tmp`` renamed. Into an existing one only quadsim's files move: the
+    manifest is first widened to the old and new files, each new file replaces its namesake
+    (an earlier run's), the earlier run's files this run did not write are removed, then the
+    manifest lists this run's files. A file that appeared in ``out`` during the run and is not
+    quadsim's is never touched: ConfigError, with the results left in ``tmp``."""
+    new_files = [f for f in _files_in(tmp) if f != MANIFEST]
+    new_dirs = {str(Path(f).parent) for f in new_files if str(Path(f).parent) != "."}
+    if not out.exists():
+        _write_manifest(tmp, set(new_files), new_dirs)
+        tmp.rename(out)
+        return
+    old_files, old_dirs = previous
+    now_files, now_dirs = _read_manifest(out)
+    old_files, old_dirs = old_files | now_files, old_dirs | now_dirs
+    for f in new_files:
+        target = out / f
+        if (target.exists() or target.is_symlink()) and f not in old_files:
+            raise ConfigError(f"--out {out}: {f} appeared there during the run and is not quadsim's; "
+                              f"nothing was replaced, the results are in {tmp}")
+    _write_manifest(out, old_files | set(new_files), old_dirs | new_dirs)
+    for f in new_files:
+        (out / f).parent.mkdir(parents=True, exist_ok=True)
+        os.replace(tmp / f, out / f)
+    for f in sorted(old_files - set(new_files)):
+        target = out / f
+        if target.is_file() or target.is_symlink():
+            target.unlink()
+    for d in sorted(old_dirs - new_dirs, key=len, reverse=True):
+        with contextlib.suppress(OSError):  # only if empty: never a file of the user's
+            (out / d).rmdir()
+    _write_manifest(out, set(new_files), new_dirs)
+    shutil.rmtree(tmp)  # the fresh directory made for this run, now empty of results
+
+
+@contextlib.contextmanager
+def _stopped_on_interrupt(pool, stop):
+    """Ctrl-C: the pool's workers ignore SIGINT (see quadsim.campaign.local_pool), so end them
+    now rather than wait for their 30 s flights; nothing has been written yet."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        stop(pool)
+        raise
+
+
+def main(args: argparse.Namespace) -> int:
+    from quadsim.campaign import check_workers
+
+    check_workers(args.workers)
+    out = Path(args.out)
+    previous = check_out_dir(out)  # before any flight: never a user's files, and writable
+    started = time.perf_counter()
+    model = getattr(args, "model", None)
+    vehicle_facts = _vehicle_facts(model)
+    runs = paper_runs(model=model)
+    results = {}
+    summaries = {}
+    from quadsim.campaign import local_pool, stop_pool
+
+    with local_pool(args.workers) as pool, _stopped_on_interrupt(pool, stop_pool):
+        for key, summary, result in pool.map(_fly, runs):
+            summaries[key] = summary
+            results[key] = result
+            print(f"  {key:26s} {'DIVERGED' if summary['diverged'] else 'ok':8s} "
+                  f"max err after fault {_m(summary['max_position_error_after_fault'])} m", file=sys.stderr)
+        # A sweep flight identical to a paper run (the 30 s loss and inversion of the fault
+        # kinds) is not flown again.
+        flown = {run.scenario: summaries[run.key] for run in runs}
+        extra = sweep_runs(model)
+        new = dict(pool.map(_summary_only, [r for r in extra if r.scenario not in flown], chunksize=4))
+        sweep = {r.key: flown[r.scenario] if r.scenario in flown else new[r.key] for r in extra}
+        paper_done = time.perf_counter()
+        from quadsim.report import envelope  # robustness to motor lag and delay, and beyond the paper
+
+        env = envelope.fly(pool, model)
+    elapsed = paper_done - started
+    # Write everything into a temporary directory, then move it in place: no half-written output.
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".paper-", dir=out.parent))
+    try:
+        figures = write_figures(results, tmp)
+        figures.update(write_sweep_figure(sweep, tmp))
+        env_figures = envelope.write_figure(env, tmp)
+        claims = evaluate_claims(summaries) + evaluate_sweep(sweep) + vehicle_claims(summaries, vehicle_facts)
+        if args.save_rrd:
+            from quadsim.viz.log import save_rrd
+            from quadsim.vehicle.model import load_vehicle
+
+            (tmp / "recordings").mkdir()
+            for key, res in results.items():
+                vehicle = load_vehicle(res.scenario.model, res.scenario.rotor_direction)
+                save_rrd(res, vehicle, tmp / "recordings" / (key.replace("/", "_") + ".rrd"))
+        payload = {"runs": summaries, "sweep": sweep, "claims": claims, "elapsed_s": elapsed,
+                   **envelope.summary_keys(env)}
+        (tmp / "summary.json").write_text(json.dumps(payload, indent=2) + "\n")
+        (tmp / "REPORT.md").write_text(render_report(summaries, claims, figures, elapsed, sweep, vehicle_facts)
+                                       + envelope.render_section(env, env_figures, evaluate_claims(summaries)))
+        place_outputs(tmp, out, previous)
+    except ConfigError:
+        raise  # the results stay in tmp, as the message says
+    except BaseException:
+        if tmp.exists():
+            shutil.rmtree(tmp)  # the fresh directory made above: only this run's files
+        raise
+    n_ok = sum(c["reproduced"] for c in claims)
+    print(f"{n_ok}/{len(claims)} claims reproduced; report in {out / 'REPORT.md'} ({elapsed:.0f} s; "
+          f"envelope {env.flights} flights, {env.wall_time:.0f} s)")
+    return 0

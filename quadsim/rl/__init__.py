@@ -1,0 +1,1 @@
+"""Reinforcement-learning environments over the same flight loop as ``quadsim run``."""

@@ -1,0 +1,415 @@
+"""The vehicle as a dm_control reinforcement-learning environment, with the same faults.
+
+::
+
+    from quadsim.rl.env import make_env
+
+    env = make_env(faults=["invert:rotor=1,factor=0.5@2"], time_limit=10.0, random=0)
+    timestep = env.reset()                       # StepType.FIRST
+    while not timestep.last():
+        u = policy(timestep.observation)         # (4,) rotor commands [V^2]
+        timestep = env.step(u)
+
+The physics is a :class:`dm_control.mujoco.Physics` wrapping the very ``MjModel`` that
+:func:`quadsim.vehicle.model.load_vehicle` compiles (no second copy of the XML), so the
+:class:`~faults.FaultSchedule` edits what the agent flies.
+
+**Plant components.** ``plant``, ``plant_params``, ``sensors``, ``sensor_params`` and ``seed``
+are the :class:`~quadsim.scenario.Scenario` keys of the same names, and the components they ask
+for are built by the loop's own builder (:func:`quadsim.loop.components.scenario_components`): the
+motor lag, command delay and rotor inertia (:mod:`quadsim.plant.actuators`), the air (:mod:`quadsim.plant.air`:
+body and rotor drag, the ``wind``/``gust`` faults' air velocity) and the sensors and estimator
+(:mod:`quadsim.sensing.sensors`). The environment runs the flight loop's step cycle
+(:class:`quadsim.loop.cycle.Cycle`, the one ``quadsim run`` uses) at the physics rate, with the
+agent's action in the controller slot, held over the agent period (:class:`PlantSteps`): every
+physics step, events (the fault schedule's included), environment, sensing, command, actuator,
+one ``mujoco.mj_step``; MuJoCo clamps the commands to the actuators' ``ctrlrange``. A fault
+that starts between two agent steps acts from the next physics step, as in ``quadsim run``.
+The agent's ``state`` is what a controller would measure (the estimate with ``sensors`` other
+than ``ideal``, which also adds a ``true_state`` observation); reward and termination stay on
+the truth.
+
+Observations (float64): ``state`` (12,) the paper-frame state
+``x = [U V W P Q R X Y Z phi theta psi]`` (body FRD velocity [m/s] and rates [rad/s], NED
+position [m], ZYX Euler angles [rad]) as measured; ``reference`` (4,) ``[X Y Z psi]`` (NED [m],
+[rad]): the initial hover pose held, or the paper's climb if ``climb`` is given; with
+``sensors`` other than ``ideal``, ``true_state`` (12,), the plant's state in the same frame.
+Actions: rotor commands u (4,) [V^2] in rotor order 1-4, bounds from the ctrlrange
+(``[-u_max, u_max]`` bidirectional, ``[0, u_max]`` unidirectional).
+Reward: ``-||p - r||`` [m], the true position error. An episode ends at ``time_limit`` (discount
+1) or when the flight is lost by the loop's own test on the true state
+(:func:`quadsim.loop.rollout.divergence_code`: non-finite state, MuJoCo instability warning, position
+error > 10 m, tilt > 90 deg, the vehicle touching something), with discount 0. The fault
+schedule is the loop's: model and environment faults (wind included) edit the physics, command
+faults filter the action, and sensing faults act on the observed ``state``.
+Randomness: the initial position is offset uniformly in ``[-initial_offset, initial_offset]``
+per NED axis from the ``random`` generator (seed or ``numpy.random.RandomState``), as in
+dm_control's suite. The plant components draw from their own generator (sensor noise, gusts):
+episode 0 from ``numpy.random.default_rng(seed)``, the loop's generator for ``quadsim run
+--seed``, episode e >= 1 from ``default_rng(SeedSequence(seed, spawn_key=(e,)))``. The same
+``random`` and ``seed`` give the same episodes.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.mujoco.wrapper import MjModel
+from dm_control.rl import control
+from dm_env import specs
+
+from quadsim.faults import FaultSchedule, parse_fault
+from quadsim import frames
+from quadsim.loop.components import scenario_components
+from quadsim.loop.cycle import Cycle
+from quadsim.errors import ConfigError, as_float
+from quadsim.loop.hooks import HOOKS, Component, FlightContext
+from quadsim.loop.kernels import POSITION_LIMIT
+from quadsim.plant.physics import vehicle_contacts, vehicle_geom_mask
+from quadsim.loop.result import climb_reference
+from quadsim.scenario import Scenario
+from quadsim.vehicle.model import Vehicle, load_vehicle
+
+
+class QuadrotorPhysics(dm_mujoco.Physics):
+    """dm_control Physics of one quadsim vehicle, with paper-frame read-outs.
+
+    Build with :meth:`from_vehicle`; the Physics shares the vehicle's ``MjModel``. With
+    :attr:`plant_steps` set (the task does it when the scenario has plant components),
+    :meth:`step` runs the loop's cycle of hooks at every physics step instead of dm_control's
+    plain step.
+    """
+
+    vehicle: Vehicle
+    #: The plant components stepped at every physics step, or None (MuJoCo's step alone).
+    plant_steps: PlantSteps | None = None  # set by the task at each episode's start
+
+    @classmethod
+    def from_vehicle(cls, vehicle: Vehicle) -> QuadrotorPhysics:
+        physics = cls.from_model(MjModel(vehicle.model))
+        physics.vehicle = vehicle
+        return physics
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` physics steps (dm_control's Environment calls this once per agent
+        step with its ``n_sub_steps``).
+
+        Without :attr:`plant_steps`, dm_control's own step (``mj_step`` n times, then
+        ``mj_step1`` to bring position-dependent fields up to date). With it, n times the loop's
+        cycle (:meth:`PlantSteps.step`), each ending in one ``mujoco.mj_step`` and no ``mj_step1``:
+        as in ``quadsim run``, ``data.sensordata`` then holds the readings MuJoCo computed at the
+        start of the last physics step, which is what the IMU model expects. MuJoCo warnings raise
+        dm_control's PhysicsError either way."""
+        steps = self.plant_steps
+        if steps is None:
+            super().step(nstep)
+            return
+        with self.check_invalid_state():
+            for _ in range(nstep):
+                steps.step(self)
+
+    def paper_state(self) -> np.ndarray:
+        """(12,) state x in the paper frame (see :mod:`quadsim.frames`)."""
+        q, v = self.vehicle.qpos_adr, self.vehicle.qvel_adr
+        return frames.mujoco_to_paper(self.data.qpos[q : q + 7], self.data.qvel[v : v + 6])
+
+    def set_rotor_commands(self, u: np.ndarray) -> None:
+        """Write rotor commands (4,) [V^2] to the rotor actuators (rotor order 1-4)."""
+        self.data.ctrl[self.vehicle.actuator_ids] = u
+
+    def rotor_commands(self) -> np.ndarray:
+        """(4,) the rotor controls as MuJoCo applies them (clamped to the ctrlrange) [V^2]: the
+        commands, or with a motor model the motor's output s|s| of the last physics step."""
+        acts = self.vehicle.actuator_ids
+        rng = self.model.actuator_ctrlrange[acts]
+        return np.clip(self.data.ctrl[acts], rng[:, 0], rng[:, 1])
+
+    def rotor_thrusts(self) -> np.ndarray:
+        """(4,) rotor thrusts [N] MuJoCo applied over the last physics step: gear x actuator
+        force, after gear faults and the motor (the loop's ``thrust`` record, ``f1..f4``)."""
+        acts = self.vehicle.actuator_ids
+        return self.model.actuator_gear[acts, 2] * self.data.actuator_force[acts]
+
+    def hover_keyframe(self) -> int | None:
+        key = mujoco.mj_name2id(self.model.ptr, mujoco.mjtObj.mjOBJ_KEY, "hover")
+        return key if key >= 0 else None
+
+
+class PlantSteps:
+    """A flight's components run at every physics step as :mod:`quadsim.loop.rollout`'s generic loop runs
+    them, with the control period equal to the physics step h and the agent's action in place of
+    the controller's output (held until the next action).
+
+    Physics step k, at t_k = k h, is two halves:
+
+    * :meth:`observe`: every component whose event is due at t_k acts (hook order: the fault
+      schedule before the actuator components, which re-assert their air after it), environment
+      components write the air's velocity, and the sensing components turn the true state x_k
+      into the measurement (the estimate, with sensors);
+    * :meth:`step`: command components filter the held action (the delay line, then stuck
+      rotors), the result goes to MuJoCo's controls, actuator components edit those controls
+      and the free joint's applied forces (motor, rotor inertia, rotor drag), one ``mj_step``.
+
+    The task runs the observe half of the step an agent action ends on when it ends
+    (``after_step``), so the agent's observation is the measurement at that time; the next
+    :meth:`step` does not run it again. Each component's own Python method is called (which
+    calls its compiled kernel), so the values are the loop's.
+
+    Args:
+        components: the flight's components (any order; sorted into hook order, stable).
+        vehicle: the flown vehicle (actuator ids, free joint addresses).
+        h: the physics step [s].
+    """
+
+    def __init__(self, components: Sequence[Component], vehicle: Vehicle, h: float):
+        self.components: list[Component] = sorted(components, key=lambda c: HOOKS.index(c.hook))
+        self._vehicle = vehicle
+        self.h = float(h)
+        #: Index of the physics step the plant is at (its state is x_k).
+        self.k = 0
+        self._observed = -1
+        self._measured = np.zeros(12)
+        self._action = np.zeros(len(vehicle.actuator_ids))
+        self._cycle: Cycle | None = None
+
+    def reset(self, physics: QuadrotorPhysics, rng: np.random.Generator) -> None:
+        """Prepare for an episode from the physics' present state (the loop's reset): derived
+        quantities computed with the rotors on (``mj_forward``), every component bound and reset
+        with this episode's generator, the held command the reset's controls (the hover trim)."""
+        model, data = physics.model.ptr, physics.data.ptr
+        mujoco.mj_forward(model, data)
+        self._cycle = Cycle(self.components, model, data, self._vehicle, substeps=1)
+        self._cycle.reset(FlightContext(model, data, self._vehicle, self.h, self.h, rng))
+        self.k, self._observed = 0, -1
+        self._action[:] = data.ctrl[self._vehicle.actuator_ids]
+
+    def hold(self, action: np.ndarray) -> None:
+        """The agent's rotor commands (4,) [V^2], held from the next physics step on."""
+        self._action[:] = np.asarray(action, dtype=float)
+
+    def observe(self, physics: QuadrotorPhysics) -> np.ndarray:
+        """The first half of physics step k (once per k): :meth:`Cycle.observe` (events,
+        environment, sensing). Returns the measured state (12,) (paper frame) at t_k; an internal
+        array, copy what you keep."""
+        if self._observed == self.k:
+            return self._measured
+        k = self.k
+        self._measured = np.array(self._cycle.observe(k, k * self.h, physics.paper_state()), dtype=float)
+        self._observed = k
+        return self._measured
+
+    def step(self, physics: QuadrotorPhysics) -> None:
+        """Physics step k with the held action (its observe half first, if not yet run):
+        :meth:`Cycle.act`."""
+        self.observe(physics)
+        self._cycle.act(self.k, self.k * self.h, self._action.copy())
+        self.k += 1
+
+
+def _pairs(key: str, params: Mapping[str, Any] | Sequence[tuple[str, Any]]) -> tuple[tuple[str, Any], ...]:
+    """A settings table as the Scenario's sorted (key, value) pairs; ConfigError unless it is a
+    mapping or a sequence of (name, value) pairs."""
+    items = params.items() if isinstance(params, Mapping) else params
+
+    def pair(p: Any) -> bool:
+        return isinstance(p, (tuple, list)) and len(p) == 2 and isinstance(p[0], str)
+
+    if isinstance(items, str) or not all(pair(p) for p in items):
+        raise ConfigError(f"{key} must be a mapping of setting names to values, got {params!r}")
+    names = [p[0] for p in items]
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:
+        raise ConfigError(f"{key} gives {twice!r} twice")
+    return tuple(sorted(((name, value) for name, value in items), key=lambda p: p[0]))
+
+
+def _faults(faults: Any) -> tuple[str, ...]:
+    """The fault specs as a tuple; ConfigError unless a sequence of spec strings (a single
+    string would otherwise be read character by character)."""
+    if isinstance(faults, str) or not isinstance(faults, Sequence) or not all(isinstance(f, str) for f in faults):
+        raise ConfigError(f"faults must be a list of fault spec strings, got {faults!r}")
+    return tuple(faults)
+
+
+def _number(name: str, value: Any) -> float:
+    """``value`` as a float; ConfigError (one line) for a string, a bool or anything else."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{name} must be a number, got {value!r}")
+    return as_float(value, name)
+
+
+def _random_state(random: Any) -> np.random.RandomState:
+    """dm_control's convention: a RandomState as it is, else a seed (int >= 0) or None."""
+    if isinstance(random, np.random.RandomState):
+        return random
+    if random is not None and (isinstance(random, bool) or not isinstance(random, (int, np.integer))):
+        raise ConfigError(f"random must be a seed (an integer >= 0), a numpy RandomState or None, got {random!r}")
+    try:
+        return np.random.RandomState(None if random is None else int(random))
+    except ValueError:
+        raise ConfigError(f"random must be a seed in [0, 2^32 - 1], got {random!r}") from None
+
+
+class FaultyHover(control.Task):
+    """Hold the reference with rotor commands while the fault schedule changes the plant.
+
+    Args:
+        faults: fault specs (``KIND[:key=value,...]@START[-END]``), times from episode start [s].
+        vehicle: the vehicle whose model the physics steps (faults edit it).
+        climb: altitude gain of the reference [m] (the paper's quintic climb), 0 = hover.
+        initial_offset: half-width of the uniform initial position offset [m].
+        random: seed or ``numpy.random.RandomState`` (dm_control convention).
+        plant, plant_params, sensors, sensor_params, seed: the Scenario keys of the plant
+            components (see :func:`make_env`); ConfigError for a bad preset, key or value.
+    """
+
+    def __init__(self, faults: Sequence[str], vehicle: Vehicle, climb: float = 0.0,
+                 initial_offset: float = 0.1, random: int | np.random.RandomState | None = None, *,
+                 plant: str | None = None, plant_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
+                 sensors: str = "ideal", sensor_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
+                 seed: int = 0):
+        initial_offset = _number("initial_offset", initial_offset)
+        if not math.isfinite(initial_offset) or initial_offset < 0:
+            raise ConfigError(f"initial_offset must be a finite distance >= 0 m, got {initial_offset}")
+        self.random = _random_state(random)
+        self.fault_specs = _faults(faults)
+        if isinstance(seed, np.integer):  # numpy's integers are seeds as Python's are
+            seed = int(seed)
+        self.schedule = FaultSchedule([parse_fault(s) for s in self.fault_specs], vehicle)
+        self.scenario = Scenario(
+            faults=self.fault_specs, climb=climb, rotor_direction=vehicle.rotor_direction, plant=plant,
+            plant_params=_pairs("plant_params", plant_params), sensors=sensors,
+            sensor_params=_pairs("sensor_params", sensor_params), seed=seed)
+        self.initial_offset = initial_offset
+        self._vehicle = vehicle
+        self._reference = None
+        self._vehicle_geom = vehicle_geom_mask(vehicle.model, vehicle.body_id)
+        self._warnings_at_reset = None
+        # The loop's builder, with the control period the physics step (the loop at the physics
+        # rate): the same components, with the same checks, as `quadsim run` builds.
+        h = float(vehicle.model.opt.timestep)
+        built = scenario_components(self.scenario, vehicle, h, h)
+        #: The flight's step cycle (the built components, the schedule and its faults), run at
+        #: every physics step.
+        self.plant_steps = PlantSteps([*built, self.schedule, *self.schedule.components()], vehicle, h)
+        #: The flight's components in hook order.
+        self.components: list[Component] = self.plant_steps.components
+        self._true_state = self.scenario.sensors != "ideal"
+        self._episode = 0
+
+    def flight_rng(self, episode: int) -> np.random.Generator:
+        """The plant components' generator of episode ``episode`` (0-based): the loop's
+        ``default_rng(seed)`` first, then independent children of the same seed."""
+        return np.random.default_rng(np.random.SeedSequence(self.scenario.seed,
+                                                            spawn_key=(episode,) if episode else ()))
+
+    def initialize_episode(self, physics: QuadrotorPhysics) -> None:
+        self.schedule.reset()  # pristine model: the previous episode's faults are gone
+        key = physics.hover_keyframe()
+        physics.reset(key)
+        x0 = physics.paper_state().copy()
+        self._reference = climb_reference(self.scenario, x0)
+        offset_ned = self.random.uniform(-self.initial_offset, self.initial_offset, size=3)
+        q = self._vehicle.qpos_adr
+        physics.data.qpos[q : q + 3] += frames.T_FLIP @ offset_ned  # NED -> MuJoCo z-up world
+        self._warnings_at_reset = physics.data.warning.number.copy()
+        physics.plant_steps = self.plant_steps
+        self.plant_steps.reset(physics, self.flight_rng(self._episode))
+        self.plant_steps.observe(physics)  # step 0's events and measurement, on the actuated reset
+        self._episode += 1
+
+    def before_step(self, action: np.ndarray, physics: QuadrotorPhysics) -> None:
+        self.plant_steps.hold(action)  # the cycle runs in physics.step, every physics step
+
+    def after_step(self, physics: QuadrotorPhysics) -> None:
+        self.plant_steps.observe(physics)
+
+    def reference(self, physics: QuadrotorPhysics) -> np.ndarray:
+        """(4,) reference [X Y Z psi] at the physics time (NED [m], [rad])."""
+        return self._reference(physics.data.time).copy()
+
+    def get_observation(self, physics: QuadrotorPhysics) -> collections.OrderedDict:
+        x = self.plant_steps.observe(physics).copy()  # sensing faults are among its components
+        obs = collections.OrderedDict(state=x, reference=self.reference(physics))
+        if self._true_state:
+            obs["true_state"] = physics.paper_state().copy()
+        return obs
+
+    def observation_spec(self, physics: QuadrotorPhysics) -> collections.OrderedDict:
+        out = collections.OrderedDict(state=specs.Array((12,), np.float64, name="state"),
+                                      reference=specs.Array((4,), np.float64, name="reference"))
+        if self._true_state:
+            out["true_state"] = specs.Array((12,), np.float64, name="true_state")
+        return out
+
+    def action_spec(self, physics: QuadrotorPhysics) -> specs.BoundedArray:
+        rng = physics.model.actuator_ctrlrange[self._vehicle.actuator_ids]
+        return specs.BoundedArray((4,), np.float64, minimum=rng[:, 0].copy(), maximum=rng[:, 1].copy(),
+                                  name="rotor_commands")
+
+    def position_error(self, physics: QuadrotorPhysics) -> float:
+        """||p - r|| [m]."""
+        x = physics.paper_state()
+        return float(np.linalg.norm(x[frames.POSITION] - self.reference(physics)[0:3]))
+
+    def get_reward(self, physics: QuadrotorPhysics) -> float:
+        err = self.position_error(physics)
+        return -err if math.isfinite(err) else -POSITION_LIMIT
+
+    def get_termination(self, physics: QuadrotorPhysics) -> float | None:
+        from quadsim.loop.rollout import divergence_code
+
+        d = physics.data
+        code = divergence_code(physics.paper_state(), self.reference(physics), d.warning.number,
+                               self._warnings_at_reset, vehicle_contacts(d, self._vehicle_geom))
+        return 0.0 if code else None
+
+
+def make_env(faults: Sequence[str] = (), rotor_direction: str = "bidirectional", time_limit: float = 10.0,
+             control_timestep: float = 0.01, climb: float = 0.0, initial_offset: float = 0.1,
+             model: str | None = None, random: int | np.random.RandomState | None = None, *,
+             plant: str | None = None, plant_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
+             sensors: str = "ideal", sensor_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
+             seed: int = 0) -> control.Environment:
+    """A dm_control Environment of the quadsim vehicle with a fault schedule and plant components.
+
+    Args:
+        faults: fault specs, e.g. ``["invert:rotor=1,factor=0.5@2"]`` (SpecError if malformed).
+        rotor_direction: "bidirectional" or "unidirectional" (sets the action bounds).
+        time_limit: episode length [s].
+        control_timestep: agent period [s], a whole number of physics steps (0.001 s).
+        climb: altitude gain of the reference [m] (0 = hold the hover pose).
+        initial_offset: half-width of the random initial position offset [m].
+        model: MJCF file (default the Draganfly X-pro).
+        random: seed or RandomState of the episode randomness (initial offset).
+        plant: plant preset, "paper" (the ideal actuator) or "realistic" (motor lag, delay, rotor
+            inertia), or None: the model file's own numerics (the X-pro has none).
+        plant_params: ``[plant]`` table: motor_tau, motor_tau_up, motor_tau_down, delay [s],
+            rotor_inertia [kg m^2], rotor_speed_constant [rad/s per V]; the air's density
+            [kg/m^3] and rotor_drag [N per m/s] (a mapping or (key, value) pairs).
+        sensors: sensing preset, "ideal" (the true state), "mocap" or "gnss".
+        sensor_params: ``[sensors]`` table overrides (keys of :data:`quadsim.sensing.sensors.KEYS`).
+        seed: seed of the plant components' generator (sensor noise, gusts), an int >= 0.
+
+    Raises:
+        ConfigError: one line, for a bad time limit, agent period, preset, key or value.
+    """
+    time_limit = _number("time_limit", time_limit)
+    control_timestep = _number("control_timestep", control_timestep)
+    if not math.isfinite(time_limit) or time_limit <= 0:
+        raise ConfigError(f"time_limit must be a positive number of seconds, got {time_limit}")
+    vehicle = load_vehicle(model, rotor_direction)
+    physics = QuadrotorPhysics.from_vehicle(vehicle)
+    task = FaultyHover(faults, vehicle, climb=climb, initial_offset=initial_offset, random=random,
+                       plant=plant, plant_params=plant_params, sensors=sensors, sensor_params=sensor_params,
+                       seed=seed)
+    try:
+        return control.Environment(physics, task, time_limit=time_limit, control_timestep=control_timestep)
+    except ValueError as exc:
+        raise ConfigError(f"control_timestep: {exc}") from None

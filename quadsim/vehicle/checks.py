@@ -1,0 +1,222 @@
+"""What quadsim checks about a vehicle model, and the description ``quadsim vehicle`` prints.
+
+:func:`check_vehicle` gives the warnings of a flyable model (the refusals are raised while
+loading, :func:`quadsim.vehicle.model.load_vehicle`); :func:`describe` is everything quadsim reads from
+the model, as JSON-ready data. The mixing matrix is Eq. (6) times k_f in body FRD
+(:attr:`quadsim.vehicle.params.VehicleParams.mixing`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import mujoco
+import numpy as np
+
+from quadsim.errors import ModelError
+from quadsim.vehicle.params import VehicleParams
+from quadsim.vehicle.base import (AXES, COM_OFFSET_WARNING, CONDITION_WARNING, HOVER_MARGIN_WARNING, MIN_ARM,
+                             MIN_SEPARATION, N_ROTORS, RANK_TOL, Vehicle, _name, _rotor)
+
+
+def normalised_mixing(params: VehicleParams) -> np.ndarray:
+    """(4, 4) the mixing matrix [T, L, M, N] with each row scaled to unit norm (a zero row stays
+    zero): unit-free, so its rank and condition number compare thrust with moments fairly."""
+    mix = params.mixing
+    norms = np.linalg.norm(mix, axis=1)
+    return mix / np.where(norms > 0, norms, 1.0)[:, None]
+
+
+def mixing_rank(params: VehicleParams) -> tuple[int, float]:
+    """Rank and condition number of :func:`normalised_mixing` (condition inf below rank 4).
+    The plus layout of the X-pro and any symmetric X layout have orthogonal rows: condition 1."""
+    s = np.linalg.svd(normalised_mixing(params), compute_uv=False)
+    rank = int(np.sum(s > RANK_TOL * max(s[0], 1e-300)))
+    cond = float(s[0] / s[-1]) if rank == N_ROTORS else math.inf
+    return rank, cond
+
+
+def _spin_list(params: VehicleParams) -> str:
+    return ",".join({1.0: "+", -1.0: "-"}.get(float(v), "0") for v in params.spin_signs)
+
+
+def lost_axis(params: VehicleParams, rotor_names: list[str] | None = None) -> str | None:
+    """None if the mixing matrix has full rank, else one line naming the axis that is lost."""
+    rank, _ = mixing_rank(params)
+    if rank == N_ROTORS:
+        return None
+    mix_n = normalised_mixing(params)
+    zero_rows = [AXES[j] for j in range(N_ROTORS) if not np.any(mix_n[j])]
+    rotors = f"rotors 1-{N_ROTORS}"
+    if "yaw" in zero_rows:
+        return f"yaw authority is zero: no rotor has a reaction torque ({rotors} have zero yaw gear)"
+    if zero_rows:
+        return f"{zero_rows[0]} authority is zero: no rotor has an arm along that axis (mixing matrix rank {rank})"
+    # Combinations w of [T, L, M, N] the rotors cannot produce: w^T mix = 0.
+    u, s, _ = np.linalg.svd(mix_n)
+    null = u[:, rank:]
+    involved = [AXES[j] for j in range(N_ROTORS) if np.max(np.abs(null[j])) > 1e-6]
+    signs = params.spin_signs
+    if set(involved) == {"thrust", "yaw"} and np.all(signs == signs[0]) and signs[0] != 0:
+        return f"yaw authority is zero: {rotors} spin the same way (mixing matrix rank {rank})"
+    return (f"mixing matrix has rank {rank}: {' and '.join(involved)} cannot be set independently "
+            f"(reaction-torque signs of rotors 1-4: {_spin_list(params)}; a yaw-sign error?)")
+
+
+def hover_margin(params: VehicleParams) -> tuple[np.ndarray, float, float]:
+    """(hover command u (4,) [ctrl units], margin [ctrl units], margin as a fraction of the
+    command range): the trim u with thrust = weight and zero moments (the least-squares
+    solution, unique at full rank) and the distance of its most loaded rotor to the nearer limit."""
+    u = params.hover_command()
+    lo, hi = params.ctrl_range[:, 0], params.ctrl_range[:, 1]
+    margin = float(np.min(np.minimum(u - lo, hi - u)))
+    return u, margin, float(margin / np.min(hi - lo))
+
+
+def authority(params: VehicleParams) -> dict[str, list[float]]:
+    """Largest negative and positive moment [N m] about each body FRD axis that the rotors can
+    make while carrying the weight with the other two moments at zero, within the command limits
+    (a linear program per axis and direction; [0, 0] if the hover itself is infeasible)."""
+    from scipy.optimize import linprog
+
+    mix = params.mixing
+    bounds = list(map(tuple, params.ctrl_range))
+    out: dict[str, list[float]] = {}
+    for j, axis in ((1, "roll"), (2, "pitch"), (3, "yaw")):
+        others = [k for k in (1, 2, 3) if k != j]
+        a_eq = mix[[0, *others]]
+        b_eq = np.array([params.weight, 0.0, 0.0])
+        ends = []
+        for sign in (-1.0, 1.0):
+            res = linprog(-sign * mix[j], A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+            ends.append(float(mix[j] @ res.x) if res.status == 0 else 0.0)
+        out[axis] = ends
+    return out
+
+
+def check_vehicle(vehicle: Vehicle) -> list[str]:
+    """Check a loaded vehicle: raise ModelError (one line) for what cannot be flown, return the
+    one-line warnings for what is odd but flyable.
+
+    Refused: a rotor at the centre of mass or two rotors at one point (closer than
+    :data:`MIN_ARM` / :data:`MIN_SEPARATION`), a rotor without upward thrust, a mixing matrix
+    that has lost an axis (:func:`lost_axis`), no hover within the command limits. (Actuator
+    kinds, counts, gears and limits are checked while loading.) Warned: condition number of the
+    normalised mixing above :data:`CONDITION_WARNING`, hover margin below
+    :data:`HOVER_MARGIN_WARNING` of the command range, a CoM away from the rotors' centre, air
+    density, viscosity or wind set in the file, a two-way range asked for on one-way motors.
+    """
+    model, p = vehicle.model, vehicle.params
+    acts = list(vehicle.actuator_ids)
+    name = functools.partial(_rotor, model, acts)
+    rel = p.rotor_positions - p.com
+    for i in range(N_ROTORS):
+        if np.linalg.norm(rel[i]) < MIN_ARM or p.arm_lengths[i] < MIN_ARM:
+            raise ModelError(f"{name(i)} is at the centre of mass (arm {p.arm_lengths[i]:.3g} m): "
+                             "it gives no roll or pitch moment")
+        for j in range(i + 1, N_ROTORS):
+            gap = float(np.linalg.norm(p.rotor_positions[i] - p.rotor_positions[j]))
+            if gap < MIN_SEPARATION:
+                raise ModelError(f"rotors {i + 1} and {j + 1} are at one point ({gap:.3g} m apart)")
+    for i in range(N_ROTORS):
+        if p.thrust_coefficients[i] <= 0:
+            raise ModelError(f"{name(i)} gives no upward thrust (k_f = {p.thrust_coefficients[i]:.3g} "
+                             "along -z of the body): its site's z axis must point up")
+    lost = lost_axis(p)
+    if lost is not None:
+        raise ModelError(lost)
+    from quadsim.analysis.feasibility import hover_feasibility
+
+    lp = hover_feasibility(p)
+    lo, hi = p.ctrl_range[:, 0], p.ctrl_range[:, 1]
+    if not lp.feasible:
+        most = float(np.sum(p.thrust_coefficients * hi))
+        raise ModelError(f"no hover within the command limits: the LP's best command misses them by "
+                         f"{-lp.margin:.3g} (most thrust {most:.3g} N, weight {p.weight:.3g} N)")
+    warnings: list[str] = []
+    _, cond = mixing_rank(p)
+    if cond > CONDITION_WARNING:
+        warnings.append(f"mixing matrix is ill-conditioned: condition number {cond:.3g} "
+                        f"(above {CONDITION_WARNING:g}; row-normalised)")
+    u, margin, frac = hover_margin(p)
+    if frac < HOVER_MARGIN_WARNING:
+        k = int(np.argmin(np.minimum(u - lo, hi - u)))
+        warnings.append(f"hover margin {100 * frac:.1f} % of the command range (below "
+                        f"{100 * HOVER_MARGIN_WARNING:g} %): {name(k)} hovers at {u[k]:.4g} in [{lo[k]:g}, {hi[k]:g}]")
+    centre = p.rotor_positions.mean(axis=0)
+    offset = float(np.linalg.norm((p.com - centre)[0:2]))
+    if offset > COM_OFFSET_WARNING * float(np.mean(p.arm_lengths)):
+        warnings.append(f"centre of mass is {1000 * offset:.3g} mm from the rotors' centre (horizontal, "
+                        f"CoM - centre = {np.round((p.com - centre)[0:2], 4).tolist()} m FRD): the hover commands differ per rotor")
+    opt = model.opt
+    if opt.density > 0 or opt.viscosity > 0:
+        warnings.append(f"air density {opt.density:g} kg/m^3 and viscosity {opt.viscosity:g} Pa s set in the file: "
+                        "MuJoCo applies fluid forces the analytic design leaves out")
+    if np.any(opt.wind):
+        warnings.append(f"wind {list(opt.wind)} m/s (MuJoCo z-up world) set in the file")
+    if vehicle.file_rotor_direction == "unidirectional" and p.rotor_direction == "bidirectional":
+        f_lo, f_hi = vehicle.file_ctrl_range[0]
+        warnings.append(f"rotor_direction bidirectional on a file with one-way limits: commands widened from "
+                        f"[{f_lo:g}, {f_hi:g}] to [{lo[0]:g}, {hi[0]:g}] (reversible motors the file does not have)")
+    return warnings
+
+
+def _integrator_name(model: mujoco.MjModel) -> str:
+    return mujoco.mjtIntegrator(int(model.opt.integrator)).name.removeprefix("mjINT_").lower()
+
+
+def describe(vehicle: Vehicle) -> dict:
+    """What quadsim reads from a vehicle's model, JSON-ready (``quadsim vehicle --json``).
+
+    Frames and units: body FRD (x forward, y right, z down) about the centre of mass, metres,
+    kilograms, seconds; commands in the file's ctrl units (V^2 for the X-pro). ``mixing`` is the
+    paper's Eq. (6) times k_f: rows [T, L, M, N] (thrust [N] up, moments [N m] about the CoM,
+    FRD), one column per rotor; ``k_tau`` is signed about +z_FRD (down), and ``spin`` is the
+    rotor's spin direction seen from above, opposite its reaction torque (+k_tau: "ccw").
+    """
+    p, model = vehicle.params, vehicle.model
+    rank, cond = mixing_rank(p)
+    u, margin, frac = hover_margin(p)
+    rotors = []
+    for i, (a, s) in enumerate(zip(vehicle.actuator_ids, vehicle.site_ids)):
+        rotors.append({
+            "rotor": i + 1,
+            "actuator": _name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)),
+            "site": _name(model, mujoco.mjtObj.mjOBJ_SITE, int(s)),
+            "position": p.rotor_positions[i].tolist(),
+            "arm": float(p.arm_lengths[i]),
+            "k_f": float(p.thrust_coefficients[i]),
+            "k_tau": float(p.torque_coefficients[i]),
+            "spin": "ccw" if p.spin_signs[i] > 0 else "cw",
+            "ctrl_range": p.ctrl_range[i].tolist(),
+            "file_ctrl_range": vehicle.file_ctrl_range[i].tolist(),
+            "one_way": bool(p.ctrl_range[i, 0] >= 0),
+        })
+    return {
+        "model": str(vehicle.source),
+        "frame": "body FRD about the CoM (x forward, y right, z down); world NED",
+        "mass": p.mass,
+        "gravity": p.gravity,
+        "inertia": p.inertia.tolist(),
+        "com": p.com.tolist(),
+        "rotors": rotors,
+        "rotor_direction": p.rotor_direction,
+        "file_rotor_direction": vehicle.file_rotor_direction,
+        "one_way": bool(np.all(p.ctrl_range[:, 0] >= 0)),
+        "mixing": p.mixing.tolist(),
+        "mixing_rank": rank,
+        "mixing_condition": cond,
+        "hover_command": u.tolist(),
+        "hover_margin": margin,
+        "hover_margin_fraction": frac,
+        "authority": authority(p),
+        "physics": {
+            "timestep": float(model.opt.timestep),
+            "integrator": _integrator_name(model),
+            "density": float(model.opt.density),
+            "viscosity": float(model.opt.viscosity),
+            "wind": model.opt.wind.tolist(),
+        },
+        "warnings": list(vehicle.warnings),
+    }
