@@ -38,9 +38,10 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from controllers import kernels
-from controllers.base import CompiledStep, Controller
-from controllers.design import Design
+from controllers.base import CompiledStep, Controller, options_of, registered
+from controllers.design import Design, adaptation_gain_scale
 from controllers.estimator import AdaptationBounds, PredictorBank
+from controllers.linear import LinearController, l1_reference_loop, state_feedback
 from controllers.models import ModelHypothesis
 from quadsim.errors import ConfigError, as_float
 
@@ -200,6 +201,39 @@ class AdaptiveController(Controller):
         """Steps 1-4 of the module docstring, in :func:`controllers.kernels.adaptive_command`."""
         return kernels.adaptive_command(float(t), np.asarray(x, dtype=float), np.asarray(r, dtype=float),
                                         self.bank.packed.buf, self.packed.buf)
+
+    def rate_options(self, options: dict[str, object]) -> dict[str, object] | None:
+        """Below 1 kHz and unless the user set ``gamma``, the adaptation gain this was built with
+        (its factory's default) times :func:`controllers.design.adaptation_gain_scale` (dt), so
+        the Euler adaptation step dt Gamma stays at its 1 kHz value (Gamma 1000 -> 100 at
+        100 Hz, where the paper's makes the sampled loop unstable); None at 1 kHz and faster, or
+        when the controller's factory takes no ``gamma`` or its default is not a number (None: a
+        factory that scales it itself, as the motor-aware ones do)."""
+        scale = adaptation_gain_scale(self.dt)
+        if scale == 1.0 or "gamma" in options or self.name not in registered():
+            return None
+        if not isinstance(options_of(self.name).get("gamma"), (int, float)):
+            return None
+        return {**options, "gamma": self.bank.gamma * scale}
+
+    def linear_loop(self) -> LinearController | None:
+        """The loop the margins analyse (quadsim.margins): for the L1 law its reference system
+        (filter K = ``k_filter``, omega = 1), the Gamma -> inf limit of the implemented law; for
+        certainty equivalence the ideal model following, u = K_g r at the nominal plant, which
+        leaves the baseline K_l x. The active model's loop for several models (the degraded
+        ones only pre-invert a rotor)."""
+        if self.law == "l1":
+            return l1_reference_loop(self.design.k_l, self.k_filter)
+        return state_feedback(self.design.k_l, "MRAC ideal model following: baseline K_l x + K_g r")
+
+    def sampled_loops(self, points: list[np.ndarray]) -> dict[str, float]:
+        """``adaptive``: the implemented law sampled at dt and linearised at each hover point
+        (:func:`controllers.discrete.spectral_radius`: nominal model, this Gamma, K and unmatched
+        mode), the largest over the points (the origin if there are none)."""
+        from controllers.discrete import spectral_radius
+
+        return {"adaptive": max(spectral_radius(self.design, self.law, self.bank.gamma, self.k_filter,
+                                                self.unmatched, x0) for x0 in (points or [None]))}
 
     def design_checks(self) -> dict:
         """Per model: the Lyapunov solution P and, for the L1 law, condition (18) (MRAC has no

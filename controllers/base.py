@@ -19,6 +19,7 @@ from typing import ClassVar
 import numpy as np
 
 from controllers.design import Design
+from controllers.linear import LinearController, sampled_transition
 from quadsim.errors import ConfigError
 
 
@@ -90,6 +91,51 @@ class Controller(ABC):
         (N,) int or None, the switching costs J (N, M) or None, and the other signals (name ->
         (N, k)), as :meth:`signals` names them."""
         return None, None, {}
+
+    # ---------------------------------------------------------------- what the analyses ask
+    # quadsim.rates and quadsim.margins ask a controller these three questions instead of
+    # testing its class; the defaults are right for any controller (docs/controllers.md).
+
+    def rate_options(self, options: dict[str, object]) -> dict[str, object] | None:
+        """The factory options to build this controller with at its control period ``self.dt``
+        [s], given the ``options`` the user set (which this must not change in place); None to
+        keep it as built. :func:`quadsim.rates.make_controller` builds the controller with
+        ``options``, asks, and builds it again with the answer if there is one.
+
+        Default None: no rate constraint on any option (the options mean the same at every
+        control rate). The adaptive family overrides it to hold the Euler adaptation step
+        dt Gamma at its 1 kHz value (:func:`controllers.design.adaptation_gain_scale`)."""
+        return None
+
+    def linear_loop(self) -> LinearController | None:
+        """This controller as a continuous-time linear system about hover, on the design's
+        linearisation (:class:`controllers.linear.LinearController`: x_c' = a x_c + b_x x + b_u u_p,
+        u_cmd = c x_c + d_x x + d_u u_p; x the paper state (12,), deviations from hover; u_p and
+        u_cmd (4,) [V^2], deviations from u_eq, rotor order 1-4), or None if it has none.
+
+        ``quadsim design-check`` computes the margins at the plant input from it
+        (:func:`quadsim.margins.margins_of`) and, by default, the sampled loop's stability
+        (:meth:`sampled_loops`). Default None: the margins are reported as ``loop: null`` with
+        the reason, and only the design's baseline is checked sampled. A controller that is (or
+        is linearised as) state feedback u = u_eq + K x + ... returns
+        ``controllers.linear.state_feedback(K, "what it is")``."""
+        return None
+
+    def sampled_loops(self, points: list[np.ndarray]) -> dict[str, float]:
+        """Spectral radius [-] of each of this controller's own loops sampled at its control
+        period ``self.dt`` (the plant holding each command for one period), the largest over the
+        hover points ``points`` (paper states (12,) at rest), by loop name; the loop is stable
+        iff below 1. The design's baseline K_l is checked for every controller
+        (:func:`quadsim.rates.loop_stability`, key ``baseline``) and is not repeated here.
+
+        Default: ``{"linear": radius}`` of :meth:`linear_loop` sampled as a digital controller
+        runs it (:func:`controllers.linear.sampled_transition`; a description about hover, the
+        same at every point), or ``{}`` without one."""
+        loop = self.linear_loop()
+        if loop is None:
+            return {}
+        m = sampled_transition(self.design.a, self.design.b, loop, self.dt)
+        return {"linear": float(np.max(np.abs(np.linalg.eigvals(m))))}
 
     @property
     def n_models(self) -> int:

@@ -15,6 +15,7 @@ import numpy as np
 from controllers import kernels
 from controllers.base import CompiledStep, Controller, register
 from controllers.design import Design
+from controllers.linear import LinearController, lqr_loop
 
 
 @register("lqr")
@@ -41,3 +42,12 @@ class LQR(Controller):
         if any(getattr(cls, n) is not getattr(LQR, n) for n in ("compute", "signals", "reset")):
             return None  # a subclass that changes the step runs its own Python code
         return CompiledStep("controllers.kernels:lqr_step", "", self.packed.buf, np.empty(0))
+
+    def linear_loop(self) -> LinearController | None:
+        """u_cmd = K_l x: the design's baseline (the reference r is outside the loop)."""
+        return lqr_loop(self.design.k_l)
+
+    def sampled_loops(self, points: list[np.ndarray]) -> dict[str, float]:
+        """None of its own: its loop is the design's baseline, which is checked for every
+        controller (key ``baseline``)."""
+        return {}

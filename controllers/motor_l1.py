@@ -156,6 +156,19 @@ class MotorAwareController(AdaptiveController):
                                 "delay_s": self.motor_delay, "rotor_inertia_ratio_V_s": self.rotor_inertia_ratio,
                                 "detector": self.detector}}
 
+    def rate_options(self, options: dict[str, object]) -> dict[str, object] | None:
+        """None: the factories already hold the adaptation step at its 1 kHz value themselves
+        (their ``gamma`` defaults to None, read as the paper's 1000 times
+        :func:`controllers.design.adaptation_gain_scale`), so a given gamma is used as given."""
+        return None
+
+    def linear_loop(self):
+        """The paper's L1 reference loop (AdaptiveController's): the internal motor model only
+        changes what the predictors are driven by, which the reference system leaves out; with
+        the motor in the predictor the nominal loop is instead the baseline's through the motor,
+        which is not modelled here."""
+        return super().linear_loop()
+
     def compute(self, t: float, x: np.ndarray, r: np.ndarray) -> np.ndarray:
         return motor_kernels.motor_adaptive_command(float(t), np.asarray(x, dtype=float),
                                                     np.asarray(r, dtype=float), self.bank.packed.buf,

@@ -5,8 +5,10 @@ Every registered controller is checked, a user's (``--plugin FILE.py``) included
 design it is built on (A_m = A + B K_l) for all, and what the controller itself reports through
 :meth:`controllers.base.Controller.design_checks` (the adaptive family: P and condition (18)
 per model). Each also gets its loop margins at the plant input (:mod:`quadsim.margins`: the loop
-broken at each rotor on the hover linearisation; for L1 the reference system's), and the
-largest first-order motor time constant the linear loop tolerates, ``motor_tau_max_s``.
+broken at each rotor on the hover linearisation of the loop the controller describes,
+:meth:`~controllers.base.Controller.linear_loop`; for L1 the reference system's; ``loop: null``
+with the reason for a controller that describes none), and the largest first-order motor time
+constant the linear loop tolerates, ``motor_tau_max_s``.
 
 All models of Section 5 share A_m, B and K (degraded models only pre-invert a rotor's
 command), so their checks coincide; they are still listed one by one so a user's model set
@@ -14,8 +16,9 @@ with different designs is checked the same way.
 
 The design is made for the control period it would be flown at (the rate policy of
 :mod:`quadsim.rates`: the model file's timestep unless ``--timestep``), and each controller's
-``discrete_loop`` says whether its sampled loop, linearised at the flight's hover points, is
-stable at that period (:mod:`controllers.discrete`).
+``discrete_loop`` says whether its sampled loops, linearised at the flight's hover points, are
+stable at that period (:func:`quadsim.rates.loop_stability`: the design's baseline, and the
+loops of :meth:`~controllers.base.Controller.sampled_loops`).
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ def check_all(model_path: str | None = None, control_rate: float = 1000.0,
     from controllers.checks import design_report
     from quadsim.analytic import AnalyticModel
     from quadsim.errors import ConfigError, QuadsimError, one_line
-    from quadsim.margins import controller_margins
+    from quadsim.margins import margins_of
     from quadsim.plant import Plant
     from quadsim.rates import hover_points, loop_stability, make_controller, plan_rates
     from quadsim.vehicle import load_vehicle
@@ -72,7 +75,7 @@ def check_all(model_path: str | None = None, control_rate: float = 1000.0,
         try:
             ctrl = make_controller(name, design, {})
             extra = ctrl.design_checks()
-            margins = controller_margins(name, design)
+            margins = margins_of(ctrl, name)  # what the controller says its linear loop is
             discrete = loop_stability(ctrl, design, points)
         except QuadsimError:
             raise

@@ -8,6 +8,11 @@ input u_p, and commands
 
     x_c' = a x_c + b_x x + b_u u_p,      u_cmd = c x_c + d_x x + d_u u_p,
 
+which is what the controller itself says it is (:meth:`controllers.base.Controller.linear_loop`;
+:mod:`controllers.linear`); this module never tests a controller's class. A controller whose
+``linear_loop()`` is None (the default, e.g. a plugin that does not describe itself) gets
+``loop: null`` and the reason.
+
 closed by u_p = u_cmd. The reference r does not enter the loop and is left out. Everything is
 continuous time: the controller's sampling (a zero-order hold at dt adds about dt/2, 0.5 ms at
 1 kHz, of delay) is not modelled and comes off the delay margins reported here. Every dict
@@ -33,7 +38,7 @@ every rotor, m_i' = (u_cmd,i - m_i)/tau, u_p = m; the closed loop is the eigenva
 the augmented state [x, x_c, m], and tau_max is the smallest tau at which its spectral abscissa
 reaches zero (a log-spaced scan for the first unstable tau, then bisection).
 
-**The loops per controller** (:func:`controller_loop`):
+**The loops of the built-in controllers** (their ``linear_loop()``, :func:`controller_loop`):
 
 - ``lqr``: u_cmd = K_l x, so L_i(s) = -k_i (sI - A - sum_{j != i} b_j k_j)^-1 b_i, the rotor-i
   row/column of K_lqr (sI - A)^-1 B with K_lqr = -K_l, the other loops closed;
@@ -64,57 +69,17 @@ limit of the implemented law.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import control
 import numpy as np
 import scipy.optimize
 
 from controllers.design import Design
+from controllers.linear import LinearController, l1_reference_loop, lqr_loop, state_feedback  # noqa: F401 (re-exported)
+from quadsim.errors import ConfigError
 
 #: Search range of :func:`motor_tau_max` [s].
 TAU_SEARCH = (1e-5, 10.0)
-
-
-@dataclass(frozen=True)
-class LinearController:
-    """x_c' = a x_c + b_x x + b_u u_p,  u_cmd = c x_c + d_x x + d_u u_p (shapes (n, n), (n, 12),
-    (n, 4), (4, n), (4, 12), (4, 4); n may be 0). ``description`` says which loop it is."""
-
-    a: np.ndarray
-    b_x: np.ndarray
-    b_u: np.ndarray
-    c: np.ndarray
-    d_x: np.ndarray
-    d_u: np.ndarray
-    description: str
-
-    @property
-    def n_states(self) -> int:
-        return self.a.shape[0]
-
-
-def state_feedback(k: np.ndarray, description: str) -> LinearController:
-    """u_cmd = k x, no controller states."""
-    m, n = k.shape
-    return LinearController(np.zeros((0, 0)), np.zeros((0, n)), np.zeros((0, m)), np.zeros((m, 0)),
-                            np.asarray(k, dtype=float), np.zeros((m, m)), description)
-
-
-def lqr_loop(k_l: np.ndarray) -> LinearController:
-    """The baseline u_cmd = K_l x (m, n)."""
-    return state_feedback(k_l, "baseline u_p = K_l x")
-
-
-def l1_reference_loop(k_l: np.ndarray, k_filter: float) -> LinearController:
-    """The L1 reference system (module docstring) for the baseline K_l (m, n) and filter gain
-    K [rad/s]: u' = K (K_l x - u_p), u_cmd = u + K_l x (m filter states)."""
-    k = float(k_filter)
-    k_l = np.asarray(k_l, dtype=float)
-    m = k_l.shape[0]
-    return LinearController(np.zeros((m, m)), k * k_l, -k * np.eye(m), np.eye(m), k_l.copy(),
-                            np.zeros((m, m)),
-                            f"L1 reference system, C(s) = {k:g}/(s + {k:g}) on the adaptive channel")
 
 
 def adaptive_linearisation(design: Design, gamma: float, k_filter: float | None,
@@ -359,31 +324,45 @@ def loop_report(plant_a: np.ndarray, plant_b: np.ndarray, ctrl: LinearController
 
 
 def controller_loop(name: str, design: Design, **options: object) -> tuple[LinearController | None, object]:
-    """The reference loop of a registered controller (module docstring) and the controller
-    object, or (None, controller) when it has no linear model here."""
+    """The linear loop of a registered controller (its
+    :meth:`~controllers.base.Controller.linear_loop`) and the controller object, or
+    (None, controller) when it describes none."""
     import controllers
-    from controllers.adaptive import AdaptiveController
-    from controllers.lqr import LQR
 
     ctrl = controllers.make(name, design, **options)
-    if isinstance(ctrl, LQR):
-        return lqr_loop(design.k_l), ctrl
-    if isinstance(ctrl, AdaptiveController):
-        if ctrl.law == "l1":
-            return l1_reference_loop(design.k_l, ctrl.k_filter), ctrl
-        return state_feedback(design.k_l, "MRAC ideal model following: baseline K_l x + K_g r"), ctrl
-    return None, ctrl
+    return ctrl.linear_loop(), ctrl
+
+
+#: The reason a controller without a linear description has no margins.
+NO_LINEAR_LOOP = "no linear model of this controller: its linear_loop() returns None (docs/controllers.md)"
+
+
+def margins_of(ctrl, name: str | None = None) -> dict:
+    """Margins of the controller object ``ctrl`` on its design's hover linearisation (A, B):
+    ``{"controller": name, **loop_report(...)}`` of its
+    :meth:`~controllers.base.Controller.linear_loop`, or ``loop`` None with ``reasons["loop"]``
+    when it returns None. ``name`` defaults to ``ctrl.name``. ConfigError, naming the expected
+    shapes, for a description that does not fit the plant."""
+    name = name if name is not None else ctrl.name
+    ref = ctrl.linear_loop()
+    if ref is None:
+        return {"controller": name, "loop": None, "reasons": {"loop": NO_LINEAR_LOOP}}
+    a, b = ctrl.design.a, ctrl.design.b
+    if not isinstance(ref, LinearController):
+        raise ConfigError(f"controller {name!r}: linear_loop() must return a controllers.linear.LinearController "
+                          f"or None, got {type(ref).__name__}")
+    wrong = ref.shape_error(*b.shape)
+    if wrong is not None:
+        raise ConfigError(f"controller {name!r}: linear_loop(): {wrong}")
+    return {"controller": name, **loop_report(a, b, ref)}
 
 
 def controller_margins(name: str, design: Design, **options: object) -> dict:
-    """Margins of the registered controller ``name`` (built with ``options``, e.g. k_filter=40.0)
-    on the design's hover linearisation (A, B): ``{"controller": name, **loop_report(...)}`` of
-    its reference loop, or ``loop`` None with ``reasons["loop"]`` for a controller this module
-    has no linear model of."""
-    ref, _ = controller_loop(name, design, **options)
-    if ref is None:
-        return {"controller": name, "loop": None, "reasons": {"loop": "no linear model of this controller"}}
-    return {"controller": name, **loop_report(design.a, design.b, ref)}
+    """Margins of the registered controller ``name`` built with ``options`` (e.g. k_filter=40.0):
+    :func:`margins_of` the controller ``controllers.make(name, design, **options)``."""
+    import controllers
+
+    return margins_of(controllers.make(name, design, **options), name)
 
 
 def margins_report(design: Design, names: tuple[str, ...] | None = None) -> dict:

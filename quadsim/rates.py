@@ -100,17 +100,22 @@ def hover_points(x_start, climb: float) -> list:
 
 
 def loop_stability(controller, design, points=None) -> dict:
-    """Spectral radius of the sampled loop at the design's control period for the baseline
-    (K_l alone) and, for the built-in adaptive controllers, the adaptive loop linearised at each
-    hover point of ``points`` (the largest; :func:`controllers.discrete.spectral_radius`);
+    """Spectral radius of the sampled loop at the design's control period: ``baseline``, the
+    design's K_l alone (every controller is handed it, :func:`controllers.discrete.spectral_radius`),
+    and each loop the controller reports of its own
+    (:meth:`controllers.base.Controller.sampled_loops` at the hover points ``points``: for the
+    adaptive family ``adaptive``, the implemented law; by default ``linear``, the controller's
+    :meth:`~controllers.base.Controller.linear_loop` sampled, or nothing without one);
     ``stable`` is whether all are below 1."""
-    from controllers.adaptive import AdaptiveController
     from controllers.discrete import spectral_radius
 
     out = {"control_period": design.dt, "baseline": spectral_radius(design, None)}
-    if isinstance(controller, AdaptiveController):
-        out["adaptive"] = max(spectral_radius(design, controller.law, controller.bank.gamma, controller.k_filter,
-                                              controller.unmatched, x0) for x0 in (points or [None]))
+    own = controller.sampled_loops(list(points or []))
+    for key, value in own.items():
+        if key in ("control_period", "baseline", "stable") or not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise ConfigError(f"controller {controller.name or type(controller).__name__!r}: sampled_loops() must map "
+                              f"loop names other than control_period, baseline and stable to numbers, got {key!r}: {value!r}")
+        out[key] = float(value)
     out["stable"] = bool(max(v for k, v in out.items() if k != "control_period") < 1.0)
     return out
 
@@ -121,26 +126,28 @@ def design_warnings(controller, design, points=None) -> list[str]:
     s = loop_stability(controller, design, points)
     rate = 1.0 / design.dt
     out = []
-    for loop in ("baseline", "adaptive"):
-        if loop in s and s[loop] >= 1.0:
-            what = "LQR baseline (K_l)" if loop == "baseline" else f"adaptive loop of {controller.name or 'the controller'}"
-            out.append(f"the {what} is unstable sampled at {rate:g} Hz (spectral radius {s[loop]:.4g} >= 1 at hover): "
-                       "expect a lost or oscillating flight; a faster control rate (--timestep) or a smaller gamma is needed")
+    for loop, radius in s.items():
+        if loop in ("control_period", "stable") or not radius >= 1.0:
+            continue
+        what = "LQR baseline (K_l)" if loop == "baseline" else f"{loop} loop of {controller.name or 'the controller'}"
+        out.append(f"the {what} is unstable sampled at {rate:g} Hz (spectral radius {radius:.4g} >= 1 at hover): "
+                   "expect a lost or oscillating flight; a faster control rate (--timestep) or a smaller gamma is needed")
     return out
 
 
 def make_controller(name: str, design, options: dict):
-    """``controllers.make(name, design, **options)`` for the control period ``design.dt``: a
-    controller whose factory takes an adaptation gain ``gamma`` (the built-in adaptive family,
-    or a user's with the same option) and is flown slower than 1 kHz gets that gain's default
-    scaled by :func:`controllers.design.adaptation_gain_scale`, unless ``gamma`` is given."""
-    import inspect
-
+    """``controllers.make(name, design, **options)`` for the control period ``design.dt``, then
+    rebuilt with the options the controller asks for at that period if it asks
+    (:meth:`controllers.base.Controller.rate_options`: by default it does not; the built-in
+    adaptive family, flown slower than 1 kHz without a ``gamma``, asks for its default gain
+    scaled by :func:`controllers.design.adaptation_gain_scale`)."""
     import controllers
-    from controllers.design import adaptation_gain_scale
 
-    scale = adaptation_gain_scale(design.dt)
-    default = controllers.options_of(name).get("gamma", inspect.Parameter.empty)
-    if scale != 1.0 and "gamma" not in options and isinstance(default, (int, float)):
-        options = {**options, "gamma": default * scale}
-    return controllers.make(name, design, **options)
+    ctrl = controllers.make(name, design, **options)
+    asked = ctrl.rate_options(dict(options))
+    if asked is None:
+        return ctrl
+    if not isinstance(asked, dict):
+        raise ConfigError(f"controller {name!r}: rate_options() must return a dict of options or None, "
+                          f"got {type(asked).__name__}")
+    return controllers.make(name, design, **asked)
