@@ -114,7 +114,7 @@ def main(args: argparse.Namespace) -> int:
                   f"{'-' if mg['phase_margin_deg'] is None else format(mg['phase_margin_deg'], '.1f')} deg, "
                   f"largest motor time constant {ms(mg['motor_tau_max_s'])} ({mg['loop']})")
         dl = rep["discrete_loop"]
-        radii = ", ".join(f"{k} {v:.6f}" for k, v in dl.items() if k in ("baseline", "adaptive"))
+        radii = ", ".join(f"{k} {v:.6f}" for k, v in dl.items() if k not in ("control_period", "stable"))
         print(f"{name}: sampled loop at {1 / dl['control_period']:g} Hz {'stable' if dl['stable'] else 'UNSTABLE'} "
               f"(spectral radius {radii})")
         if "models" not in rep:

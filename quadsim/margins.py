@@ -341,9 +341,9 @@ def margins_of(ctrl, name: str | None = None) -> dict:
     """Margins of the controller object ``ctrl`` on its design's hover linearisation (A, B):
     ``{"controller": name, **loop_report(...)}`` of its
     :meth:`~controllers.base.Controller.linear_loop`, or ``loop`` None with ``reasons["loop"]``
-    when it returns None. ``name`` defaults to ``ctrl.name``. ConfigError, naming the expected
+    when it returns None. ``name`` defaults to ``ctrl.name`` (else the class name). ConfigError, naming the expected
     shapes, for a description that does not fit the plant."""
-    name = name if name is not None else ctrl.name
+    name = name if name is not None else (ctrl.name or type(ctrl).__name__)
     ref = ctrl.linear_loop()
     if ref is None:
         return {"controller": name, "loop": None, "reasons": {"loop": NO_LINEAR_LOOP}}

@@ -19,6 +19,7 @@ The controllers are then designed for the control period they actually run at
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 from quadsim.errors import ConfigError
@@ -112,7 +113,7 @@ def loop_stability(controller, design, points=None) -> dict:
     out = {"control_period": design.dt, "baseline": spectral_radius(design, None)}
     own = controller.sampled_loops(list(points or []))
     for key, value in own.items():
-        if key in ("control_period", "baseline", "stable") or not isinstance(value, (int, float)) or isinstance(value, bool):
+        if key in ("control_period", "baseline", "stable") or not isinstance(value, numbers.Real) or isinstance(value, bool):
             raise ConfigError(f"controller {controller.name or type(controller).__name__!r}: sampled_loops() must map "
                               f"loop names other than control_period, baseline and stable to numbers, got {key!r}: {value!r}")
         out[key] = float(value)
@@ -140,14 +141,25 @@ def make_controller(name: str, design, options: dict):
     rebuilt with the options the controller asks for at that period if it asks
     (:meth:`controllers.base.Controller.rate_options`: by default it does not; the built-in
     adaptive family, flown slower than 1 kHz without a ``gamma``, asks for its default gain
-    scaled by :func:`controllers.design.adaptation_gain_scale`)."""
-    import controllers
-
-    ctrl = controllers.make(name, design, **options)
+    scaled by :func:`controllers.design.adaptation_gain_scale`). A controller whose factory
+    leaves its ``name`` empty is given the registered ``name`` (the warnings name it)."""
+    ctrl = _build(name, design, options)
     asked = ctrl.rate_options(dict(options))
     if asked is None:
         return ctrl
     if not isinstance(asked, dict):
         raise ConfigError(f"controller {name!r}: rate_options() must return a dict of options or None, "
                           f"got {type(asked).__name__}")
-    return controllers.make(name, design, **asked)
+    return _build(name, design, asked)
+
+
+def _build(name: str, design, options: dict):
+    import controllers
+
+    ctrl = controllers.make(name, design, **options)
+    if not ctrl.name:
+        try:
+            ctrl.name = name
+        except AttributeError:  # a controller with read-only attributes keeps its own
+            pass
+    return ctrl

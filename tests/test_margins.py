@@ -264,3 +264,93 @@ def test_a_controller_without_a_linear_model_is_reported_not_raised(design, monk
     rep = margins.controller_margins("zz-hold", design)
     assert rep["loop"] is None and "no linear model" in rep["reasons"]["loop"]
     json.dumps(rep, allow_nan=False)
+
+
+# ------------------------------------------------- margins ask the controller (issue 20 item 7)
+
+EXAMPLE = __import__("pathlib").Path(__file__).resolve().parents[1] / "examples" / "plugins" / "my_plugin.py"
+
+
+@pytest.fixture(scope="module")
+def margins_pd(tmp_path_factory):
+    """The README's hover-pd (examples/plugins/my_plugin.py, its controller only) as a plugin
+    file outside the repository, ``zz-margins-pd``, and subclasses that describe themselves:
+    ``zz-margins-pd-lqr`` as the LQR gains' state feedback, ``zz-margins-pd-l1`` as the L1
+    reference system at K = 40, ``zz-margins-pd-bad`` with a wrong shape."""
+    text = EXAMPLE.read_text().split("@faults.register")[0].replace('"hover-pd"', '"zz-margins-pd"')
+    text += (
+        "\nfrom controllers.linear import l1_reference_loop, lqr_loop, state_feedback\n\n\n"
+        "@controllers.register('zz-margins-pd-lqr')\n"
+        "class AsLQR(HoverPD):\n"
+        "    def linear_loop(self):\n"
+        "        return lqr_loop(self.gain * self.design.k_l)\n\n\n"
+        "@controllers.register('zz-margins-pd-l1')\n"
+        "class AsL1(HoverPD):\n"
+        "    def linear_loop(self):\n"
+        "        return l1_reference_loop(self.design.k_l, 40.0)\n\n\n"
+        "@controllers.register('zz-margins-pd-bad')\n"
+        "class Bad(HoverPD):\n"
+        "    def linear_loop(self):\n"
+        "        return state_feedback(self.design.k_l[:, :6], 'six states')\n"
+    )
+    from controllers.base import _REGISTRY
+    from quadsim.plugins import load_plugin_file
+
+    path = tmp_path_factory.mktemp("margins_plugin") / "margins_pd.py"
+    path.write_text(text)
+    load_plugin_file(path)
+    yield str(path)
+    for name in ['zz-margins-pd', 'zz-margins-pd-lqr', 'zz-margins-pd-l1', 'zz-margins-pd-bad']:  # later tests check every registered controller
+        _REGISTRY.pop(name, None)
+
+
+def _design_check(capsys, plugin, *names):
+    from quadsim import cli
+
+    argv = ["design-check", "--json", "--plugin", plugin]
+    for name in names:
+        argv += ["--controller", name]
+    code = cli.main(argv)
+    captured = capsys.readouterr()
+    return code, (json.loads(captured.out) if code == 0 else captured.err)
+
+
+def _numbers(rep):
+    return {k: v for k, v in rep.items() if k != "controller"}
+
+
+def test_a_plugin_controller_gets_margins_through_the_defaults(capsys, margins_pd):
+    """hover-pd does not describe itself: design-check reports its margins as not available,
+    with the reason, and checks only the design's baseline sampled (LQR's number)."""
+    code, out = _design_check(capsys, margins_pd, "lqr", "zz-margins-pd")
+    assert code == 0
+    rep = out["controllers"]["zz-margins-pd"]
+    assert rep["margins"] == {"controller": "zz-margins-pd", "loop": None, "reasons": {"loop": margins.NO_LINEAR_LOOP}}
+    assert rep["discrete_loop"] == out["controllers"]["lqr"]["discrete_loop"]
+    assert set(rep["discrete_loop"]) == {"control_period", "baseline", "stable"}
+
+
+def test_a_plugin_that_describes_its_loop_gets_its_own_margins(capsys, margins_pd, design):
+    """A plugin wrapping the LQR gains has LQR's margins, number for number (and its sampled
+    loop the baseline's); one that describes the L1 reference system has l1's at that K."""
+    code, out = _design_check(capsys, margins_pd, "lqr", "zz-margins-pd-lqr")
+    assert code == 0
+    lqr, mine = out["controllers"]["lqr"], out["controllers"]["zz-margins-pd-lqr"]
+    assert _numbers(mine["margins"]) == _numbers(lqr["margins"])
+    assert mine["margins"]["delay_margin_s"] == pytest.approx(0.0915, abs=5e-4)  # docs/controllers.md
+    assert mine["discrete_loop"]["linear"] == pytest.approx(lqr["discrete_loop"]["baseline"], rel=1e-12)
+    import controllers as ctl
+
+    assert _numbers(margins.margins_of(ctl.make("zz-margins-pd-l1", design))) == \
+        _numbers(margins.controller_margins("l1", design, k_filter=40.0))
+    # Half the gains is another loop, with its own numbers.
+    half = margins.margins_of(ctl.make("zz-margins-pd-lqr", design, gain=0.5), "zz-margins-pd-lqr")
+    assert half["controller"] == "zz-margins-pd-lqr" and half["loop"] == "baseline u_p = K_l x"
+    assert abs(half["delay_margin_s"] - mine["margins"]["delay_margin_s"]) > 1e-3
+
+
+def test_a_description_of_the_wrong_shape_is_one_line_naming_it(capsys, margins_pd):
+    code, err = _design_check(capsys, margins_pd, "zz-margins-pd-bad")
+    assert code == 2
+    (line,) = err.strip().splitlines()
+    assert "zz-margins-pd-bad" in line and "linear_loop()" in line and "b_x has shape (0, 6), expected (0, 12)" in line

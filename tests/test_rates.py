@@ -174,3 +174,149 @@ def test_a_flight_at_a_rate_where_its_design_is_unstable_says_so(capsys):
     assert f"warning: {warning}" in err
     quiet, _ = _run_json(capsys, "--controller", "lqr", "--duration", "1")
     assert quiet["design_warnings"] == []
+
+
+# ------------------------------------------- the rate policy asks the controller (issue 20 item 7)
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugins" / "my_plugin.py"
+
+
+@pytest.fixture(scope="module")
+def rates_pd(tmp_path_factory):
+    """The README's hover-pd controller (examples/plugins/my_plugin.py, its controller only) as a
+    plugin file outside the repository, registered as ``zz-rates-pd``, plus a subclass that
+    describes itself as the LQR state feedback, ``zz-rates-pd-linear``."""
+    from controllers.base import _REGISTRY
+    from quadsim.plugins import load_plugin_file
+
+    text = EXAMPLE.read_text().split("@faults.register")[0].replace('"hover-pd"', '"zz-rates-pd"')
+    text += (
+        "\nfrom controllers.linear import state_feedback\n\n\n"
+        "@controllers.register('zz-rates-pd-linear')\n"
+        "class Linear(HoverPD):\n"
+        "    def linear_loop(self):\n"
+        "        return state_feedback(self.gain * self.design.k_l, 'gain K_l x')\n"
+    )
+    path = tmp_path_factory.mktemp("rates_plugin") / "rates_pd.py"
+    path.write_text(text)
+    load_plugin_file(path)
+    yield path
+    for name in ['zz-rates-pd', 'zz-rates-pd-linear']:  # later tests check every registered controller
+        _REGISTRY.pop(name, None)
+
+
+def test_a_plugin_controller_gets_the_default_rate_plan(rates_pd, monkeypatch):
+    """No override: no option is rescaled at 100 Hz (not even one named gamma), and the sampled
+    check is the design's baseline alone, the number controllers.discrete gives."""
+    from quadsim.rates import loop_stability, make_controller
+
+    design = _design(None, 0.01)
+    ctrl = make_controller("zz-rates-pd", design, {})
+    assert ctrl.gain == 1.0 and ctrl.rate_options({}) is None
+    s = loop_stability(ctrl, design)
+    assert set(s) == {"control_period", "baseline", "stable"}
+    assert s["baseline"] == spectral_radius(design, None) and s["stable"] is True
+    ro = Rollout(Scenario(controller="zz-rates-pd", control_rate=100.0, duration=1.0))
+    assert (ro.substeps, ro.controller.gain, ro.design_warnings) == (10, 1.0, [])
+
+    class WithGamma(controllers.Controller):  # an option named gamma means nothing to the policy
+        def __init__(self, design, gamma: float = 1000.0):
+            super().__init__(design)
+            self.gamma = gamma
+
+        def reset(self, x0):
+            pass
+
+        def compute(self, t, x, r):
+            return self.design.u_eq.copy()
+
+    from controllers.base import _REGISTRY
+
+    monkeypatch.setitem(_REGISTRY, "zz-rates-gamma", WithGamma)
+    assert make_controller("zz-rates-gamma", design, {}).gamma == 1000.0
+
+
+def test_a_plugin_with_a_linear_loop_gets_its_own_sampled_loop(rates_pd):
+    """linear_loop() = gain K_l x: the default sampled_loops() samples it, ``linear``; with gain 1
+    it is the baseline, and at 10 Hz (baseline unstable) both loops are named in the warnings."""
+    from quadsim.rates import design_warnings, loop_stability, make_controller
+
+    design = _design(None, 0.001)
+    s = loop_stability(make_controller("zz-rates-pd-linear", design, {}), design)
+    assert s["linear"] == pytest.approx(s["baseline"], rel=1e-12, abs=0)
+    slow = _design(None, 0.1)
+    for gain in (1.0, 0.5):  # at half the gain the plugin's own loop is stable sampled at 10 Hz
+        ctrl = make_controller("zz-rates-pd-linear", slow, {"gain": gain})
+        lines = design_warnings(ctrl, slow)
+        radius = float(np.max(np.abs(np.linalg.eigvals(discrete_loop_with_gain(slow, gain)))))
+        assert loop_stability(ctrl, slow)["linear"] == pytest.approx(radius, rel=1e-12)
+        assert (radius >= 1.0) == (gain == 1.0) and len(lines) == (2 if gain == 1.0 else 1)
+        assert "LQR baseline (K_l) is unstable sampled at 10 Hz" in lines[0]
+        if gain == 1.0:
+            assert (f"linear loop of zz-rates-pd-linear is unstable sampled at 10 Hz "
+                    f"(spectral radius {radius:.4g}") in lines[1]
+
+
+def discrete_loop_with_gain(design, gain):
+    """exp(A dt) + int_0^dt exp(A s) ds B (gain K_l): the ZOH-sampled state feedback, built here."""
+    e = scipy.linalg.expm(np.block([[design.a, design.b], [np.zeros((4, 16))]]) * design.dt)
+    return e[:12, :12] + e[:12, 12:] @ (gain * design.k_l)
+
+
+def test_sampled_transition_of_a_controller_with_states_is_the_closed_form():
+    """Plant x' = u, controller x_c' = x, u = c x_c + d_u u (so u = c x_c / (1 - d_u)) held over
+    dt: x+ = x + dt u, x_c+ = x_c + dt x + dt^2/2 u."""
+    from controllers.linear import LinearController, sampled_transition
+
+    c, d_u, dt = -3.0, 0.5, 0.1
+    ctrl = LinearController(np.zeros((1, 1)), np.ones((1, 1)), np.zeros((1, 1)), np.array([[c]]),
+                            np.zeros((1, 1)), np.array([[d_u]]), "integral")
+    g = c / (1 - d_u)
+    want = np.array([[1.0, dt * g], [dt, 1.0 + dt * dt / 2 * g]])
+    np.testing.assert_allclose(sampled_transition(np.zeros((1, 1)), np.ones((1, 1)), ctrl, dt), want, rtol=1e-12)
+
+
+def test_a_plugin_that_overrides_the_policy_gets_its_own(monkeypatch):
+    """rate_options() rebuilds with the options it asks for (not when the user set them);
+    sampled_loops() adds its radii; a wrong answer is one ConfigError naming the controller."""
+    from controllers.base import _REGISTRY
+    from quadsim.rates import loop_stability, make_controller
+
+    class PerPeriod(controllers.Controller):
+        name = "zz-per-period"
+
+        def __init__(self, design, gain: float = 1.0, loops=None):
+            super().__init__(design)
+            self.gain, self.loops = gain, loops
+
+        def reset(self, x0):
+            pass
+
+        def compute(self, t, x, r):
+            return self.design.u_eq.copy()
+
+        def rate_options(self, options):
+            return None if "gain" in options else {**options, "gain": self.gain * self.dt / 1e-3}
+
+        def sampled_loops(self, points):
+            return self.loops if self.loops is not None else {"mine": 0.25 * len(points)}
+
+    monkeypatch.setitem(_REGISTRY, "zz-per-period", PerPeriod)
+    design = _design(None, 0.01)
+    assert make_controller("zz-per-period", design, {}).gain == pytest.approx(10.0)
+    assert make_controller("zz-per-period", design, {"gain": 2.0}).gain == 2.0
+    assert make_controller("zz-per-period", _design(None, 0.001), {}).gain == pytest.approx(1.0)
+    ctrl = make_controller("zz-per-period", design, {})
+    s = loop_stability(ctrl, design, [np.zeros(12), np.zeros(12)])
+    assert s["mine"] == 0.5 and s["stable"] is True
+    for bad in ({"baseline": 0.1}, {"mine": "small"}):
+        with pytest.raises(ConfigError, match="zz-per-period.*sampled_loops"):
+            loop_stability(make_controller("zz-per-period", design, {"loops": bad}), design)
+
+
+def test_the_policy_and_the_margins_name_no_controller_class():
+    root = Path(__file__).resolve().parents[1] / "quadsim"
+    for module in ("rates.py", "margins.py", "design_check.py"):
+        text = (root / module).read_text()
+        for name in ("AdaptiveController", "controllers.adaptive", "controllers.lqr", "import LQR"):
+            assert name not in text, (module, name)
