@@ -5,8 +5,10 @@ Every registered controller is checked, a user's (``--plugin FILE.py``) included
 design it is built on (A_m = A + B K_l) for all, and what the controller itself reports through
 :meth:`quadsim.controllers.base.Controller.design_checks` (the adaptive family: P and condition (18)
 per model). Each also gets its loop margins at the plant input (:mod:`quadsim.analysis.margins`: the loop
-broken at each rotor on the hover linearisation; for L1 the reference system's), and the
-largest first-order motor time constant the linear loop tolerates, ``motor_tau_max_s``.
+broken at each rotor on the hover linearisation of the loop the controller describes,
+:meth:`~quadsim.controllers.base.Controller.linear_loop`; for L1 the reference system's; ``loop: null``
+with the reason for a controller that describes none), and the largest first-order motor time
+constant the linear loop tolerates, ``motor_tau_max_s``.
 
 All models of Section 5 share A_m, B and K (degraded models only pre-invert a rotor's
 command), so their checks coincide; they are still listed one by one so a user's model set
@@ -14,8 +16,9 @@ with different designs is checked the same way.
 
 The design is made for the control period it would be flown at (the rate policy of
 :mod:`quadsim.loop.rates`: the model file's timestep unless ``--timestep``), and each controller's
-``discrete_loop`` says whether its sampled loop, linearised at the flight's hover points, is
-stable at that period (:mod:`quadsim.controllers.discrete`).
+``discrete_loop`` says whether its sampled loops, linearised at the flight's hover points, are
+stable at that period (:func:`quadsim.loop.rates.loop_stability`: the design's baseline, and the
+loops of :meth:`~quadsim.controllers.base.Controller.sampled_loops`).
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ def check_all(model_path: str | None = None, control_rate: float = 1000.0,
     from quadsim.controllers.checks import design_report
     from quadsim.vehicle.analytic import AnalyticModel
     from quadsim.errors import ConfigError, QuadsimError, one_line
-    from quadsim.analysis.margins import controller_margins
+    from quadsim.analysis.margins import margins_of
     from quadsim.plant.physics import Plant
     from quadsim.loop.rates import hover_points, loop_stability, make_controller, plan_rates
     from quadsim.vehicle.model import load_vehicle
@@ -72,7 +75,7 @@ def check_all(model_path: str | None = None, control_rate: float = 1000.0,
         try:
             ctrl = make_controller(name, design, {})
             extra = ctrl.design_checks()
-            margins = controller_margins(name, design)
+            margins = margins_of(ctrl, name)  # what the controller says its linear loop is
             discrete = loop_stability(ctrl, design, points)
         except QuadsimError:
             raise
@@ -111,7 +114,7 @@ def main(args: argparse.Namespace) -> int:
                   f"{'-' if mg['phase_margin_deg'] is None else format(mg['phase_margin_deg'], '.1f')} deg, "
                   f"largest motor time constant {ms(mg['motor_tau_max_s'])} ({mg['loop']})")
         dl = rep["discrete_loop"]
-        radii = ", ".join(f"{k} {v:.6f}" for k, v in dl.items() if k in ("baseline", "adaptive"))
+        radii = ", ".join(f"{k} {v:.6f}" for k, v in dl.items() if k not in ("control_period", "stable"))
         print(f"{name}: sampled loop at {1 / dl['control_period']:g} Hz {'stable' if dl['stable'] else 'UNSTABLE'} "
               f"(spectral radius {radii})")
         if "models" not in rep:
