@@ -77,6 +77,23 @@ def _sort_key(v: Any) -> tuple:
     return (0, float(v), "") if _is_number(v) else (1, 0.0, json.dumps(v))
 
 
+def _axis_values(rows: Sequence[dict[str, Any]], axis: str, values: dict[str, list[Any]]) -> list[Any]:
+    """The values of ``axis`` in ``rows``, sorted; None (drawn "unset") first if some row lacks
+    the axis: rows of a spec that did not sweep it, added to the database by an earlier
+    campaign (a value itself is never None: TOML has no null)."""
+    unset = [None] if any(axis not in r["axes"] for r in rows) else []
+    return unset + sorted(values[axis], key=_sort_key)
+
+
+def _index(values: list[Any], v: Any) -> int:
+    """Where ``v`` is in ``values`` (a NaN, which equals nothing, at the first NaN)."""
+    return next(i for i, x in enumerate(values) if x == v or (x != x and v != v))
+
+
+def _tick(v: Any) -> str:
+    return "unset" if v is None else _label(v)
+
+
 def plot_heatmap(rows: Sequence[dict[str, Any]], path: str | Path, axes: tuple[str, str] | None = None,
                  tolerance: float = RECOVERY_TOLERANCE) -> None:
     """One PNG: a panel of recovery rate per fault template (rows) x controller (columns), over
@@ -111,8 +128,8 @@ def plot_heatmap(rows: Sequence[dict[str, Any]], path: str | Path, axes: tuple[s
             pair = sorted(varying, key=lambda k: (-len(values[k]), -order.index(k)))[:2]
         xa = pair[0] if pair else None
         ya = pair[1] if len(pair) > 1 else None
-        xs = sorted(values[xa], key=_sort_key) if xa else [None]
-        ys = sorted(values[ya], key=_sort_key) if ya else [None]
+        xs = _axis_values(t_rows, xa, values) if xa else [None]
+        ys = _axis_values(t_rows, ya, values) if ya else [None]
         for j, ctrl in enumerate(ctrls):
             ax = grid[i, j]
             n = np.zeros((len(ys), len(xs)))
@@ -120,8 +137,8 @@ def plot_heatmap(rows: Sequence[dict[str, Any]], path: str | Path, axes: tuple[s
             for r in t_rows:
                 if r["controller"] != ctrl:
                     continue
-                xi = xs.index(r["axes"][xa]) if xa else 0
-                yi = ys.index(r["axes"][ya]) if ya else 0
+                xi = _index(xs, r["axes"].get(xa)) if xa else 0
+                yi = _index(ys, r["axes"].get(ya)) if ya else 0
                 n[yi, xi] += 1
                 k[yi, xi] += recovered(r, tolerance)
             rate = np.where(n > 0, k / np.maximum(n, 1), np.nan)
@@ -133,8 +150,8 @@ def plot_heatmap(rows: Sequence[dict[str, Any]], path: str | Path, axes: tuple[s
                     if n[yi, xi]:
                         ax.text(xi, yi, f"{int(k[yi, xi])}/{int(n[yi, xi])}", ha="center", va="center",
                                 fontsize=7)
-            ax.set_xticks(range(len(xs)), [_label(v) for v in xs] if xa else [""], fontsize=7)
-            ax.set_yticks(range(len(ys)), [_label(v) for v in ys] if ya else [""], fontsize=7)
+            ax.set_xticks(range(len(xs)), [_tick(v) for v in xs] if xa else [""], fontsize=7)
+            ax.set_yticks(range(len(ys)), [_tick(v) for v in ys] if ya else [""], fontsize=7)
             if xa:
                 ax.set_xlabel(xa, fontsize=8)
             if ya:
