@@ -29,10 +29,13 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import shutil
+import stat
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 from quadsim.errors import ConfigError
@@ -86,14 +89,69 @@ def configure(parser: argparse.ArgumentParser) -> None:
 #: The list of files ``quadsim paper`` wrote into its --out directory (relative paths): only
 #: these it may replace or remove there on a later run.
 MANIFEST = ".quadsim-paper.json"
+#: What ``quadsim paper`` writes into --out: REPORT.md, summary.json, its figures (``NAME.png``,
+#: NAME lower-case letters, digits and underscores) and, with --save-rrd, ``recordings/KEY.rrd``.
+#: A manifest entry naming anything else is not trusted (see :func:`_trusted`).
+PAPER_FILES = frozenset({"REPORT.md", "summary.json"})
+_FIGURE = re.compile(r"[a-z0-9_]+\.png")
+RECORDINGS = "recordings"
+_RECORDING = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*\.rrd")
 
 
-def _read_manifest(out: Path) -> tuple[set[str], set[str]]:
-    """(files, directories) quadsim wrote into ``out`` by an earlier run, from its manifest."""
+class ManifestWarning(UserWarning):
+    """A manifest in --out lists entries quadsim did not write there; they are left alone."""
+
+
+def paper_output(rel: str) -> bool:
+    """Whether ``rel`` (a path relative to --out) is a name ``quadsim paper`` writes."""
+    if rel in PAPER_FILES or _FIGURE.fullmatch(rel):
+        return True
+    head, _, name = rel.partition("/")
+    return head == RECORDINGS and "/" not in name and _RECORDING.fullmatch(name) is not None
+
+
+def _inside(out: Path, rel: str) -> bool:
+    """``out / rel`` lies in ``out`` with no symlink on the way (every parent a real directory)."""
+    parts = rel.split("/")
+    if rel.startswith("/") or "\0" in rel or any(p in ("", ".", "..") for p in parts):
+        return False
+    try:
+        d = out
+        for part in parts[:-1]:
+            d = d / part
+            if d.is_symlink() or (d.exists() and not d.is_dir()):
+                return False
+        return os.path.realpath(out / rel).startswith(os.path.realpath(out) + os.sep)
+    except OSError:  # a name too long for the file system, say: not one quadsim wrote
+        return False
+
+
+def _trusted(out: Path, rel: object, kind: str) -> bool | None:
+    """True: an entry of the manifest quadsim may replace or remove (a name it writes, inside
+    ``out``, a regular file or a real directory, never a symlink). None: such a name, but
+    nothing is there (nothing to remove, nothing to warn about). False otherwise."""
+    if not isinstance(rel, str) or not _inside(out, rel):
+        return False
+    if not (paper_output(rel) if kind == "file" else rel == RECORDINGS):
+        return False
+    try:
+        mode = (out / rel).lstat().st_mode
+    except FileNotFoundError:
+        return None
+    except OSError:
+        return False
+    return stat.S_ISREG(mode) if kind == "file" else stat.S_ISDIR(mode)
+
+
+def _read_manifest(out: Path) -> tuple[set[str], set[str], list[str]]:
+    """(files, directories) quadsim wrote into ``out`` by an earlier run, from its manifest, and
+    the entries of it that are not trusted (:func:`_trusted`): listed, but left alone."""
     path = out / MANIFEST
     if not path.exists():
-        return set(), set()
+        return set(), set(), []
     try:
+        if path.is_symlink() or not path.is_file():
+            raise ValueError("not a file")
         data = json.loads(path.read_text())
         files, dirs = data["files"], data.get("dirs", [])
         if not (isinstance(files, list) and isinstance(dirs, list)
@@ -102,7 +160,11 @@ def _read_manifest(out: Path) -> tuple[set[str], set[str]]:
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError):
         raise ConfigError(f"--out {out}: {MANIFEST} is not the list of files quadsim wrote; "
                           "give an empty or new directory") from None
-    return set(files), set(dirs)
+    verdicts = [(f, "file", _trusted(out, f, "file")) for f in files] + [(d, "dir", _trusted(out, d, "dir")) for d in dirs]
+    trusted_files = {f for f, kind, ok in verdicts if ok and kind == "file"}
+    trusted_dirs = {d for d, kind, ok in verdicts if ok is not False and kind == "dir"}
+    untrusted = list(dict.fromkeys(f for f, _, ok in verdicts if ok is False))
+    return trusted_files, trusted_dirs, untrusted
 
 
 def _files_in(d: Path) -> list[str]:
@@ -128,14 +190,20 @@ def check_out_dir(out: Path) -> tuple[set[str], set[str]]:
         raise ConfigError(f"--out {out}: directory {existing} is not writable")
     if not out.exists():
         return set(), set()
-    files, dirs = _read_manifest(out)
+    files, dirs, untrusted = _read_manifest(out)
     foreign = [f for f in _files_in(out) if f != MANIFEST and f not in files]
     if foreign:
         more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
-        raise ConfigError(f"--out {out} holds files quadsim did not write ({foreign[0]}{more}); give an empty "
-                          "or new directory (quadsim never deletes or replaces a user's files)")
+        listed = (f", listed in {MANIFEST} but not a file quadsim paper writes" if foreign[0] in untrusted
+                  else "")
+        raise ConfigError(f"--out {out} holds files quadsim did not write ({foreign[0]}{more}{listed}); give an "
+                          "empty or new directory (quadsim never deletes or replaces a user's files)")
     if not writable_dir(out):
         raise ConfigError(f"--out {out}: the directory is not writable")
+    if untrusted:
+        shown = ", ".join(untrusted[:3]) + (f" and {len(untrusted) - 3} more" if len(untrusted) > 3 else "")
+        warnings.warn(f"--out {out}: {MANIFEST} lists {len(untrusted)} entr{'y' if len(untrusted) == 1 else 'ies'} "
+                      f"quadsim paper did not write there ({shown}); left alone", ManifestWarning, stacklevel=2)
     return files, dirs
 
 
@@ -156,13 +224,16 @@ def place_outputs(tmp: Path, out: Path, previous: tuple[set[str], set[str]]) -> 
     manifest lists this run's files. A file that appeared in ``out`` during the run and is not
     quadsim's is never touched: ConfigError, with the results left in ``tmp``."""
     new_files = [f for f in _files_in(tmp) if f != MANIFEST]
+    unknown = [f for f in new_files if not paper_output(f)]
+    if unknown:  # quadsim's own mistake: a later run would not trust the manifest's entry
+        raise RuntimeError(f"quadsim paper wrote {unknown[0]}, a name paper.paper_output does not allow")
     new_dirs = {str(Path(f).parent) for f in new_files if str(Path(f).parent) != "."}
     if not out.exists():
         _write_manifest(tmp, set(new_files), new_dirs)
         tmp.rename(out)
         return
     old_files, old_dirs = previous
-    now_files, now_dirs = _read_manifest(out)
+    now_files, now_dirs, _ = _read_manifest(out)  # its untrusted entries were named by check_out_dir
     old_files, old_dirs = old_files | now_files, old_dirs | now_dirs
     for f in new_files:
         target = out / f
@@ -174,12 +245,12 @@ def place_outputs(tmp: Path, out: Path, previous: tuple[set[str], set[str]]) -> 
         (out / f).parent.mkdir(parents=True, exist_ok=True)
         os.replace(tmp / f, out / f)
     for f in sorted(old_files - set(new_files)):
-        target = out / f
-        if target.is_file() or target.is_symlink():
-            target.unlink()
+        if _trusted(out, f, "file"):  # still a regular file quadsim wrote, inside out: never a link
+            (out / f).unlink()
     for d in sorted(old_dirs - new_dirs, key=len, reverse=True):
-        with contextlib.suppress(OSError):  # only if empty: never a file of the user's
-            (out / d).rmdir()
+        if _trusted(out, d, "dir"):
+            with contextlib.suppress(OSError):  # only if empty: never a file of the user's
+                (out / d).rmdir()
     _write_manifest(out, set(new_files), new_dirs)
     shutil.rmtree(tmp)  # the fresh directory made for this run, now empty of results
 
@@ -200,7 +271,14 @@ def main(args: argparse.Namespace) -> int:
 
     check_workers(args.workers)
     out = Path(args.out)
-    previous = check_out_dir(out)  # before any flight: never a user's files, and writable
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ManifestWarning)
+        previous = check_out_dir(out)  # before any flight: never a user's files, and writable
+    for w in caught:
+        if issubclass(w.category, ManifestWarning):
+            print(f"quadsim paper: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     started = time.perf_counter()
     model = getattr(args, "model", None)
     vehicle_facts = _vehicle_facts(model)
