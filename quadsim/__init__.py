@@ -5,7 +5,10 @@ analytic hover linearisation of Souanef, Whidborne & Boubakir (2023), Eq. (8); f
 MuJoCo model while it flies.
 """
 
+from quadsim import mujoco_log as _mujoco_log
 from quadsim.errors import ConfigError, ModelError, QuadsimError, SpecError
+
+_mujoco_log.watch()  # MuJoCo's log never opens MUJOCO_LOG.TXT (installed when mujoco is imported)
 
 __all__ = ["ConfigError", "ModelError", "QuadsimError", "SpecError"]
 __version__ = "0.1.0"

@@ -9,11 +9,10 @@ analytic model to ~1e-11 m over 5 s, see ``quadsim compare``) and cheaper than i
 
 from __future__ import annotations
 
-import logging
-
 import mujoco
 import numpy as np
 
+from quadsim import mujoco_log
 from quadsim.errors import ConfigError
 from quadsim.frames import mujoco_to_paper, paper_to_mujoco
 from quadsim.vehicle import Vehicle, is_descendant
@@ -36,14 +35,9 @@ _INSTABILITY_WARNINGS = (
 INSTABILITY_WARNING_IDS = tuple(int(w) for w in _INSTABILITY_WARNINGS)
 
 
-def _mujoco_warning(message: str) -> None:
-    """MuJoCo's warning handler: one line on the ``quadsim.mujoco`` logger (stderr by default)
-    instead of MuJoCo's own, which also appends to MUJOCO_LOG.TXT in the working directory.
-    ``MjData.warning`` still counts every warning (the divergence check reads it)."""
-    logging.getLogger("quadsim.mujoco").warning("MuJoCo warning: %s", " ".join(str(message).split()))
-
-
-mujoco.set_mju_user_warning(_mujoco_warning)
+# MuJoCo's warnings as one line each on the ``quadsim.mujoco`` logger, and no MUJOCO_LOG.TXT
+# (quadsim/__init__.py installs this on MuJoCo's import already; here it is explicit).
+mujoco_log.install(mujoco)
 
 
 class Plant:

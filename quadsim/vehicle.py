@@ -118,7 +118,10 @@ def load_vehicle(
         key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
     except OSError:
         key = (str(path), 0, 0)  # _load_vehicle raises the one-line ModelError
-    cached = _load_cached(key, rotor_direction, float(payload))
+    from quadsim.mujoco_log import held
+
+    with held():  # MuJoCo's parse warnings after the load, or inside its one-line error
+        cached = _load_cached(key, rotor_direction, float(payload))
     return replace(cached, model=copy.copy(cached.model))
 
 
