@@ -143,6 +143,12 @@ def _trusted(out: Path, rel: object, kind: str) -> bool | None:
     return stat.S_ISREG(mode) if kind == "file" else stat.S_ISDIR(mode)
 
 
+def _shown(entry: str) -> str:
+    """A manifest entry as a warning shows it: printable, at most about 60 characters."""
+    text = entry if entry and entry.isprintable() else repr(entry)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _read_manifest(out: Path) -> tuple[set[str], set[str], list[str]]:
     """(files, directories) quadsim wrote into ``out`` by an earlier run, from its manifest, and
     the entries of it that are not trusted (:func:`_trusted`): listed, but left alone."""
@@ -160,7 +166,8 @@ def _read_manifest(out: Path) -> tuple[set[str], set[str], list[str]]:
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError):
         raise ConfigError(f"--out {out}: {MANIFEST} is not the list of files quadsim wrote; "
                           "give an empty or new directory") from None
-    verdicts = [(f, "file", _trusted(out, f, "file")) for f in files] + [(d, "dir", _trusted(out, d, "dir")) for d in dirs]
+    verdicts = ([(f, "file", _trusted(out, f, "file")) for f in files]
+                + [(d, "dir", _trusted(out, d, "dir")) for d in dirs])
     trusted_files = {f for f, kind, ok in verdicts if ok and kind == "file"}
     trusted_dirs = {d for d, kind, ok in verdicts if ok is not False and kind == "dir"}
     untrusted = list(dict.fromkeys(f for f, _, ok in verdicts if ok is False))
@@ -196,14 +203,15 @@ def check_out_dir(out: Path) -> tuple[set[str], set[str]]:
         more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
         listed = (f", listed in {MANIFEST} but not a file quadsim paper writes" if foreign[0] in untrusted
                   else "")
-        raise ConfigError(f"--out {out} holds files quadsim did not write ({foreign[0]}{more}{listed}); give an "
-                          "empty or new directory (quadsim never deletes or replaces a user's files)")
+        raise ConfigError(f"--out {out} holds files quadsim did not write ({foreign[0]}{more}{listed}); "
+                          "give an empty or new directory (quadsim never deletes or replaces a user's files)")
     if not writable_dir(out):
         raise ConfigError(f"--out {out}: the directory is not writable")
     if untrusted:
-        shown = ", ".join(untrusted[:3]) + (f" and {len(untrusted) - 3} more" if len(untrusted) > 3 else "")
-        warnings.warn(f"--out {out}: {MANIFEST} lists {len(untrusted)} entr{'y' if len(untrusted) == 1 else 'ies'} "
-                      f"quadsim paper did not write there ({shown}); left alone", ManifestWarning, stacklevel=2)
+        n = len(untrusted)
+        shown = ", ".join(map(_shown, untrusted[:3])) + (f" and {n - 3} more" if n > 3 else "")
+        warnings.warn(f"--out {out}: {MANIFEST} lists {n} entr{'y' if n == 1 else 'ies'} quadsim paper did not "
+                      f"write there ({shown}); left alone", ManifestWarning, stacklevel=2)
     return files, dirs
 
 

@@ -64,6 +64,19 @@ def _encode(kind: str, value: Any) -> Any:
     return value
 
 
+def _affinity(declared: str) -> str:
+    """SQLite's type affinity of a declared column type (its rules, in their order)."""
+    if "INT" in declared:
+        return "INTEGER"
+    if any(t in declared for t in ("CHAR", "CLOB", "TEXT")):
+        return "TEXT"
+    if "BLOB" in declared or not declared:
+        return "BLOB"
+    if any(t in declared for t in ("REAL", "FLOA", "DOUB")):
+        return "REAL"
+    return "NUMERIC"
+
+
 class BadValue(ValueError):
     """A stored value that is not what quadsim writes in its column; the message says what."""
 
@@ -254,13 +267,14 @@ class ResultsDB:
             raise ConfigError(f"{self.path}: its table 'rollouts' is not a campaign's (no {missing[0]!r})")
         for c, kind in [(c, _kind(c)) for c in BASE_COLUMNS] + list(METRIC_COLUMNS.items()):
             if c not in declared:
-                raise ConfigError(f"{self.path}: its table 'rollouts' has no column {c!r}, which quadsim writes; "
-                                  "quadsim reads only tables as it made them")
-            if declared[c] != _SQL_TYPES[kind]:
+                raise ConfigError(f"{self.path}: its table 'rollouts' has no column {c!r}, which quadsim "
+                                  "writes; quadsim reads only tables as it made them")
+            if _affinity(declared[c]) != _SQL_TYPES[kind]:
                 raise ConfigError(f"{self.path}: column {c!r} of its table 'rollouts' is declared "
                                   f"{declared[c] or 'without a type'}, quadsim writes {_SQL_TYPES[kind]} there")
         if not any(r[1] == "key" and r[5] for r in info):
-            raise ConfigError(f"{self.path}: its table 'rollouts' is not a campaign's ('key' is not its primary key)")
+            raise ConfigError(f"{self.path}: its table 'rollouts' is not a campaign's "
+                              "('key' is not its primary key)")
 
     def _close_quietly(self) -> None:
         conn = getattr(self, "conn", None)
