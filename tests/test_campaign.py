@@ -171,7 +171,7 @@ def test_sigkill_then_rerun_resumes_without_loss_or_duplicates(pool_db, spec_fil
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     args = ["campaign", str(spec_file), "--out", str(db), "--workers", "2"]
     log = open(tmp_path / "stderr.txt", "wb")  # a file, not a pipe: MuJoCo warnings cannot block it
-    proc = subprocess.Popen([sys.executable, "-m", "quadsim.cli.app", *args], env=env, stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen([sys.executable, "-m", "quadsim", *args], env=env, stdout=subprocess.DEVNULL,
                             stderr=log, start_new_session=True)
     try:
         deadline = time.monotonic() + 300  # a guard against a hang, not a timing assertion

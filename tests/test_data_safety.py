@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from quadsim import cli
+from quadsim.cli import app as cli
 from quadsim.errors import ConfigError, ModelError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -65,7 +65,8 @@ def stub_paper(monkeypatch):
     """``quadsim paper`` with its flights stubbed: it writes REPORT.md, summary.json and one
     figure as the real command does (through a fresh directory and place_outputs). Returns the
     list of calls that would have flown, which a refused --out must leave empty."""
-    from quadsim import campaign, envelope, paper
+    from quadsim import campaign
+    from quadsim.report import envelope, paper
 
     flown: list[str] = []
 
@@ -166,7 +167,7 @@ def test_symlinks_in_out_are_never_followed_or_removed(tmp_path, stub_paper, cap
 def test_a_file_replaced_by_a_symlink_during_the_run_is_not_followed(tmp_path):
     """The check before the flights trusts a regular file; if it is a symlink by the time the
     stale files are removed, it is left (and its target too)."""
-    from quadsim.paper import check_out_dir, place_outputs
+    from quadsim.report.paper import check_out_dir, place_outputs
 
     (tmp_path / "notes.txt").write_bytes(MINE)
     out = tmp_path / "paper_out"
@@ -190,7 +191,7 @@ def test_a_file_replaced_by_a_symlink_during_the_run_is_not_followed(tmp_path):
     "REPORT.md/", "", "notes\x00.png", "x" * 5000 + ".png", "notes.txt", "recordings/deep/a.rrd", "Photo.PNG",
 ])
 def test_every_hostile_manifest_entry_is_named_and_none_is_trusted(tmp_path, entry):
-    from quadsim.paper import ManifestWarning, check_out_dir
+    from quadsim.report.paper import ManifestWarning, check_out_dir
 
     (tmp_path / "notes.txt").write_bytes(MINE)
     out = tmp_path / "paper_out"
@@ -224,7 +225,7 @@ def nan_models(d: Path) -> tuple[Path, Path]:
 def quadsim_in(cwd: Path, *args: str) -> subprocess.CompletedProcess:
     """The program itself, in a fresh interpreter, in ``cwd`` (this worktree's modules)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    return subprocess.run([sys.executable, "-m", "quadsim.cli", *args], cwd=cwd, env=env, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "quadsim", *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=300)
 
 
@@ -275,7 +276,7 @@ def test_mujoco_imported_anywhere_after_quadsim_writes_no_log(log_trap):
     """No quadsim module that loads models is imported: the handlers come with mujoco's import."""
     nan_pos, _ = nan_models(log_trap)
     code = ("import quadsim, sys, mujoco\n"
-            "assert 'quadsim.plant' not in sys.modules and 'quadsim.vehicle' not in sys.modules\n"
+            "assert 'quadsim.plant.physics' not in sys.modules and 'quadsim.vehicle.model' not in sys.modules\n"
             f"mujoco.MjModel.from_xml_path({str(nan_pos)!r})\n"
             f"mujoco.MjModel.from_xml_string({NAN_XML!r})\n")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -355,7 +356,7 @@ def key_of_row(db: Path, rowid: int) -> str:
 
 @pytest.fixture
 def no_flight(monkeypatch):
-    from quadsim.campaign import cli as campaign_cli
+    from quadsim.cli import campaign as campaign_cli
 
     def forbidden(*a, **k):
         raise AssertionError("a refused database must be refused before any rollout")

@@ -39,7 +39,7 @@ def no_flight(monkeypatch):
     """Any flight, recording read or campaign run fails the test: refusals come before them."""
     from quadsim.viz import replay
     from quadsim.loop import rollout as sim
-    from quadsim.campaign import cli as campaign_cli
+    from quadsim.cli import campaign as campaign_cli
 
     def forbidden(*args, **kwargs):
         raise AssertionError("work was done before the output paths were checked")
@@ -374,7 +374,7 @@ def test_an_interrupt_that_left_a_string_exec_still_exits_130(tmp_path):
     plugin.write_text('exec("raise KeyboardInterrupt")\n')
     repo = Path(__file__).resolve().parent.parent
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.run([sys.executable, "-m", "quadsim.cli.app", "run", "--plugin", str(plugin), *SHORT,
+    proc = subprocess.run([sys.executable, "-m", "quadsim", "run", "--plugin", str(plugin), *SHORT,
                            "--export", str(tmp_path / "k.csv")],
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600, check=False)
     assert (proc.returncode, proc.stderr) == (130, "quadsim run: interrupted\n")

@@ -130,7 +130,7 @@ def test_an_installed_package_registers_through_its_entry_points(tmp_path):
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
                     "--no-index", "--target", str(target), str(pkg)], check=True, capture_output=True)
     env = {"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
-    proc = subprocess.run([sys.executable, "-m", "quadsim.cli.app", "run", "--controller", "hover-pd",
+    proc = subprocess.run([sys.executable, "-m", "quadsim", "run", "--controller", "hover-pd",
                            "--fault", "weak:rotor=1,factor=0.9@1", "--duration", "2", "--json"],
                           capture_output=True, text=True, env={**env, "QUADSIM_CACHE_DIR": str(tmp_path / "c")},
                           cwd=tmp_path)
