@@ -2,14 +2,14 @@
 
 From the analytic model's A, B (Eq. 8) this computes once, at design time:
 
-- the baseline gain K_l (Eq. 10) by LQR (python-control ``lqr``) so that A_m = A + B K_l is
+- the baseline gain K_l (Eq. 10) by LQR (:func:`lqr`) so that A_m = A + B K_l is
   Hurwitz. Weights (the paper gives no K_l): Q = diag(1 x6 for velocities and rates,
   10 x6 for positions and angles), R = 1e-3 I (u in V^2). Poles of A_m: -2.2 +- 2.2j (twice),
   -2.6 +- 1.6j, -3.2 (twice), -3.3, -10.5, -14.3 (twice) for the X-pro. For another vehicle
   (another size, commands in other units) R is scaled so that its closed loop has the X-pro's
   time scales (:func:`input_weight`; exactly 1e-3 I for the X-pro);
 - the reference prefilter K_g = -(C A_m^-1 B)^-1 with C selecting [X, Y, Z, psi];
-- the Lyapunov solution P of A_m^T P + P A_m = -Q_lyap (``control.lyap(A_m.T, Q_lyap)``);
+- the Lyapunov solution P of A_m^T P + P A_m = -Q_lyap (:func:`lyap`);
 - B_u, an orthonormal basis of the null space of B^T (12 x 8), for the unmatched terms;
 - the zero-order-hold discretisation of A_m at the control period, for the state predictors.
 
@@ -28,7 +28,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 import scipy.linalg
 
@@ -40,6 +39,33 @@ LQR_Q = np.diag([1.0] * 6 + [10.0] * 6)
 LQR_R = 1e-3 * np.eye(4)
 #: The control period the paper's adaptation gains are meant for [s] (1 kHz).
 ADAPTATION_REFERENCE_PERIOD = 1e-3
+
+
+def lqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The LQR gain G (u = -G x) for xdot = A x + B u and cost x'Q x + u'R u: SciPy's
+    continuous Riccati solution X, then G = R^-1 B'X. These are the very calls python-control's
+    ``lqr`` makes without slycot (``control.mateqn.care``, method ``scipy``), with the same
+    array conversions, so the gains are bit for bit those of ``control.lqr``; importing
+    python-control (which imports scipy.signal and matplotlib) cost a second of every start-up."""
+    a, b = (np.array(m, ndmin=2, dtype=float) for m in (a, b))
+    q, r = (_symmetric(np.array(m, ndmin=2, dtype=float), name) for m, name in ((q, "Q"), (r, "R")))
+    x = scipy.linalg.solve_continuous_are(a, b, q, r)
+    return np.linalg.solve(r, b.T @ x)
+
+
+def lyap(a: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """X with A X + X A' + Q = 0: ``control.lyap(A, Q)`` without slycot, bit for bit (SciPy's
+    ``solve_continuous_lyapunov(A, -Q)`` on the same array copies)."""
+    a = np.array(a, ndmin=2)
+    q = _symmetric(np.array(q, ndmin=2), "Q_lyap")
+    return scipy.linalg.solve_continuous_lyapunov(a, -q)
+
+
+def _symmetric(m: np.ndarray, name: str) -> np.ndarray:
+    """``m`` if square and symmetric to within one ulp of 1 (python-control's test), else ConfigError."""
+    if m.ndim != 2 or m.shape[0] != m.shape[1] or not (np.abs(m - m.T) < np.finfo(float).eps).all():
+        raise ConfigError(f"the design weight {name} must be a symmetric square matrix, got shape {m.shape}")
+    return m
 
 
 def adaptation_gain_scale(dt: float) -> float:
@@ -123,14 +149,14 @@ def make_design(
         raise ConfigError(f"control period must be positive, got {dt}")
     a, b = model.linearise()
     c = output_matrix()
-    gain, _, _ = control.lqr(a, b, LQR_Q if lqr_q is None else lqr_q, input_weight(model) if lqr_r is None else lqr_r)
+    gain = lqr(a, b, LQR_Q if lqr_q is None else lqr_q, input_weight(model) if lqr_r is None else lqr_r)
     k_l = -np.asarray(gain)
     a_m = a + b @ k_l
     if np.max(np.linalg.eigvals(a_m).real) >= 0:
         raise ConfigError("A_m = A + B K_l is not Hurwitz; check the LQR weights")
     k_g = -np.linalg.inv(c @ np.linalg.solve(a_m, b))
     q = np.eye(12) if q_lyap is None else q_lyap
-    p = np.asarray(control.lyap(a_m.T, q))
+    p = np.asarray(lyap(a_m.T, q))
     p = 0.5 * (p + p.T)
     b_u = scipy.linalg.null_space(b.T)
     # ZOH discretisation of xdot = A_m x + v via the augmented matrix exponential.

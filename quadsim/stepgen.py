@@ -28,10 +28,13 @@ import importlib
 import importlib.util
 import os
 import sys
+import sysconfig
 import tempfile
 import types
 from collections.abc import Sequence
 from pathlib import Path
+
+import numpy as np
 
 from quadsim.errors import ConfigError
 
@@ -119,10 +122,68 @@ def _names(code: types.CodeType):
             yield from _names(const)
 
 
-def dependency_digest(functions: Sequence, salt: str = "") -> str:
-    """SHA-256 over the source files and constants that compiling ``functions`` (numba
-    dispatchers or plain functions) can reach: each function's module file, and recursively every
-    dispatcher, module and constant its code names through its globals."""
+#: The project's own top-level packages. Their folders (wherever they are installed) are the
+#: roots the digest reads below; the lead's move under ``quadsim`` leaves only the first.
+PACKAGES = ("quadsim", "controllers", "faults")
+
+
+def _package_roots(names) -> list[Path]:
+    """The folders of the packages ``names`` (a plain module: its file), resolved; a name
+    that cannot be found is skipped."""
+    roots = []
+    for name in names:
+        module = sys.modules.get(name)
+        if module is not None:
+            locations = list(getattr(module, "__path__", None) or [])
+            origin = getattr(module, "__file__", None)
+        else:
+            try:
+                spec = importlib.util.find_spec(name)  # a top-level name: found, not imported
+            except (ImportError, ValueError):
+                spec = None
+            if spec is None:
+                continue
+            locations, origin = list(spec.submodule_search_locations or []), spec.origin
+        paths = locations or ([origin] if origin and os.path.isfile(origin) else [])
+        roots.extend(Path(p).resolve() for p in paths)
+    return roots
+
+
+def _own_roots(kernel_modules: Sequence = ()) -> list[Path]:
+    """Where the files a step's digest may read live: the project's packages, the user's plugin
+    files (:mod:`quadsim.plugins`) and, for each kernel's module, its top-level package (an
+    installed plugin package) or its own file. Never the standard library or site-packages as
+    such: a folder that holds the interpreter's or other distributions' modules is no root."""
+    from quadsim import plugins
+
+    tops = {m.__name__.partition(".")[0] for m in kernel_modules}
+    roots = _package_roots((*PACKAGES, *sorted(tops)))
+    roots.extend(Path(f).resolve() for f in plugins._loaded_files)
+    for m in kernel_modules:
+        if getattr(m, "__file__", None):
+            roots.append(Path(m.__file__).resolve())
+    shared = {Path(p).resolve() for p in (*sysconfig.get_paths().values(), *sys.path) if p}
+    return sorted({r for r in roots if r not in shared})
+
+
+def _under(path: Path, roots: Sequence[Path]) -> bool:
+    return any(path == r or r in path.parents for r in roots)
+
+
+def _module_file(module) -> Path | None:
+    f = getattr(module, "__file__", None) if module is not None else None
+    return Path(f).resolve() if f else None
+
+
+def dependencies(functions: Sequence, kernel_modules: Sequence = ()) -> tuple[list[str], dict[str, str]]:
+    """The source files and constants compiling ``functions`` (numba dispatchers, plain
+    functions or modules) can reach: each one's module file, and recursively every dispatcher,
+    function and module its code names through its globals, followed only inside the project's
+    own files and the user's plugin files (:func:`_own_roots`). The standard library, numpy,
+    numba and every other installed distribution are outside: their code is versioned with
+    them, and some of it is not even stable across processes (``tokenize.PseudoToken`` is built
+    from a set, so its text follows hash randomisation). Constants come only from own modules."""
+    roots = _own_roots(kernel_modules)
     files: set[str] = set()
     constants: dict[str, str] = {}
     seen: set[int] = set()
@@ -133,30 +194,41 @@ def dependency_digest(functions: Sequence, salt: str = "") -> str:
             continue
         seen.add(id(obj))
         if isinstance(obj, types.ModuleType):
-            if getattr(obj, "__file__", None):
-                files.add(obj.__file__)
+            path = _module_file(obj)
+            if path is None or not _under(path, roots):
+                continue
+            files.add(str(path))
             stack.extend(v for v in vars(obj).values() if _is_dispatcher(v) or isinstance(v, types.FunctionType))
             continue
         func = obj.py_func if _is_dispatcher(obj) else obj
         if not isinstance(func, types.FunctionType):
             continue
-        module = sys.modules.get(func.__module__)
-        if module is not None and getattr(module, "__file__", None):
-            files.add(module.__file__)
+        path = _module_file(sys.modules.get(func.__module__)) or Path(func.__code__.co_filename).resolve()
+        if not _under(path, roots):
+            continue
+        files.add(str(path))
         for name in _names(func.__code__):
             if name not in func.__globals__:
                 continue
             value = func.__globals__[name]
-            if _is_dispatcher(value) or isinstance(value, types.FunctionType):
+            if _is_dispatcher(value) or isinstance(value, (types.FunctionType, types.ModuleType)):
                 stack.append(value)
-            elif isinstance(value, types.ModuleType):
-                if value.__name__.split(".")[0] in ("numba", "numpy", "math", "mujoco", "cmath"):
-                    continue
-                stack.append(value)
-            elif isinstance(value, (int, float, str, tuple, bool)):
+            elif isinstance(value, (bool, int, float, complex, str, bytes)) or (
+                    isinstance(value, tuple) and all(isinstance(v, (bool, int, float, complex, str, bytes))
+                                                     for v in value)):
                 constants[f"{func.__module__}.{name}"] = repr(value)
+            elif isinstance(value, np.ndarray):  # numba freezes a global array into the code
+                constants[f"{func.__module__}.{name}"] = (f"{value.dtype.str}{value.shape}"
+                                                          + hashlib.sha256(np.ascontiguousarray(value)).hexdigest())
+    return sorted(files), constants
+
+
+def dependency_digest(functions: Sequence, salt: str = "", kernel_modules: Sequence = ()) -> str:
+    """SHA-256 over the template, ``salt`` and the :func:`dependencies` of ``functions``: the
+    same in every process for the same files, whatever ``PYTHONHASHSEED``."""
+    files, constants = dependencies(functions, kernel_modules)
     h = hashlib.sha256(_TEMPLATE.encode() + str(TEMPLATE_VERSION).encode() + salt.encode())
-    for path in sorted(files):
+    for path in files:
         h.update(path.encode())
         h.update(Path(path).read_bytes())
     for key in sorted(constants):
@@ -200,7 +272,8 @@ def _build_step(command: str, record: str = "", sensing: Sequence[str] = (), fil
         if not _is_dispatcher(obj):
             raise ConfigError(f"compiled kernel {path!r} is not a numba @njit function")
     modules = [sys.modules[p.partition(":")[0]] for p in kernels]
-    digest = dependency_digest([loop_kernels, *objects, *modules], salt=repr((command, record, stages)))
+    digest = dependency_digest([loop_kernels, *objects, *modules], salt=repr((command, record, stages)),
+                               kernel_modules=modules)
     imports, aliases = [], {}
     for i, path in enumerate(kernels):
         aliases[path], line = _alias(i, path)
