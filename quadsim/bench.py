@@ -23,6 +23,11 @@ entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim 
                        ``rerun.save_overhead`` is the median of save time / flight time
 =====================  ========================================================================
 
+``first_flight`` (``quadsim bench``; :func:`first_flight`) is the first flight of a fresh process,
+timed in three subprocesses one after another on a temporary, empty cache: *cold* (every kernel
+and the fused step compiled), *second* (another ``PYTHONHASHSEED``: the cache must be hit), and
+*warm* (the second's seed again: certainly hit), as seconds and as ratios to the warm one.
+
 Also the campaign's parallel efficiency (``quadsim.bench.parallel_efficiency``), steps per
 second and the real-time factor (simulated seconds per wall second) of every entry, and the
 machine. Absolute times are noisy on a shared machine; the ratios are the figures to compare.
@@ -32,8 +37,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import json
 import platform
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -54,6 +62,31 @@ AIR_PLANT = (("density", 1.204), ("rotor_drag", 0.138))
 MODELS_GROWTH_TARGET = 1.5
 #: Saving a flight to an .rrd file may add at most this fraction to the flight's wall time.
 SAVE_OVERHEAD_TARGET = 0.20
+#: A second process's first flight (the cache filled by another process, with another hash seed)
+#: may take at most this multiple of a warm-cache process's first flight.
+FIRST_FLIGHT_TARGET = 2.0
+
+#: Run in a fresh interpreter by :func:`first_flight`: times setting up and flying one flight and
+#: reports what the generated step's numba cache did; prints one JSON line.
+_FIRST_FLIGHT_SCRIPT = """
+import json, sys, time
+t0 = time.perf_counter()
+from quadsim.numba_cache import ensure_cache_dir
+ensure_cache_dir()
+from quadsim.plugins import load_plugins
+from quadsim.scenario import Scenario
+from quadsim.sim import Rollout
+load_plugins(json.loads(sys.argv[3]))
+rollout = Rollout(Scenario(controller=sys.argv[1], duration=float(sys.argv[2])))
+t1 = time.perf_counter()
+rollout.run()
+t2 = time.perf_counter()
+steps = {n: m for n, m in sys.modules.items() if n.startswith("quadsim_step_")}
+stats = [m.step.stats for m in steps.values() if hasattr(m, "step")]
+print(json.dumps({"setup_s": t1 - t0, "first_flight_s": t2 - t1, "step_modules": sorted(steps),
+                  "step_cache_hits": sum(sum(s.cache_hits.values()) for s in stats),
+                  "step_cache_misses": sum(sum(s.cache_misses.values()) for s in stats)}))
+"""
 
 
 def parallel_efficiency(workers: int = 2, n: int = 24, duration: float = 2.0, controller: str = "l1"
@@ -102,6 +135,56 @@ def _busy(n: int) -> int:
     return s
 
 
+def _files(root: Path) -> dict[str, tuple[int, int]]:
+    return {str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns) for p in root.rglob("*") if p.is_file()}
+
+
+def _fresh_process(env: dict[str, str], controller: str, duration: float, plugins: list[str]) -> dict[str, Any]:
+    """One fresh interpreter flying one flight (:data:`_FIRST_FLIGHT_SCRIPT`); adds ``process_s``,
+    the whole process's wall time from the parent's side."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", _FIRST_FLIGHT_SCRIPT, controller, repr(duration),
+                           json.dumps(plugins)], env=env, capture_output=True, text=True, timeout=3600, check=False)
+    elapsed = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"exit {proc.returncode}: {(proc.stderr.strip().splitlines() or ['no output'])[-1]}")
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out["process_s"] = elapsed
+    return out
+
+
+def first_flight(controller: str = "mm-l1", duration: float = 1.0, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The first flight of a fresh process, cold and from the cache.
+
+    Three subprocesses, one after another, share a temporary, empty cache (``NUMBA_CACHE_DIR``
+    for the kernels and ``QUADSIM_CACHE_DIR`` for the generated steps): ``cold`` compiles
+    everything, ``second`` runs under another ``PYTHONHASHSEED`` (the cache must not depend on
+    it), ``warm`` under the second's seed again. Each flies ``controller`` for ``duration`` s.
+
+    Returns {"controller", "duration_s", "cold", "second", "warm"} (each: "first_flight_s",
+    "setup_s" (imports, design, vehicle), "process_s" (the whole process), "step_modules",
+    "step_cache_hits", "step_cache_misses"), "cold_vs_warm" and "second_vs_warm" (ratios of
+    first_flight_s), and "second_from_cache": the second process compiled no step and added
+    no file to the cache.
+    """
+    roots = {str(Path(sys.modules[name].__file__).resolve().parent.parent)
+             for name in ("quadsim", "controllers", "faults") if getattr(sys.modules.get(name), "__file__", None)}
+    out: dict[str, Any] = {"controller": controller, "duration_s": duration}
+    with tempfile.TemporaryDirectory(prefix="quadsim-bench-cache-") as tmp:
+        env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "QUADSIM_CACHE_DIR", "PYTHONHASHSEED")}
+        env.update(NUMBA_CACHE_DIR=str(Path(tmp) / "numba"), QUADSIM_CACHE_DIR=str(Path(tmp) / "quadsim"),
+                   PYTHONPATH=os.pathsep.join([*sorted(roots), *filter(None, [os.environ.get("PYTHONPATH")])]))
+        for name, seed in (("cold", "1"), ("second", "2"), ("warm", "2")):
+            before = _files(Path(tmp))
+            out[name] = _fresh_process({**env, "PYTHONHASHSEED": seed}, controller, duration, list(plugins))
+            if name == "second":
+                out["second_from_cache"] = out[name]["step_cache_misses"] == 0 and _files(Path(tmp)) == before
+    warm = out["warm"]["first_flight_s"]
+    out["cold_vs_warm"] = out["cold"]["first_flight_s"] / warm
+    out["second_vs_warm"] = out["second"]["first_flight_s"] / warm
+    return out
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     parser.add_argument("--steps", type=int, default=None,
@@ -148,8 +231,11 @@ def _flight_us(rollout, compiled: bool | None = None) -> float:
 
 
 def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: bool = True,
-            campaign_n: int = 24, rerun_duration: float = 30.0, rerun_rounds: int = 5) -> dict[str, Any]:
-    """All figures of the bench as a dict (see the module docstring)."""
+            campaign_n: int = 24, rerun_duration: float = 30.0, rerun_rounds: int = 5,
+            fresh_processes: bool = False) -> dict[str, Any]:
+    """All figures of the bench as a dict (see the module docstring); ``fresh_processes`` adds
+    :func:`first_flight` (three fresh processes, one of them compiling everything: minutes on a
+    slow machine, so the command line asks for it and a library caller chooses)."""
     import controllers
     from controllers.models import pairs_set
     from quadsim.scenario import Scenario
@@ -254,11 +340,19 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
         # not the fixed cost of starting and collecting a 25 ms one.
         out["campaign"] = parallel_efficiency(workers=min(2, os.cpu_count() or 1), n=campaign_n,
                                               duration=6.0)
+    if fresh_processes:
+        try:
+            out["first_flight"] = first_flight()
+        except (RuntimeError, OSError, ValueError, subprocess.TimeoutExpired) as exc:
+            out["notes"].append(f"first_flight left out: a fresh process failed ({exc})")
     rat = out["ratios"]
     out["targets"] = {f"{name} <= {limit:g}x floor": rat[name] <= limit for name, limit in TARGETS.items()}
     if "rerun" in out:
         out["targets"][f"saving a flight to .rrd <= +{SAVE_OVERHEAD_TARGET:.0%} wall time"] = (
             out["rerun"]["save_overhead"] <= SAVE_OVERHEAD_TARGET)
+    if "first_flight" in out:
+        out["targets"][f"second process's first flight <= {FIRST_FLIGHT_TARGET:g}x warm cache's"] = (
+            out["first_flight"]["second_vs_warm"] <= FIRST_FLIGHT_TARGET)
     growth = rat["mm-l1-11models"] / rat["mm-l1"]
     out["mm_l1_11_vs_5_models"] = growth
     out["targets"][f"mm-l1 11 vs 5 models <= {MODELS_GROWTH_TARGET:g}x"] = growth <= MODELS_GROWTH_TARGET
@@ -283,6 +377,12 @@ def _print_table(fig: dict[str, Any]) -> None:
         r = fig["rerun"]
         print(f"rerun: {r['steps']} steps flown in {r['flight_s']:.3f} s, saved in {r['save_s']:.3f} s "
               f"(medians of {r['rounds']} rounds): saving adds {r['save_overhead']:+.1%} to the flight")
+    if "first_flight" in fig:
+        f = fig["first_flight"]
+        print(f"first flight of a fresh process ({f['controller']}, {f['duration_s']:g} s): "
+              f"cold {f['cold']['first_flight_s']:.2f} s, second process {f['second']['first_flight_s']:.2f} s "
+              f"(x{f['second_vs_warm']:.2f}), warm cache {f['warm']['first_flight_s']:.2f} s; whole process "
+              f"{f['cold']['process_s']:.2f} / {f['second']['process_s']:.2f} / {f['warm']['process_s']:.2f} s")
     if "campaign" in fig:
         c = fig["campaign"]
         print(f"campaign: {c['rollouts']} rollouts, {c['workers']} workers: speedup {c['speedup']:.2f}, "
@@ -301,7 +401,8 @@ def main(args: argparse.Namespace) -> int:
     steps = args.steps if args.steps is not None else (2000 if args.quick else 10000)
     rounds = args.rounds if args.rounds is not None else (3 if args.quick else 5)
     fig = measure(steps=steps, rounds=rounds, campaign_n=8 if args.quick else 32,
-                  rerun_duration=5.0 if args.quick else 30.0, rerun_rounds=3 if args.quick else 5)
+                  rerun_duration=5.0 if args.quick else 30.0, rerun_rounds=3 if args.quick else 5,
+                  fresh_processes=True)
     if args.json:
         print_json(fig)
     else:

@@ -7,13 +7,24 @@ in ``~/.cache/numba``. If neither can be written, decorating the first kernel ra
 that flies or designs a controller ends in a traceback. :func:`ensure_cache_dir`, called by
 the command line before numba is imported, points ``NUMBA_CACHE_DIR`` at a per-user
 directory in that case. A value the user set is kept.
+
+A cache entry that cannot be read (a truncated ``.nbi`` index or ``.nbc`` data file: a full
+disk, a killed copy) makes numba raise from deep inside the first call of the kernel, in
+every process, until someone finds and deletes the file. :func:`heal_unreadable_entries`
+(called with :func:`ensure_cache_dir`, and by :mod:`quadsim.stepgen` before a step is built)
+makes numba discard such a file instead, with one note on stderr, and compile afresh; numba
+then writes a good entry in its place. numba writes its files by rename, so a reader never sees
+one half-written: a file that does not unpickle is damaged, not busy.
 """
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.machinery
 import importlib.util
 import os
 import stat
+import sys
 import tempfile
 from collections.abc import Iterable, MutableMapping
 from pathlib import Path
@@ -56,13 +67,31 @@ def _private_tmp_dir() -> Path | None:
     return path
 
 
+def user_cache_home(environ: MutableMapping[str, str]) -> Path | None:
+    """``$XDG_CACHE_HOME``, else ``$HOME/.cache`` (the password database's home if HOME is
+    unset); None if neither is an absolute path. A relative ``XDG_CACHE_HOME`` is ignored, as the
+    XDG Base Directory spec says: it would name a folder in whatever the working directory is."""
+    base = environ.get("XDG_CACHE_HOME") or ""
+    if os.path.isabs(base):
+        return Path(base)
+    home = environ.get("HOME")
+    if not home:
+        try:
+            import pwd
+
+            home = pwd.getpwuid(os.getuid()).pw_dir
+        except (ImportError, KeyError, AttributeError):
+            return None
+    return Path(home) / ".cache" if os.path.isabs(home) else None
+
+
 def candidates(environ: MutableMapping[str, str]) -> list[Path]:
     """Per-user cache directories to try, in order: $XDG_CACHE_HOME (or ~/.cache)/quadsim/numba,
     then a private directory in the temporary directory."""
     out = []
-    base = environ.get("XDG_CACHE_HOME") or (str(Path(environ["HOME"]) / ".cache") if environ.get("HOME") else "")
-    if base:
-        out.append(Path(base) / "quadsim" / "numba")
+    base = user_cache_home(environ)
+    if base is not None:
+        out.append(base / "quadsim" / "numba")
     tmp = _private_tmp_dir()
     if tmp is not None:
         out.append(tmp)
@@ -74,7 +103,9 @@ def ensure_cache_dir(environ: MutableMapping[str, str] | None = None,
     """Set ``NUMBA_CACHE_DIR`` in ``environ`` (default ``os.environ``) to the first usable
     per-user directory if it is unset and a package's ``__pycache__`` is not usable. Call it
     before numba is imported (numba reads the variable once). Returns the directory set, or
-    None (nothing to do, or nowhere usable: numba's own fallbacks then apply)."""
+    None (nothing to do, or nowhere usable: numba's own fallbacks then apply). Also arranges
+    that an unreadable cache entry is rebuilt (:func:`heal_unreadable_entries`)."""
+    heal_unreadable_entries()
     environ = os.environ if environ is None else environ
     if environ.get("NUMBA_CACHE_DIR"):
         return None
@@ -86,3 +117,85 @@ def ensure_cache_dir(environ: MutableMapping[str, str] | None = None,
             environ["NUMBA_CACHE_DIR"] = str(path)
             return path
     return None
+
+
+_healing = {"installed": False, "noted": False}
+
+
+def _discard(path: str, exc: BaseException) -> None:
+    """Remove the unreadable cache file ``path``; one note per process on stderr."""
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+    except OSError:
+        pass  # numba's own write of a fresh entry replaces it by rename
+    if not _healing["noted"]:
+        _healing["noted"] = True
+        print(f"quadsim: note: discarded an unreadable compiled-code cache entry ({path}: "
+              f"{type(exc).__name__}); compiling it afresh", file=sys.stderr)
+
+
+def _patch(caching) -> None:
+    """Wrap numba's cache-file readers (``IndexDataCacheFile._load_index`` / ``_load_data``) so
+    an entry that does not load is discarded and reported as a miss."""
+    cls = caching.IndexDataCacheFile
+    if getattr(cls, "_quadsim_heals", False):
+        return
+    load_index, load_data = cls._load_index, cls._load_data
+
+    def _load_index(self):
+        try:
+            return load_index(self)
+        except Exception as exc:  # noqa: BLE001 - any unpickling failure: EOFError, UnpicklingError, ...
+            _discard(self._index_path, exc)
+            return {}
+
+    def _load_data(self, name):
+        try:
+            return load_data(self, name)
+        except OSError:
+            raise  # a file gone missing: numba's own handling (a miss)
+        except Exception as exc:  # noqa: BLE001
+            _discard(self._data_path(name), exc)
+            raise FileNotFoundError(self._data_path(name)) from None  # numba: "removed", a miss
+
+    cls._load_index, cls._load_data = _load_index, _load_data
+    cls._quadsim_heals = True
+
+
+class _PatchOnImport(importlib.abc.MetaPathFinder):
+    """Patches ``numba.core.caching`` as soon as numba imports it (numba stays unimported until
+    a command needs it)."""
+
+    name = "numba.core.caching"
+
+    def find_spec(self, fullname, path, target=None):
+        if fullname != self.name:
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(fullname, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        loader = spec.loader
+        exec_module = loader.exec_module
+
+        def exec_and_patch(module):
+            exec_module(module)
+            _patch(module)
+
+        loader.exec_module = exec_and_patch
+        return spec
+
+
+def heal_unreadable_entries() -> None:
+    """From now on, a numba cache entry that cannot be read is discarded (one note on stderr)
+    and compiled afresh, instead of failing the kernel's first call in every process. Cheap, and
+    it does not import numba: if numba is not imported yet, it is patched when it is."""
+    if _healing["installed"]:
+        return
+    _healing["installed"] = True
+    caching = sys.modules.get(_PatchOnImport.name)
+    if caching is not None:
+        _patch(caching)
+    else:
+        sys.meta_path.insert(0, _PatchOnImport())

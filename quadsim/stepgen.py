@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from quadsim.errors import ConfigError
+from quadsim.numba_cache import heal_unreadable_entries, user_cache_home
 
 #: Bumped when the template below changes meaning (its text is part of the digest anyway).
 TEMPLATE_VERSION = 3
@@ -82,12 +83,14 @@ def step(k, phase, ncon, qpos, qvel, warn, ctrl, f, b, c, force{views}{params}):
 
 def cache_dir() -> Path:
     """A writable directory for generated steps: ``$QUADSIM_CACHE_DIR``, else
-    ``$XDG_CACHE_HOME/quadsim`` (``~/.cache/quadsim``), else ``<tmp>/quadsim-<uid>``."""
+    ``$XDG_CACHE_HOME/quadsim`` (``~/.cache/quadsim``; a relative ``XDG_CACHE_HOME`` is ignored,
+    as the XDG spec says), else ``<tmp>/quadsim-<uid>``."""
     candidates = []
     if os.environ.get("QUADSIM_CACHE_DIR"):
         candidates.append(Path(os.environ["QUADSIM_CACHE_DIR"]))
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    candidates.append(Path(base) / "quadsim")
+    base = user_cache_home(os.environ)
+    if base is not None:
+        candidates.append(base / "quadsim")
     uid = os.getuid() if hasattr(os, "getuid") else "user"
     candidates.append(Path(tempfile.gettempdir()) / f"quadsim-{uid}")
     for d in candidates:
@@ -151,9 +154,10 @@ def _package_roots(names) -> list[Path]:
 
 def _own_roots(kernel_modules: Sequence = ()) -> list[Path]:
     """Where the files a step's digest may read live: the project's packages, the user's plugin
-    files (:mod:`quadsim.plugins`) and, for each kernel's module, its top-level package (an
-    installed plugin package) or its own file. Never the standard library or site-packages as
-    such: a folder that holds the interpreter's or other distributions' modules is no root."""
+    files (:mod:`quadsim.plugins`) and, for each kernel's module, its top-level package (a
+    plugin package, installed or not) or its own file (a plugin file). Never the standard
+    library or site-packages as such: a folder that holds the interpreter's or other
+    distributions' modules (a ``sysconfig`` path, a ``sys.path`` entry) is no root."""
     from quadsim import plugins
 
     tops = {m.__name__.partition(".")[0] for m in kernel_modules}
@@ -166,6 +170,13 @@ def _own_roots(kernel_modules: Sequence = ()) -> list[Path]:
     return sorted({r for r in roots if r not in shared})
 
 
+def _plain(value) -> bool:
+    """A constant whose repr is the same in every process: a number, a string, or tuples of them."""
+    if isinstance(value, tuple):
+        return all(_plain(v) for v in value)
+    return isinstance(value, (bool, int, float, complex, str, bytes))
+
+
 def _under(path: Path, roots: Sequence[Path]) -> bool:
     return any(path == r or r in path.parents for r in roots)
 
@@ -175,15 +186,18 @@ def _module_file(module) -> Path | None:
     return Path(f).resolve() if f else None
 
 
-def dependencies(functions: Sequence, kernel_modules: Sequence = ()) -> tuple[list[str], dict[str, str]]:
+def dependencies(functions: Sequence) -> tuple[list[str], dict[str, str]]:
     """The source files and constants compiling ``functions`` (numba dispatchers, plain
-    functions or modules) can reach: each one's module file, and recursively every dispatcher,
-    function and module its code names through its globals, followed only inside the project's
-    own files and the user's plugin files (:func:`_own_roots`). The standard library, numpy,
-    numba and every other installed distribution are outside: their code is versioned with
-    them, and some of it is not even stable across processes (``tokenize.PseudoToken`` is built
-    from a set, so its text follows hash randomisation). Constants come only from own modules."""
-    roots = _own_roots(kernel_modules)
+    functions or modules: the kernels) can reach: each one's module file, and recursively every
+    dispatcher, function and module its code names through its globals, followed only inside
+    the project's own packages, the user's plugin files and the kernels' own packages
+    (:func:`_own_roots`). The standard library, numpy, numba and every other installed
+    distribution are outside: their code is versioned with them, and some of it is not even
+    stable across processes (``tokenize.PseudoToken`` is built from a set, so its text follows
+    hash randomisation). Constants come only from those own modules."""
+    kernel_modules = {id(m): m for m in (f if isinstance(f, types.ModuleType) else sys.modules.get(
+        getattr(getattr(f, "py_func", f), "__module__", None) or "") for f in functions) if m is not None}
+    roots = _own_roots(list(kernel_modules.values()))
     files: set[str] = set()
     constants: dict[str, str] = {}
     seen: set[int] = set()
@@ -213,9 +227,7 @@ def dependencies(functions: Sequence, kernel_modules: Sequence = ()) -> tuple[li
             value = func.__globals__[name]
             if _is_dispatcher(value) or isinstance(value, (types.FunctionType, types.ModuleType)):
                 stack.append(value)
-            elif isinstance(value, (bool, int, float, complex, str, bytes)) or (
-                    isinstance(value, tuple) and all(isinstance(v, (bool, int, float, complex, str, bytes))
-                                                     for v in value)):
+            elif _plain(value):
                 constants[f"{func.__module__}.{name}"] = repr(value)
             elif isinstance(value, np.ndarray):  # numba freezes a global array into the code
                 constants[f"{func.__module__}.{name}"] = (f"{value.dtype.str}{value.shape}"
@@ -223,10 +235,10 @@ def dependencies(functions: Sequence, kernel_modules: Sequence = ()) -> tuple[li
     return sorted(files), constants
 
 
-def dependency_digest(functions: Sequence, salt: str = "", kernel_modules: Sequence = ()) -> str:
+def dependency_digest(functions: Sequence, salt: str = "") -> str:
     """SHA-256 over the template, ``salt`` and the :func:`dependencies` of ``functions``: the
     same in every process for the same files, whatever ``PYTHONHASHSEED``."""
-    files, constants = dependencies(functions, kernel_modules)
+    files, constants = dependencies(functions)
     h = hashlib.sha256(_TEMPLATE.encode() + str(TEMPLATE_VERSION).encode() + salt.encode())
     for path in files:
         h.update(path.encode())
@@ -262,6 +274,7 @@ def _build_step(command: str, record: str = "", sensing: Sequence[str] = (), fil
     gets its own parameter buffer, passed to ``step`` last, in the order environment, sensing,
     command, actuator; before them come the MuJoCo views the kernels need, in the order
     ``wind`` (if any environment kernel), ``sd`` (sensing), ``qfrc`` (actuator)."""
+    heal_unreadable_entries()  # a damaged cache entry of a kernel or of the step: rebuilt, not fatal
     from quadsim import loop_kernels
 
     stages = (("environment", tuple(environment)), ("sensing", tuple(sensing)), ("command", tuple(filters)),
@@ -272,8 +285,7 @@ def _build_step(command: str, record: str = "", sensing: Sequence[str] = (), fil
         if not _is_dispatcher(obj):
             raise ConfigError(f"compiled kernel {path!r} is not a numba @njit function")
     modules = [sys.modules[p.partition(":")[0]] for p in kernels]
-    digest = dependency_digest([loop_kernels, *objects, *modules], salt=repr((command, record, stages)),
-                               kernel_modules=modules)
+    digest = dependency_digest([loop_kernels, *objects, *modules], salt=repr((command, record, stages)))
     imports, aliases = [], {}
     for i, path in enumerate(kernels):
         aliases[path], line = _alias(i, path)
