@@ -6,6 +6,9 @@ MuJoCo model while it flies.
 """
 
 from quadsim.errors import ConfigError, ModelError, QuadsimError, SpecError
+from quadsim.numba_cache import heal_unreadable_entries
+
+heal_unreadable_entries()  # a damaged numba cache entry is rebuilt, not fatal (numba is not imported here)
 
 __all__ = ["ConfigError", "ModelError", "QuadsimError", "SpecError"]
 __version__ = "0.1.0"

@@ -19,7 +19,6 @@ one half-written: a file that does not unpickle is damaged, not busy.
 
 from __future__ import annotations
 
-import importlib.abc
 import importlib.machinery
 import importlib.util
 import os
@@ -164,9 +163,9 @@ def _patch(caching) -> None:
     cls._quadsim_heals = True
 
 
-class _PatchOnImport(importlib.abc.MetaPathFinder):
-    """Patches ``numba.core.caching`` as soon as numba imports it (numba stays unimported until
-    a command needs it)."""
+class _PatchOnImport:
+    """A ``sys.meta_path`` finder that patches ``numba.core.caching`` as soon as numba imports it
+    (numba stays unimported until a command needs it)."""
 
     name = "numba.core.caching"
 
