@@ -125,10 +125,8 @@ def _discard(path: str, exc: BaseException) -> None:
     """Remove the unreadable cache file ``path``; one note per process on stderr."""
     try:
         os.unlink(path)
-    except FileNotFoundError:
-        pass
     except OSError:
-        pass  # numba's own write of a fresh entry replaces it by rename
+        pass  # gone already, or not ours to remove: numba's write of a fresh entry replaces it by rename
     if not _healing["noted"]:
         _healing["noted"] = True
         print(f"quadsim: note: discarded an unreadable compiled-code cache entry ({path}: "
@@ -146,6 +144,8 @@ def _patch(caching) -> None:
     def _load_index(self):
         try:
             return load_index(self)
+        except OSError:
+            raise  # not a damaged file: the machine refused (permissions, I/O); numba's own handling
         except Exception as exc:  # noqa: BLE001 - any unpickling failure: EOFError, UnpicklingError, ...
             _discard(self._index_path, exc)
             return {}
@@ -154,7 +154,7 @@ def _patch(caching) -> None:
         try:
             return load_data(self, name)
         except OSError:
-            raise  # a file gone missing: numba's own handling (a miss)
+            raise  # a file gone missing (numba: a miss), or the machine refused
         except Exception as exc:  # noqa: BLE001
             _discard(self._data_path(name), exc)
             raise FileNotFoundError(self._data_path(name)) from None  # numba: "removed", a miss
