@@ -131,9 +131,14 @@ PACKAGES = ("quadsim", "controllers", "faults")
 
 
 def _package_roots(names) -> list[Path]:
-    """The folders of the packages ``names`` (a plain module: its file), resolved; a name
+    """The folders of the packages ``names`` (a plain module: its file) and of every subpackage
+    of theirs that is imported, resolved: a subpackage may live outside its parent's folder (an
+    editable install maps ``quadsim.controllers`` to the checkout's ``controllers/``). A name
     that cannot be found is skipped."""
     roots = []
+    for sub, module in list(sys.modules.items()):
+        if sub.partition(".")[0] in names and "." in sub and getattr(module, "__path__", None):
+            roots.extend(Path(p).resolve() for p in module.__path__)
     for name in names:
         module = sys.modules.get(name)
         if module is not None:

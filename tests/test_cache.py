@@ -102,6 +102,40 @@ def test_a_plugin_files_kernel_is_part_of_the_digest(tmp_path):
     assert dependency_digest([one.kern]) != dependency_digest([two.kern])
 
 
+def test_a_subpackage_installed_outside_its_parents_folder_is_read(tmp_path, monkeypatch):
+    """Decided by path under the package roots, subpackages included wherever they live (an
+    editable install maps ``quadsim.controllers`` to the checkout's ``controllers/``)."""
+    import importlib.util
+
+    from quadsim.stepgen import dependencies
+
+    (tmp_path / "a" / "digtop").mkdir(parents=True)
+    (tmp_path / "b" / "sub").mkdir(parents=True)
+    (tmp_path / "a" / "digtop" / "__init__.py").write_text("")
+    (tmp_path / "b" / "sub" / "__init__.py").write_text("")
+    (tmp_path / "b" / "sub" / "helper.py").write_text("from numba import njit\n\n@njit\ndef twice(x):\n"
+                                                      "    return 2.0 * x\n")
+    (tmp_path / "a" / "digtop" / "kern.py").write_text("from numba import njit\nfrom digtop.sub import helper\n\n"
+                                                       "@njit\ndef kern(x):\n    return helper.twice(x)\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "a"))
+    for name in [m for m in sys.modules if m.startswith("digtop")]:
+        monkeypatch.delitem(sys.modules, name)
+    spec = importlib.util.spec_from_file_location("digtop.sub", tmp_path / "b" / "sub" / "__init__.py",
+                                                  submodule_search_locations=[str(tmp_path / "b" / "sub")])
+    import digtop
+
+    sub = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "digtop.sub", sub)
+    spec.loader.exec_module(sub)
+    digtop.sub = sub
+    import digtop.kern
+
+    files, _ = dependencies([digtop.kern.kern])
+    assert files == sorted([str(tmp_path / "a" / "digtop" / "kern.py"), str(tmp_path / "b" / "sub" / "helper.py")])
+    for name in [m for m in sys.modules if m.startswith("digtop")]:
+        monkeypatch.delitem(sys.modules, name)
+
+
 @pytest.mark.parametrize("suffix", [".nbi", ".nbc"])
 def test_a_truncated_cache_entry_is_discarded_and_rebuilt_with_one_note(filled, tmp_path, suffix):
     cache = tmp_path / "cache"
