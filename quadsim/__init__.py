@@ -7,6 +7,9 @@ MuJoCo model while it flies.
 
 from quadsim import mujoco_log as _mujoco_log
 from quadsim.errors import ConfigError, ModelError, QuadsimError, SpecError
+from quadsim.loop.numba_cache import heal_unreadable_entries
+
+heal_unreadable_entries()  # a damaged numba cache entry is rebuilt, not fatal (numba is not imported here)
 
 _mujoco_log.watch()  # MuJoCo's log never opens MUJOCO_LOG.TXT (installed when mujoco is imported)
 

@@ -28,12 +28,16 @@ import importlib
 import importlib.util
 import os
 import sys
+import sysconfig
 import tempfile
 import types
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from quadsim.errors import ConfigError
+from quadsim.loop.numba_cache import heal_unreadable_entries, user_cache_home
 
 #: Bumped when the template below changes meaning (its text is part of the digest anyway).
 TEMPLATE_VERSION = 3
@@ -79,12 +83,14 @@ def step(k, phase, ncon, qpos, qvel, warn, ctrl, f, b, c, force{views}{params}):
 
 def cache_dir() -> Path:
     """A writable directory for generated steps: ``$QUADSIM_CACHE_DIR``, else
-    ``$XDG_CACHE_HOME/quadsim`` (``~/.cache/quadsim``), else ``<tmp>/quadsim-<uid>``."""
+    ``$XDG_CACHE_HOME/quadsim`` (``~/.cache/quadsim``; a relative ``XDG_CACHE_HOME`` is ignored,
+    as the XDG spec says), else ``<tmp>/quadsim-<uid>``."""
     candidates = []
     if os.environ.get("QUADSIM_CACHE_DIR"):
         candidates.append(Path(os.environ["QUADSIM_CACHE_DIR"]))
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    candidates.append(Path(base) / "quadsim")
+    base = user_cache_home(os.environ)
+    if base is not None:
+        candidates.append(base / "quadsim")
     uid = os.getuid() if hasattr(os, "getuid") else "user"
     candidates.append(Path(tempfile.gettempdir()) / f"quadsim-{uid}")
     for d in candidates:
@@ -119,10 +125,85 @@ def _names(code: types.CodeType):
             yield from _names(const)
 
 
-def dependency_digest(functions: Sequence, salt: str = "") -> str:
-    """SHA-256 over the source files and constants that compiling ``functions`` (numba
-    dispatchers or plain functions) can reach: each function's module file, and recursively every
-    dispatcher, module and constant its code names through its globals."""
+#: The project's own top-level package. Its folders and its subpackages' (wherever they are
+#: installed: ``quadsim.controllers`` lives in the repository's ``controllers/``) are the roots
+#: the digest reads below.
+PACKAGES = ("quadsim",)
+
+
+def _package_roots(names) -> list[Path]:
+    """The folders of the packages ``names`` (a plain module: its file) and of every subpackage
+    of theirs that is imported, resolved: a subpackage may live outside its parent's folder (an
+    editable install maps ``quadsim.controllers`` to the checkout's ``controllers/``). A name
+    that cannot be found is skipped."""
+    roots = []
+    for sub, module in list(sys.modules.items()):
+        if sub.partition(".")[0] in names and "." in sub and getattr(module, "__path__", None):
+            roots.extend(Path(p).resolve() for p in module.__path__)
+    for name in names:
+        module = sys.modules.get(name)
+        if module is not None:
+            locations = list(getattr(module, "__path__", None) or [])
+            origin = getattr(module, "__file__", None)
+        else:
+            try:
+                spec = importlib.util.find_spec(name)  # a top-level name: found, not imported
+            except (ImportError, ValueError):
+                spec = None
+            if spec is None:
+                continue
+            locations, origin = list(spec.submodule_search_locations or []), spec.origin
+        paths = locations or ([origin] if origin and os.path.isfile(origin) else [])
+        roots.extend(Path(p).resolve() for p in paths)
+    return roots
+
+
+def _own_roots(kernel_modules: Sequence = ()) -> list[Path]:
+    """Where the files a step's digest may read live: the project's packages, the user's plugin
+    files (:mod:`quadsim.plugins`) and, for each kernel's module, its top-level package (a
+    plugin package, installed or not) or its own file (a plugin file). Never the standard
+    library or site-packages as such: a folder that holds the interpreter's or other
+    distributions' modules (a ``sysconfig`` path, a ``sys.path`` entry) is no root."""
+    from quadsim import plugins
+
+    tops = {m.__name__.partition(".")[0] for m in kernel_modules}
+    roots = _package_roots((*PACKAGES, *sorted(tops)))
+    roots.extend(Path(f).resolve() for f in plugins._loaded_files)
+    for m in kernel_modules:
+        if getattr(m, "__file__", None):
+            roots.append(Path(m.__file__).resolve())
+    shared = {Path(p).resolve() for p in (*sysconfig.get_paths().values(), *sys.path) if p}
+    return sorted({r for r in roots if r not in shared})
+
+
+def _plain(value) -> bool:
+    """A constant whose repr is the same in every process: a number, a string, or tuples of them."""
+    if isinstance(value, tuple):
+        return all(_plain(v) for v in value)
+    return isinstance(value, (bool, int, float, complex, str, bytes))
+
+
+def _under(path: Path, roots: Sequence[Path]) -> bool:
+    return any(path == r or r in path.parents for r in roots)
+
+
+def _module_file(module) -> Path | None:
+    f = getattr(module, "__file__", None) if module is not None else None
+    return Path(f).resolve() if f else None
+
+
+def dependencies(functions: Sequence) -> tuple[list[str], dict[str, str]]:
+    """The source files and constants compiling ``functions`` (numba dispatchers, plain
+    functions or modules: the kernels) can reach: each one's module file, and recursively every
+    dispatcher, function and module its code names through its globals, followed only inside
+    the project's own packages, the user's plugin files and the kernels' own packages
+    (:func:`_own_roots`). The standard library, numpy, numba and every other installed
+    distribution are outside: their code is versioned with them, and some of it is not even
+    stable across processes (``tokenize.PseudoToken`` is built from a set, so its text follows
+    hash randomisation). Constants come only from those own modules."""
+    kernel_modules = {id(m): m for m in (f if isinstance(f, types.ModuleType) else sys.modules.get(
+        getattr(getattr(f, "py_func", f), "__module__", None) or "") for f in functions) if m is not None}
+    roots = _own_roots(list(kernel_modules.values()))
     files: set[str] = set()
     constants: dict[str, str] = {}
     seen: set[int] = set()
@@ -133,30 +214,39 @@ def dependency_digest(functions: Sequence, salt: str = "") -> str:
             continue
         seen.add(id(obj))
         if isinstance(obj, types.ModuleType):
-            if getattr(obj, "__file__", None):
-                files.add(obj.__file__)
+            path = _module_file(obj)
+            if path is None or not _under(path, roots):
+                continue
+            files.add(str(path))
             stack.extend(v for v in vars(obj).values() if _is_dispatcher(v) or isinstance(v, types.FunctionType))
             continue
         func = obj.py_func if _is_dispatcher(obj) else obj
         if not isinstance(func, types.FunctionType):
             continue
-        module = sys.modules.get(func.__module__)
-        if module is not None and getattr(module, "__file__", None):
-            files.add(module.__file__)
+        path = _module_file(sys.modules.get(func.__module__)) or Path(func.__code__.co_filename).resolve()
+        if not _under(path, roots):
+            continue
+        files.add(str(path))
         for name in _names(func.__code__):
             if name not in func.__globals__:
                 continue
             value = func.__globals__[name]
-            if _is_dispatcher(value) or isinstance(value, types.FunctionType):
+            if _is_dispatcher(value) or isinstance(value, (types.FunctionType, types.ModuleType)):
                 stack.append(value)
-            elif isinstance(value, types.ModuleType):
-                if value.__name__.split(".")[0] in ("numba", "numpy", "math", "mujoco", "cmath"):
-                    continue
-                stack.append(value)
-            elif isinstance(value, (int, float, str, tuple, bool)):
+            elif _plain(value):
                 constants[f"{func.__module__}.{name}"] = repr(value)
+            elif isinstance(value, np.ndarray):  # numba freezes a global array into the code
+                constants[f"{func.__module__}.{name}"] = (f"{value.dtype.str}{value.shape}"
+                                                          + hashlib.sha256(np.ascontiguousarray(value)).hexdigest())
+    return sorted(files), constants
+
+
+def dependency_digest(functions: Sequence, salt: str = "") -> str:
+    """SHA-256 over the template, ``salt`` and the :func:`dependencies` of ``functions``: the
+    same in every process for the same files, whatever ``PYTHONHASHSEED``."""
+    files, constants = dependencies(functions)
     h = hashlib.sha256(_TEMPLATE.encode() + str(TEMPLATE_VERSION).encode() + salt.encode())
-    for path in sorted(files):
+    for path in files:
         h.update(path.encode())
         h.update(Path(path).read_bytes())
     for key in sorted(constants):
@@ -190,6 +280,7 @@ def _build_step(command: str, record: str = "", sensing: Sequence[str] = (), fil
     gets its own parameter buffer, passed to ``step`` last, in the order environment, sensing,
     command, actuator; before them come the MuJoCo views the kernels need, in the order
     ``wind`` (if any environment kernel), ``sd`` (sensing), ``qfrc`` (actuator)."""
+    heal_unreadable_entries()  # a damaged cache entry of a kernel or of the step: rebuilt, not fatal
     from quadsim.loop import kernels as loop_kernels
 
     stages = (("environment", tuple(environment)), ("sensing", tuple(sensing)), ("command", tuple(filters)),
