@@ -123,6 +123,9 @@ def _main(argv: list[str], program: bool) -> int:
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command if command in COMMANDS else None)
     try:
+        for arg in argv:  # a shell cannot pass one; an in-process caller can, and os calls raise ValueError
+            if "\0" in arg:
+                parser.error(f"argument {arg!r} contains a NUL character")
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error (2, one line already printed)
         return int(exc.code or 0)

@@ -45,3 +45,11 @@ def as_float(value: object, what: str, error: type[QuadsimError] = ConfigError) 
     except OverflowError:
         raise error(f"{what} must be a finite number, got an integer beyond a float's range (1.8e308)"
                     ) from None
+
+
+def no_nul(path: object, what: str, error: type[QuadsimError] = ConfigError) -> None:
+    """``error`` (one line naming ``what``) if the file name ``path`` holds a NUL character: no
+    file system can name such a file, and the OS calls raise ValueError on it, not a message.
+    (A TOML string can hold one as ``\\u0000``.)"""
+    if "\0" in str(path):
+        raise error(f"{what} {str(path)!r} contains a NUL character, which no file name can hold")

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from faults import Fault, fault_from_table, parse_fault
-from quadsim.errors import ConfigError, SpecError
+from quadsim.errors import ConfigError, SpecError, no_nul
 from quadsim.vehicle import ROTOR_DIRECTIONS
 
 
@@ -109,6 +109,8 @@ class Scenario:
                 raise ConfigError(f"{key} must be a string, got {_short(value)}")
         if self.model is not None and not isinstance(self.model, str):
             raise ConfigError(f"model must be the path of an MJCF file, got {_short(self.model)}")
+        if self.model is not None:
+            no_nul(self.model, "model file")
         if isinstance(self.faults, str) or not all(isinstance(f, str) for f in self.faults):
             raise ConfigError(f"faults must be a list of fault spec strings, got {_short(self.faults)}")
         for key in ("duration", "climb", "climb_start", "climb_time", "control_rate", "sensor_noise"):
@@ -126,6 +128,18 @@ class Scenario:
         if self.timestep is not None and (isinstance(self.timestep, bool) or not isinstance(self.timestep, (int, float))
                                           or not math.isfinite(self.timestep) or self.timestep <= 0):
             raise ConfigError(f"timestep must be a positive number of seconds, got {self.timestep!r}")
+        for key, (lo, hi, unit, why_lo, why_hi) in BOUNDS.items():
+            value = getattr(self, key)
+            if value is None:
+                continue
+            size = abs(value) if key == "climb" else value
+            what = "|climb|" if key == "climb" else key
+            if lo is not None and size < lo:
+                raise ConfigError(f"{what} must be >= {lo:g} {unit} ({why_lo}), got {value!r}")
+            if hi is not None and size > hi:
+                raise ConfigError(f"{what} must be <= {hi:g} {unit} ({why_hi}), got {value!r}")
+        if self.timestep is not None:
+            check_physics_steps(self.duration, self.timestep, "the scenario's")
         if self.rotor_direction is not None and self.rotor_direction not in ROTOR_DIRECTIONS:
             raise ConfigError(
                 f"unknown rotor direction {self.rotor_direction!r}; choose one of {', '.join(ROTOR_DIRECTIONS)}"
@@ -209,6 +223,60 @@ def flag_fields() -> list:
 #: Largest seed: campaign results store it as an SQLite INTEGER (signed 64 bits).
 MAX_SEED = 2**63 - 1
 
+#: [s] the longest flight: a day. An electric multirotor flies well under an hour on a battery;
+#: a day at 1 kHz is 8.6e7 control steps, and the step count stays an exact integer (1e308 s
+#: overflowed it).
+MAX_DURATION = 86400.0
+#: [m] the largest altitude change: 10 km, above any multirotor's service ceiling (a few km);
+#: the linearised hover points and the reference stay far from overflow (1e308 overflowed the
+#: discrete design).
+MAX_CLIMB = 1e4
+#: [s] the shortest climb: 1 ms. The quintic's velocity and acceleration grow as climb/climb_time
+#: and climb/climb_time^2; a faster climb is a step the controllers cannot follow anyway.
+MIN_CLIMB_TIME = 1e-3
+#: [s] the physics step's range: 1 us to 0.1 s. Below 1 us a simulated second is more than 10^6
+#: MuJoCo steps (minutes of wall time each); above 0.1 s the vehicle's attitude dynamics (tens of
+#: ms) are not resolved and the discrete design of the controllers breaks down (MuJoCo's default
+#: is 2 ms, the X-pro's 1 ms).
+MIN_TIMESTEP = 1e-6
+MAX_TIMESTEP = 0.1
+#: [Hz] the control rate's range: 1 mHz (one command per 1000 s is an open loop) to 1 MHz (the
+#: fastest physics step: the control period is a whole number of physics steps).
+MIN_CONTROL_RATE = 1e-3
+MAX_CONTROL_RATE = 1.0 / MIN_TIMESTEP
+#: The most physics steps one flight may take: 10^8, about half an hour of one core at the
+#: 10-20 us a closed-loop step costs (docs/speed.md); a day at 1 kHz fits. Beyond it, a larger
+#: timestep or a shorter duration (or several flights) is the way.
+MAX_PHYSICS_STEPS = 10**8
+
+#: key -> (lowest, highest, unit, why not lower, why not higher) of the scenario's numbers beyond
+#: their sign (``climb``: of its size).
+BOUNDS: dict[str, tuple[float | None, float | None, str, str, str]] = {
+    "duration": (None, MAX_DURATION, "s", "", "a day; a multirotor's battery lasts under an hour"),
+    "climb": (None, MAX_CLIMB, "m", "", "above any multirotor's ceiling"),
+    "climb_start": (None, MAX_DURATION, "s", "", "a day, the longest flight"),
+    "climb_time": (MIN_CLIMB_TIME, MAX_DURATION, "s", "a faster climb is a step the controllers cannot follow",
+                   "a day, the longest flight"),
+    "control_rate": (MIN_CONTROL_RATE, MAX_CONTROL_RATE, "Hz", "one command per 1000 s is an open loop",
+                     "the control period is whole physics steps, of at least 1 us"),
+    "timestep": (MIN_TIMESTEP, MAX_TIMESTEP, "s",
+                 "below 1 us a simulated second is over 10^6 MuJoCo steps; shorten the duration of a "
+                 "fine-step study instead",
+                 "above 0.1 s the vehicle's attitude dynamics are not resolved; MuJoCo's default is 2 ms"),
+}
+
+
+def check_physics_steps(duration: float, timestep: float, whose: str = "the") -> int:
+    """The physics steps of a flight of ``duration`` [s] at ``timestep`` [s]; ConfigError naming
+    both and the way forward if they exceed :data:`MAX_PHYSICS_STEPS`. ``whose`` names the
+    timestep's source in the message ("the scenario's", "the model file's")."""
+    steps = duration / timestep
+    if not steps <= MAX_PHYSICS_STEPS:
+        raise ConfigError(f"duration {duration:g} s at {whose} timestep {timestep:g} s is {steps:.3g} physics steps, "
+                          f"more than {MAX_PHYSICS_STEPS:.0e} (about half an hour of one core); use a larger "
+                          "--timestep or a shorter --duration (or split the flight)")
+    return int(round(steps))
+
 
 def _short(value: Any, limit: int = 60) -> str:
     """repr(value), cut to ``limit`` characters (a message stays one readable line)."""
@@ -219,8 +287,9 @@ def _short(value: Any, limit: int = 60) -> str:
 def scenario_from_dict(data: dict[str, Any], source: str = "scenario", base_dir: Path | None = None,
                        overrides: dict[str, Any] | None = None) -> Scenario:
     """Build a Scenario from a TOML-like dict; unknown keys are errors naming the key. Plugin
-    files (key ``plugins``, relative to ``base_dir``) are loaded first, so their fault kinds and
-    controllers are known. ``overrides`` (Scenario fields; None values ignored, as
+    files (key ``plugins``) are loaded first, so their fault kinds and controllers are known;
+    they and the ``model`` file are relative to ``base_dir`` (the file's directory; None: as
+    given, i.e. the working directory). ``overrides`` (Scenario fields; None values ignored, as
     :meth:`Scenario.with_overrides`) replace the file's values *before* the settings are
     checked, so a flag can complete a file (``--sensors mocap`` for a file whose ``[sensors]``
     table sets a noise but no preset); ``faults`` replaces the file's faults and ``[[fault]]``
@@ -234,10 +303,17 @@ def scenario_from_dict(data: dict[str, Any], source: str = "scenario", base_dir:
         if not isinstance(plugins, list):
             raise SpecError(f"{source}: 'plugins' must be a list of file names")
         try:
+            for plugin in plugins:
+                no_nul(plugin, "plugin file")
             data["plugins"] = resolve_paths(plugins, base_dir)
             load_plugins(data["plugins"])
         except ConfigError as exc:
             raise SpecError(f"{source}: {exc}") from None
+    if isinstance(data.get("model"), str):
+        no_nul(data["model"], f"{source}: model file", SpecError)
+    if base_dir is not None and isinstance(data.get("model"), str) and data["model"]:
+        # Every path in a file is relative to the file (as its plugins are), not to the cwd.
+        data["model"] = str((Path(base_dir) / data["model"]).resolve())
     tables = data.pop("fault", [])
     for key, name_key, params_key in (("controller", "name", "controller_params"), ("plant", "preset", "plant_params"),
                                       ("sensors", "preset", "sensor_params")):
@@ -299,6 +375,9 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as exc:
         detail = " ".join(str(exc).split())
         raise SpecError(f"{what} {path} is not valid TOML: {detail}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise SpecError(f"{what} {path} nests arrays or tables too deeply to read (hundreds of levels; "
+                        "a scenario needs two)") from None
 
 
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:

@@ -29,7 +29,7 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from quadsim.errors import ConfigError, ModelError, one_line
+from quadsim.errors import ConfigError, ModelError, no_nul, one_line
 from quadsim.frames import T_FLIP
 from quadsim.params import ROTOR_DIRECTIONS, VehicleParams  # noqa: F401 (re-exported)
 
@@ -95,6 +95,7 @@ class Vehicle:
 def load_spec(path: str | Path | None = None) -> mujoco.MjSpec:
     """Parse an MJCF file into an editable spec; ModelError with one line if it cannot be read."""
     path = Path(path) if path is not None else DEFAULT_MODEL
+    no_nul(path, "model file", ModelError)
     if not path.is_file():
         raise ModelError(f"model file not found: {path}")
     try:
@@ -113,6 +114,7 @@ def load_vehicle(
     the MjModel (faults edit it in place), but a file already compiled in this process, unchanged
     on disk, is not parsed and compiled again (~40 ms saved per rollout in a campaign)."""
     path = Path(path) if path is not None else DEFAULT_MODEL
+    no_nul(path, "model file", ModelError)
     try:
         stat = path.stat()
         key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from faults.environment import MAX_DENSITY, MAX_WIND
-from quadsim.errors import QuadsimError, SpecError, one_line
+from quadsim.errors import QuadsimError, SpecError, no_nul, one_line
 from quadsim.scenario import SCENARIO_KEYS, read_toml, scenario_from_dict
 
 #: [kg/m^3] air density used when a [wind] table gives none (ISA sea level, 20 C).
@@ -140,6 +140,8 @@ class CampaignSpec:
             if not isinstance(data["plugins"], list):
                 raise SpecError(f"{source}: 'plugins' must be a list of .py file names")
             try:
+                for plugin in data["plugins"]:
+                    no_nul(plugin, "plugin file")
                 plugins = resolve_paths(data["plugins"], base_dir)
                 load_plugins(plugins)
             except ConfigError as exc:
@@ -191,6 +193,8 @@ class CampaignSpec:
                 values = value if isinstance(value, list) else [value]
                 if not values or not all(isinstance(v, str) for v in values):
                     raise SpecError(f"{source}: 'model' must be a file path or a list of paths")
+                for v in values:
+                    no_nul(v, f"{source}: model file", SpecError)
                 base = base_dir or Path.cwd()
                 values = [str((base / v).resolve()) for v in values]
                 value = values if isinstance(value, list) else values[0]
@@ -200,49 +204,117 @@ class CampaignSpec:
                 fixed[key] = value
         wind_fixed, wind_axis = _wind(data.get("wind"), source)
 
-        configs: dict[str, Configuration] = {}
-        combos = list(itertools.product(*setting_axes.values())) or [()]
         winds = wind_axis if wind_axis is not None else [wind_fixed]
-        for ctrl, tpl in itertools.product(ctrls, templates):
-            for combo, wind in itertools.product(combos, winds):
-                settings = dict(fixed)
-                settings.update(zip(setting_axes, combo))
-                if settings.get("rotor_direction") is None:
-                    settings["rotor_direction"] = _file_direction(settings.get("model"))
-                for values in itertools.product(*(axes[a] for a in tpl.axes)):
-                    chosen = dict(zip(tpl.axes, values))
-                    specs = []
-                    for part in tpl.parts:
-                        try:
-                            specs.append(_parse_spec(_fill(part, chosen, source)))
-                        except SpecError as exc:
-                            where = "".join(f", {k}={v}" for k, v in chosen.items())
-                            raise SpecError(f"{source}: template {part!r}{where}: {exc}") from None
-                    try:
-                        given = {"controller_params": options[ctrl]} if options.get(ctrl) else {}
-                        sc = scenario_from_dict({**settings, **given, "controller": ctrl, "faults": specs}, source)
-                    except QuadsimError as exc:
-                        raise SpecError(_prefixed(source, exc)) from None
-                    config: dict[str, Any] = {"scenario": sc.to_dict()}
-                    if wind is not None:
-                        config["wind"] = wind
-                    key = config_key(config)
-                    if key in configs:
-                        continue
-                    axis_values = dict(zip(setting_axes, combo))
-                    if wind_axis is not None:
-                        axis_values["wind"] = wind["velocity"]
-                    axis_values.update(chosen)
-                    configs[key] = Configuration(key, ctrl, tpl.label, axis_values, config)
-        if check_designs:
-            _check_designs(configs.values(), source)
-
-        ordered = list(configs.values())
-        grid_size = len(ordered)
+        combo_count = math.prod(len(v) for v in setting_axes.values()) * len(winds)
+        sizes = [combo_count * math.prod(len(axes[a]) for a in tpl.axes) for tpl in templates]
+        count = len(ctrls) * sum(sizes)  # the grid's rows before duplicates merge, counted not built
         sample = data.get("sample")
         if sample is not None:
-            ordered = _sample(ordered, sample, source)
+            size, seed = _sample_table(sample, source)
+        if count > MAX_GRID and sample is None:
+            raise SpecError(f"{source}: the grid has {count:.3g} rows, more than {MAX_GRID:.0e} (a campaign of "
+                            "that many flights takes days and its configurations alone fill gigabytes); add a "
+                            "[sample] table (size = N) or split the spec into several campaigns")
+        if count > MAX_INDEX:
+            raise SpecError(f"{source}: the grid has {count:.3g} rows, beyond what can be indexed (2^62); "
+                            "split the spec into several campaigns")
+
+        def build(ctrl: str, tpl: _Template, combo: tuple, wind: dict[str, Any] | None,
+                  values: tuple) -> Configuration:
+            settings = dict(fixed)
+            settings.update(zip(setting_axes, combo))
+            if settings.get("rotor_direction") is None:
+                settings["rotor_direction"] = _file_direction(settings.get("model"))
+            chosen = dict(zip(tpl.axes, values))
+            specs = []
+            for part in tpl.parts:
+                try:
+                    specs.append(_parse_spec(_fill(part, chosen, source)))
+                except SpecError as exc:
+                    where = "".join(f", {k}={v}" for k, v in chosen.items())
+                    raise SpecError(f"{source}: template {part!r}{where}: {exc}") from None
+            try:
+                given = {"controller_params": options[ctrl]} if options.get(ctrl) else {}
+                sc = scenario_from_dict({**settings, **given, "controller": ctrl, "faults": specs}, source)
+            except QuadsimError as exc:
+                raise SpecError(_prefixed(source, exc)) from None
+            config: dict[str, Any] = {"scenario": sc.to_dict()}
+            if wind is not None:
+                config["wind"] = wind
+            axis_values = dict(zip(setting_axes, combo))
+            if wind_axis is not None:
+                axis_values["wind"] = wind["velocity"]
+            axis_values.update(chosen)
+            return Configuration(config_key(config), ctrl, tpl.label, axis_values, config)
+
+        configs: dict[str, Configuration] = {}
+        if count <= MAX_GRID:
+            combos = list(itertools.product(*setting_axes.values())) or [()]
+            for ctrl, tpl in itertools.product(ctrls, templates):
+                for combo, wind in itertools.product(combos, winds):
+                    for values in itertools.product(*(axes[a] for a in tpl.axes)):
+                        c = build(ctrl, tpl, combo, wind, values)
+                        configs.setdefault(c.key, c)
+            ordered = list(configs.values())
+            grid_size = len(ordered)
+            if sample is not None:
+                ordered = _sample(ordered, size, seed)
+        else:
+            # A grid too large to build: the sample is drawn by row index, and only its rows are
+            # built (duplicates among them merged). grid_size is the count before merging.
+            for index in _sample_indices(count, size, seed):
+                c = build(*_row(index, ctrls, templates, sizes, setting_axes, winds, axes))
+                configs.setdefault(c.key, c)
+            ordered = list(configs.values())
+            grid_size = count
+        if check_designs:
+            _check_designs(ordered, source)
         return cls(ordered, grid_size, source)
+
+
+#: The most rows a campaign may hold: 10^6. A million flights of the paper's 30 s take about
+#: two weeks of one core (~1 s each), and the configurations alone fill about a gigabyte; a
+#: larger grid needs a [sample] table (drawn by index, without building the grid) or a split.
+MAX_GRID = 10**6
+#: The largest grid a [sample] can index (row indices are 64-bit integers).
+MAX_INDEX = 2**62
+
+
+def _row(index: int, ctrls: list[str], templates: list[_Template], sizes: list[int],
+         setting_axes: dict[str, list[Any]], winds: list, axes: dict[str, list[Any]]) -> tuple:
+    """The (controller, template, setting combination, wind, template axis values) of row
+    ``index`` of the grid, in the order the full expansion walks it (controller, template,
+    settings, wind, template axes; the last varies fastest)."""
+    per_ctrl = sum(sizes)
+    ctrl, rest = divmod(index, per_ctrl)
+    for tpl, size in zip(templates, sizes):
+        if rest < size:
+            break
+        rest -= size
+    values = []
+    for a in reversed(tpl.axes):
+        rest, i = divmod(rest, len(axes[a]))
+        values.append(axes[a][i])
+    rest, w = divmod(rest, len(winds))
+    combo = []
+    for key in reversed(list(setting_axes)):
+        rest, i = divmod(rest, len(setting_axes[key]))
+        combo.append(setting_axes[key][i])
+    return ctrls[ctrl], tpl, tuple(reversed(combo)), winds[w], tuple(reversed(values))
+
+
+def _sample_indices(n: int, size: int, seed: int) -> list[int]:
+    """``size`` distinct row indices of ``range(n)``, sorted, drawn without building the range
+    (Floyd's algorithm: memory of the sample, not of the grid)."""
+    import numpy as np
+
+    size = min(size, n)
+    rng = np.random.default_rng(seed)
+    chosen: set[int] = set()
+    for j, t in zip(range(n - size, n), rng.integers(0, np.arange(n - size, n, dtype=np.int64) + 1)):
+        t = int(t)
+        chosen.add(j if t in chosen else t)
+    return sorted(chosen)
 
 
 def _prefixed(source: str, exc: Exception) -> str:
@@ -332,13 +404,21 @@ def _wind(table: Any, source: str) -> tuple[dict[str, Any] | None, list[dict[str
     return (None, winds) if is_axis else (winds[0], None)
 
 
-def _sample(configs: list[Configuration], table: Any, source: str) -> list[Configuration]:
+def _sample_table(table: Any, source: str) -> tuple[int, int]:
+    """(size, seed) of a [sample] table; SpecError unless they are integers (size in [1, MAX_GRID])."""
     if not isinstance(table, dict) or any(k not in ("size", "seed") for k in table):
         raise SpecError(f"{source}: [sample] takes size = N and optionally seed = S")
     size, seed = table.get("size"), table.get("seed", 0)
     for name, v in (("size", size), ("seed", seed)):
         if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "size" else 0):
             raise SpecError(f"{source}: [sample] {name} must be an integer >= {1 if name == 'size' else 0}")
+    if size > MAX_GRID:
+        raise SpecError(f"{source}: [sample] size must be <= {MAX_GRID:.0e} rows (a campaign of more flights "
+                        f"takes days), got {size}; split the spec into several campaigns")
+    return size, seed
+
+
+def _sample(configs: list[Configuration], size: int, seed: int) -> list[Configuration]:
     if size >= len(configs):
         return configs
     import numpy as np
