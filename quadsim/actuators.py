@@ -28,7 +28,7 @@ from quadsim.components import BuildContext, builder, checker, plant_keys
 from quadsim.errors import ConfigError
 from quadsim.hooks import Component, FlightContext, Kernel
 from quadsim.plant_settings import KEYS as PLANT_KEYS
-from quadsim.plant_settings import PlantSettings, preset, resolve_plant_settings
+from quadsim.plant_settings import PlantSettings, check_layer, preset, resolve_plant_settings
 
 # Motor buffer layout: h, then per rotor (4 each): lower limit, upper limit, tau_up, tau_down,
 # state s [V], command scratch, s before the step; then the rotor-inertia block: J_r, k_omega,
@@ -137,9 +137,7 @@ plant_keys(*PLANT_KEYS)
 
 @checker
 def _check(scenario) -> None:
-    if scenario.plant is not None:
-        preset(scenario.plant)
-    PlantSettings().with_overrides({k: v for k, v in scenario.plant_params if k in PLANT_KEYS})
+    check_layer(scenario.plant, {k: v for k, v in scenario.plant_params if k in PLANT_KEYS})
 
 
 @builder

@@ -44,6 +44,17 @@ _UNITS = {"motor_tau": "s", "motor_tau_up": "s", "motor_tau_down": "s", "delay":
 #: not an actuator, and the delay line holds one row per physics step (10 s at 1 kHz: 10^4 rows;
 #: 1e300 s would be more rows than memory can index).
 MAX_DELAY = 10.0
+#: The largest value of the other keys, and why: a brushless rotor reaches its speed in 20-150 ms
+#: (the realistic preset: 60 ms up, 120 ms down), so a 10 s time constant is a motor that never
+#: follows a flight's commands; the rotor inertia and speed constant are capped far above any
+#: propeller (1600 and 450 times the realistic preset's), where the gyroscopic term stays finite.
+LIMITS = {
+    **{k: (10.0, "a rotor that takes 10 s to spin up is no actuator of a flight; a brushless one takes "
+                 "20-150 ms") for k in ("motor_tau", "motor_tau_up", "motor_tau_down")},
+    "delay": (MAX_DELAY, "a command that late is a lost link, not an actuator"),
+    "rotor_inertia": (1.0, "1600 times the realistic preset's 6e-4 kg m^2: a flywheel, not a propeller"),
+    "rotor_speed_constant": (1e4, "450 times the realistic preset's 22.4 rad/s per V"),
+}
 
 
 def _check(key: str, value: Any) -> float:
@@ -54,10 +65,25 @@ def _check(key: str, value: Any) -> float:
     value = as_float(value, f"plant setting {key}")
     if not math.isfinite(value) or value < 0:
         raise ConfigError(f"plant setting {key} must be a finite number >= 0 [{_UNITS[key]}], got {value!r}")
-    if key == "delay" and value > MAX_DELAY:
-        raise ConfigError(f"plant setting delay must be <= {MAX_DELAY:g} s (a command that late is a lost "
-                          f"link, not an actuator), got {value!r}")
+    limit, why = LIMITS[key]
+    if value > limit:
+        raise ConfigError(f"plant setting {key} must be <= {limit:g} {_UNITS[key]} ({why}), got {value!r}")
     return value
+
+
+def check_layer(preset_name: str | None, overrides: Mapping[str, Any]) -> None:
+    """Check a scenario's plant layer before a model is loaded: the preset's name, each
+    override's key and value, and, on top of a preset (which gives every key), the settings
+    together. Without a preset, rotor_inertia's need for a rotor_speed_constant is checked when
+    the model file's numerics are known (:func:`resolve_plant_settings`): the file may give it."""
+    if preset_name is not None:
+        preset(preset_name).with_overrides(overrides)
+        return
+    unknown = [k for k in overrides if k not in KEYS]
+    if unknown:
+        raise ConfigError(f"unknown plant setting {unknown[0]!r}; known: {', '.join(KEYS)}")
+    for key, value in overrides.items():
+        _check(key, value)
 
 
 @dataclass(frozen=True)
@@ -134,6 +160,10 @@ class PlantSettings:
         if not math.isfinite(timestep) or timestep <= 0:
             raise ConfigError(f"physics timestep must be a positive number of seconds, got {timestep!r}")
         n = round(self.delay / timestep)
+        if n == 0 and self.delay > 0:
+            raise ConfigError(f"plant setting delay = {self.delay!r} s is less than half a physics step of "
+                              f"{timestep!r} s: it would round to no delay; give delay 0, or a whole number of "
+                              "steps (--delay, or a smaller --timestep)")
         if not math.isclose(n * timestep, self.delay, rel_tol=1e-9, abs_tol=1e-12):
             raise ConfigError(
                 f"plant setting delay = {self.delay!r} s is not a whole number of physics steps "

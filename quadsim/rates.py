@@ -61,6 +61,12 @@ def plan_rates(file_timestep: float, control_rate: float, timestep: float | None
     h = float(file_timestep if timestep is None else timestep)
     if not math.isfinite(h) or h <= 0:
         raise ConfigError(f"physics timestep must be a positive number of seconds, got {h}")
+    from quadsim.scenario import MAX_TIMESTEP, MIN_TIMESTEP  # the range, and why: quadsim.scenario.BOUNDS
+
+    if not MIN_TIMESTEP <= h <= MAX_TIMESTEP:
+        raise ConfigError(f"{'the model file' if source == 'file' else 'the scenario'}'s physics timestep {h:g} s is "
+                          f"outside [{MIN_TIMESTEP:g}, {MAX_TIMESTEP:g}] s (finer is over 10^6 steps per simulated "
+                          "second, coarser leaves the attitude dynamics unresolved); set --timestep")
     if not math.isfinite(control_rate) or control_rate <= 0:
         raise ConfigError(f"control_rate must be > 0 Hz, got {control_rate}")
     ratio = 1.0 / (control_rate * h)  # physics steps per requested control period

@@ -12,7 +12,7 @@ import sys
 
 from quadsim.cli import print_json
 from quadsim.errors import ConfigError
-from quadsim.scenario import Scenario, load_scenario
+from quadsim.scenario import Scenario, check_physics_steps, fault_warnings, load_scenario
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
@@ -105,6 +105,8 @@ def main(args: argparse.Namespace) -> int:
     from quadsim.sim import Rollout
 
     scenario = scenario_from_args(args)
+    if not (math.isfinite(args.live_rate) and args.live_rate > 0):
+        raise ConfigError(f"--live-rate must be a finite number of frames per simulated second > 0, got {args.live_rate}")
     outputs = command_outputs(args)  # every output checked before flying; published together at the end
     save = outputs.claim(args.save, ".rrd", "--save")
     plot = outputs.claim(args.plot, ".png", "--plot")
@@ -112,6 +114,8 @@ def main(args: argparse.Namespace) -> int:
     if export is not None:
         check_path(export)  # .parquet needs pyarrow: known before flying
     rollout = Rollout(scenario)
+    if scenario.timestep is None:  # the model file's step: the scenario checked its own
+        check_physics_steps(scenario.duration, rollout.rates.timestep, "the model file's")
     report_setup("run", rollout)
     streamer = None
     if args.connect is not None or args.spawn:
@@ -155,6 +159,7 @@ def report_setup(command: str, rollout) -> None:
     from quadsim.vehicle_cmd import print_warnings
 
     print_warnings(command, rollout.vehicle.warnings)
+    print_warnings(command, fault_warnings(rollout.scenario))
     if rollout.rates.note:
         print_warnings(command, [rollout.rates.note], kind="note")
     print_warnings(command, rollout.design_warnings)

@@ -266,6 +266,17 @@ BOUNDS: dict[str, tuple[float | None, float | None, str, str, str]] = {
 }
 
 
+def fault_warnings(scenario: Scenario) -> list[str]:
+    """One line per fault that starts at or after the end of the flight: it never acts (an onset
+    of 1e308 s is a valid number, and a typo of 130 for 13 is easy)."""
+    out = []
+    for spec, fault in zip(scenario.faults, scenario.parsed_faults()):
+        if fault.start >= scenario.duration:
+            out.append(f"fault {_short(spec)} starts at {fault.start:g} s, not before the end of the "
+                       f"{scenario.duration:g} s flight: it never acts")
+    return out
+
+
 def check_physics_steps(duration: float, timestep: float, whose: str = "the") -> int:
     """The physics steps of a flight of ``duration`` [s] at ``timestep`` [s]; ConfigError naming
     both and the way forward if they exceed :data:`MAX_PHYSICS_STEPS`. ``whose`` names the

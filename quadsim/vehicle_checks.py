@@ -14,7 +14,7 @@ import math
 import mujoco
 import numpy as np
 
-from quadsim.errors import ModelError
+from quadsim.errors import ModelError, QuadsimError, one_line
 from quadsim.params import VehicleParams
 from quadsim.vehicle import (AXES, COM_OFFSET_WARNING, CONDITION_WARNING, HOVER_MARGIN_WARNING, MIN_ARM,
                              MIN_SEPARATION, N_ROTORS, RANK_TOL, Vehicle, _name, _rotor)
@@ -110,6 +110,17 @@ def check_vehicle(vehicle: Vehicle) -> list[str]:
     model, p = vehicle.model, vehicle.params
     acts = list(vehicle.actuator_ids)
     name = functools.partial(_rotor, model, acts)
+    timestep = float(model.opt.timestep)
+    if not math.isfinite(timestep) or timestep <= 0:
+        raise ModelError(f"physics timestep {timestep:g} s is not a positive number of seconds: MuJoCo cannot "
+                         "step it (the <option timestep> of the file)")
+    from quadsim.plant_settings import KEYS as PLANT_KEYS
+    from quadsim.plant_settings import PlantSettings, file_settings
+
+    try:  # NaN, negative or huge motor numerics, or an incomplete set: what every flight would refuse
+        PlantSettings().with_overrides(file_settings(model))
+    except QuadsimError as exc:
+        raise ModelError(f"<custom> {one_line(exc)}") from None
     rel = p.rotor_positions - p.com
     for i in range(N_ROTORS):
         if np.linalg.norm(rel[i]) < MIN_ARM or p.arm_lengths[i] < MIN_ARM:
@@ -135,6 +146,18 @@ def check_vehicle(vehicle: Vehicle) -> list[str]:
         raise ModelError(f"no hover within the command limits: the LP's best command misses them by "
                          f"{-lp.margin:.3g} (most thrust {most:.3g} N, weight {p.weight:.3g} N)")
     warnings: list[str] = []
+    from quadsim.scenario import MAX_TIMESTEP, MIN_TIMESTEP
+
+    if not MIN_TIMESTEP <= timestep <= MAX_TIMESTEP:
+        side = f"below {MIN_TIMESTEP:g} s (over 10^6 steps per simulated second)" if timestep < MIN_TIMESTEP else \
+            f"above {MAX_TIMESTEP:g} s (the attitude dynamics are not resolved)"
+        warnings.append(f"physics timestep {timestep:g} s is {side}: flights refuse it unless a timestep is given "
+                        "(--timestep, or timestep in the scenario)")
+    for i in range(model.nnumeric):
+        numeric = _name(model, mujoco.mjtObj.mjOBJ_NUMERIC, i)
+        if numeric not in PLANT_KEYS:
+            warnings.append(f"<custom> numeric {numeric!r} is not a quadsim plant setting (known: "
+                            f"{', '.join(PLANT_KEYS)}): it is ignored")
     _, cond = mixing_rank(p)
     if cond > CONDITION_WARNING:
         warnings.append(f"mixing matrix is ill-conditioned: condition number {cond:.3g} "
