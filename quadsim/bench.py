@@ -147,6 +147,12 @@ def _flight_us(rollout, compiled: bool | None = None) -> float:
     return result.wall_time / max(1, len(result.t) - 1) * 1e6
 
 
+#: The most control steps per timed flight and interleaved rounds: each of some twenty entries
+#: flies steps x rounds steps (plus its floor), so 10^6 x 100 is already days of one core.
+MAX_STEPS = 10**6
+MAX_ROUNDS = 100
+
+
 def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: bool = True,
             campaign_n: int = 24, rerun_duration: float = 30.0, rerun_rounds: int = 5) -> dict[str, Any]:
     """All figures of the bench as a dict (see the module docstring)."""
@@ -157,6 +163,10 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
 
     if steps < 100 or rounds < 1:
         raise ConfigError("bench needs --steps >= 100 and --rounds >= 1")
+    if steps > MAX_STEPS or rounds > MAX_ROUNDS:
+        raise ConfigError(f"bench takes --steps <= {MAX_STEPS:.0e} and --rounds <= {MAX_ROUNDS} (each entry is "
+                          f"flown steps x rounds times: the default 10^4 x 5 already gives steady figures, and "
+                          f"more is hours), got --steps {steps:.6g} --rounds {rounds:.6g}")
     duration = steps / 1000.0
     onset = min(13.0, duration / 2)
     fault = (f"invert:rotor=1,factor=0.5@{onset:g}",)

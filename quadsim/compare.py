@@ -244,8 +244,18 @@ def compare(
     """
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise ConfigError(f"--duration must be a positive finite number of seconds, got {duration}")
+    from quadsim.scenario import MAX_DURATION, MAX_TIMESTEP, MIN_TIMESTEP, check_physics_steps
+
+    if duration > MAX_DURATION:
+        raise ConfigError(f"--duration must be <= {MAX_DURATION:g} s (a day; a multirotor's battery lasts under "
+                          f"an hour), got {duration:g}")
     vehicle = load_vehicle() if vehicle is None else vehicle
     dt = float(timestep) if timestep is not None else float(vehicle.model.opt.timestep)
+    if not (math.isfinite(dt) and MIN_TIMESTEP <= dt <= MAX_TIMESTEP):
+        raise ConfigError(f"{'--timestep' if timestep is not None else 'the model file timestep'} must be in "
+                          f"[{MIN_TIMESTEP:g}, {MAX_TIMESTEP:g}] s (finer is over 10^6 steps per simulated second, "
+                          f"coarser leaves the attitude dynamics unresolved), got {dt:g}")
+    check_physics_steps(float(duration), dt, "the given" if timestep is not None else "the model file's")
     settings = resolve_plant_settings(vehicle.model, plant, plant_params, dt)
     n = int(round(float(duration) / dt))
     # The motor comparison keeps 2 + len(EFFECTS) more state series (12 values a step) and its controls.
