@@ -10,6 +10,7 @@ total rotor commands u [V^2] in rotor order 1-4.
 from __future__ import annotations
 
 import inspect
+import re
 import sys
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -106,9 +107,14 @@ _REGISTRY: dict[str, Callable[..., Controller]] = {}
 
 
 def register(name: str) -> Callable[[Callable[..., Controller]], Callable[..., Controller]]:
-    """Class/factory decorator adding a controller under ``name``; a duplicate name raises."""
+    """Class/factory decorator adding a controller under ``name``; a duplicate name, or one that is
+    not a word of letters, digits, ``-``, ``_`` and ``.`` (it is typed on command lines and listed
+    in campaign specs), raises ValueError."""
 
     def add(factory: Callable[..., Controller]) -> Callable[..., Controller]:
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+            raise ValueError(f"controller name {name!r} must be a non-empty word of letters, digits, '-', '_' "
+                             "and '.' (it is typed as --controller NAME)")
         if name in _REGISTRY:
             raise ValueError(f"controller {name!r} is already registered")
         _REGISTRY[name] = factory

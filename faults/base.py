@@ -21,6 +21,7 @@ MuJoCo model and data they edit, or the signal they filter; never the controller
 from __future__ import annotations
 
 import math
+import re
 from abc import ABC
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -177,8 +178,11 @@ def register(cls: type[Fault]) -> type[Fault]:
     not one of the loop's, or a missing ``example`` spec of the kind raises ValueError."""
     from quadsim.hooks import HOOKS
 
-    if not cls.kind or cls.kind in _REGISTRY:
-        raise ValueError(f"fault kind {cls.kind!r} is empty or already registered")
+    if not isinstance(cls.kind, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", cls.kind):
+        raise ValueError(f"fault kind {cls.kind!r} must be a non-empty word of letters, digits, '-', '_' and '.' "
+                         "(it starts a spec KIND:key=value@START)")
+    if cls.kind in _REGISTRY:
+        raise ValueError(f"fault kind {cls.kind!r} is already registered")
     if cls.hook not in HOOKS[:-1]:
         raise ValueError(f"fault kind {cls.kind!r}: hook {cls.hook!r} is not one of {', '.join(HOOKS[:-1])}")
     if not cls.example.startswith(cls.kind + ":") and not cls.example.startswith(cls.kind + "@"):

@@ -13,6 +13,10 @@ from quadsim.frames import T_FLIP
 #: enough that the edited mass, inertia and moment arms stay finite in the hover check's maths.
 MAX_SHIFT = 1e3
 MAX_MASS_FACTOR = 1e6
+#: Smallest mass factor: a thousandth. The airframe, motors and battery are most of a
+#: multirotor's mass, so no payload drop leaves less; a factor of 1e-300 underflowed the mass
+#: and inertia MuJoCo integrates (its warnings, then "vehicle has no mass" after the flight).
+MIN_MASS_FACTOR = 1e-3
 _SHIFT = Key(lambda v: abs(v) <= MAX_SHIFT, f"a distance in metres, |d| <= {MAX_SHIFT:g}", default=0.0)
 
 
@@ -36,12 +40,14 @@ class CentreOfMassShift(Fault):
 
 @register
 class MassChange(Fault):
-    """``mass:factor=F``: vehicle mass and inertia scaled by F in (0, 1e6] (e.g. 1.2 = 20 % payload)."""
+    """``mass:factor=F``: vehicle mass and inertia scaled by F in [0.001, 1e6] (e.g. 1.2 = 20 %
+    payload; below a thousandth is no vehicle: :data:`MIN_MASS_FACTOR`)."""
 
     kind = "mass"
     example = "mass:factor=1.2@1"
-    keys = {"factor": Key(lambda f: 0 < f <= MAX_MASS_FACTOR and math.isfinite(f),
-                          f"a factor in (0, {MAX_MASS_FACTOR:g}]")}
+    keys = {"factor": Key(lambda f: MIN_MASS_FACTOR <= f <= MAX_MASS_FACTOR and math.isfinite(f),
+                          f"a factor in [{MIN_MASS_FACTOR:g}, {MAX_MASS_FACTOR:g}] (the airframe is most of "
+                          "the mass: no payload drop leaves less than a thousandth)")}
 
     def edit(self, edit: ModelEdit, level: float) -> None:
         edit.mass_factor *= scaled(level, self.values["factor"])

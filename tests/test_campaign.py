@@ -214,14 +214,37 @@ def test_sigkill_then_rerun_resumes_without_loss_or_duplicates(pool_db, spec_fil
     assert rows_by_key(db) == rows_by_key(pool_db)
 
 
+#: A plugin fault whose sensing hook fails in flight (for a bias of 5 m): every check before the
+#: flight passes, as for a user's own code that fails on one configuration of a sweep.
+FAILING_SENSOR = """
+import faults
+from faults.base import Key
+
+
+@faults.register
+class FailingBias(faults.Fault):
+    kind = "failing-bias"
+    hook = "sensing"
+    example = "failing-bias:dx=0.1@1"
+    keys = {"dx": Key(lambda d: abs(d) <= 10, "a bias within +-10 m")}
+
+    def sense(self, k, t, x):
+        if self.values["dx"] == 5:
+            raise RuntimeError("the bias sensor failed")
+        return x
+"""
+
+
 def test_rollout_that_raises_is_one_error_row_and_the_rest_complete(tmp_path, capsys):
+    (tmp_path / "failing_bias.py").write_text(FAILING_SENSOR)
     spec = tmp_path / "err.toml"
     spec.write_text("""
+plugins = ["failing_bias.py"]
 duration = 2.0
 controllers = ["lqr"]
-faults = ["mass:factor={factor}@1.0", "loe:rotor={rotor},factor=0.5@1.0"]
+faults = ["failing-bias:dx={dx}@1.0", "loe:rotor={rotor},factor=0.5@1.0"]
 [axes]
-factor = [1e-300, 1.2]   # 1e-300 is a valid factor > 0, but leaves the vehicle without mass
+dx = [5, 0.1]   # a valid bias, on which the plugin fails
 rotor = [1, 2, 3]
 """)
     db = tmp_path / "err.sqlite"
@@ -231,16 +254,11 @@ rotor = [1, 2, 3]
     errors = [r for r in rows if r["status"] == "error"]
     assert len(errors) == 1
     err = errors[0]
-    assert err["faults"] == ["mass:factor=1e-300@1"] and err["axes"] == {"factor": 1e-300}
-    assert err["error"] == "ModelError: vehicle has no mass"
+    assert err["faults"] == ["failing-bias:dx=5@1"] and err["axes"] == {"dx": 5}
+    assert "the bias sensor failed" in err["error"]
     assert err["final_position_error"] is None and err["diverged"] is None
     assert all(r["status"] in ("ok", "diverged") and r["final_position_error"] is not None
                for r in rows if r is not err)
-    # `quadsim run` of the same configuration fails the same way (a user error: exit 2).
-    capsys.readouterr()
-    run = ["run", "--json", "--controller", "lqr", "--duration", "2", "--fault", "mass:factor=1e-300@1"]
-    assert cli.main(run) == 2
-    assert "vehicle has no mass" in capsys.readouterr().err
     # Rerunning records nothing new: the error row is a result too.
     snapshot = raw_rows(db)
     assert campaign(spec, "--out", db) == 0
