@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import collections
 import math
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -447,10 +448,25 @@ def make_env(faults: Sequence[str] = (), rotor_direction: str = "bidirectional",
     Raises:
         ConfigError: one line, for a bad time limit, agent period, preset, key or value.
     """
+    from quadsim.scenario import MAX_CLIMB, MAX_DURATION
+
     time_limit = _number("time_limit", time_limit)
     control_timestep = _number("control_timestep", control_timestep)
     if not math.isfinite(time_limit) or time_limit <= 0:
         raise ConfigError(f"time_limit must be a positive number of seconds, got {time_limit}")
+    if time_limit > MAX_DURATION:  # the same bound as a flight's duration, and why: quadsim.scenario
+        raise ConfigError(f"time_limit must be <= {MAX_DURATION:g} s (a day; a multirotor's battery lasts under "
+                          f"an hour), got {time_limit:g}")
+    if not math.isfinite(control_timestep) or not 0 < control_timestep <= time_limit:
+        raise ConfigError(f"control_timestep must be a number of seconds in (0, time_limit = {time_limit:g}], "
+                          f"got {control_timestep:g}")
+    for name, value, limit, why in (("climb", climb, MAX_CLIMB, "above any multirotor's ceiling"),
+                                    ("initial_offset", initial_offset, 1e3, "an episode starts within an arena")):
+        value = _number(name, value)
+        if not math.isfinite(value) or abs(value) > limit:
+            raise ConfigError(f"{name} must be a finite number within +-{limit:g} m ({why}), got {value:g}")
+    if model is not None and not isinstance(model, (str, os.PathLike)):
+        raise ConfigError(f"model must be the path of an MJCF file or None, got {model!r}")
     vehicle = load_vehicle(model, rotor_direction)
     physics = QuadrotorPhysics.from_vehicle(vehicle)
     task = FaultyHover(faults, vehicle, climb=climb, initial_offset=initial_offset, random=random,
