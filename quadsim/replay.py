@@ -78,7 +78,11 @@ def main(args: argparse.Namespace) -> int:
                   "(open it with `rerun FILE` where there is a display)")
         print(format_summary(info))
         return 0
-    _open_store(path)  # a bad file is an error here, not in a viewer window
+    _reader, entry, _store = _open_store(path)  # a bad file is an error here, not in a viewer window
+    from quadsim.rerun_draw import APPLICATION_ID
+
+    if entry.application_id != APPLICATION_ID:
+        read_recording(path)  # another program's recording is refused here too (by its entities)
     return open_viewer(path)
 
 
@@ -126,6 +130,22 @@ def _open_store(path: Path):
         if "exceeds file size" in msg or "decode" in msg.lower():
             raise err(f"{path} is truncated or corrupt: {msg}") from None
         raise err(f"cannot read recording {path}: {msg}") from None
+
+
+#: Entities every quadsim recording holds (the vehicle's pose, the flight's settings): a
+#: recording with neither, under another application id, was made by another program.
+QUADSIM_ENTITIES = ("/world/vehicle", "/info")
+
+
+def _check_quadsim(path: Path, application_id: str, entities: dict[str, Any], info: Any) -> None:
+    """RecordingError unless the recording is quadsim's: its application id, or quadsim's own
+    entities (a recording streamed into a caller's RecordingStream has the caller's id)."""
+    from quadsim.rerun_draw import APPLICATION_ID
+
+    if application_id == APPLICATION_ID or any(e in entities for e in QUADSIM_ENTITIES):
+        return
+    raise RecordingError(f"{path} is a rerun recording of {application_id!r}, not a quadsim recording (it holds "
+                         "no vehicle and no flight settings): replay reads what `quadsim run --save` writes")
 
 
 def _times(batch) -> np.ndarray:
@@ -241,6 +261,7 @@ def read_recording(path: str | os.PathLike) -> dict[str, Any]:
                 levels = batch.column("TextLog:level").to_pylist()
             events += [(float(tt), (lv or [""])[0] or "", tx) for tt, lv, tx in zip(t, levels, texts)]
 
+    _check_quadsim(path, entry.application_id, entities, info)
     out: dict[str, Any] = {
         "path": str(path),
         "application_id": entry.application_id,

@@ -126,6 +126,10 @@ def main(args: argparse.Namespace) -> int:
             check_workers(args.workers)
         if args.workers is not None and args.executor is not None:
             raise ConfigError("--workers is for the local pool; a Dask cluster has its own workers")
+        if args.executor is not None and (not args.executor.strip() or any(c.isspace() for c in args.executor)):
+            # Dask reads an empty address as "start a local cluster here", which is not what was asked
+            raise ConfigError(f"--executor must be a Dask scheduler address such as tcp://host:8786, "
+                              f"got {args.executor!r}")
         check_writable_file(Path(args.out), f"--out {args.out}")  # may exist: a campaign resumes
         if outputs.claimed_by(Path(args.out)) is not None:
             raise ConfigError(f"--out {args.out} and {outputs.claimed_by(Path(args.out))} name the same file")
