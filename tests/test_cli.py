@@ -179,16 +179,18 @@ def test_a_fault_at_1e_3_flies(capsys):
 
 @pytest.mark.parametrize("argv,needle", [
     (["run", "--fault", "loe:rotor=1,factor=0.5@-1"], "start time must be a finite number >= 0, got -1.0"),
-    (["run", "--fault", "mass:factor=1e308@1"], "factor=1e+308 is not a factor in (0, 1e+06]"),
+    (["run", "--fault", "mass:factor=1e308@1"], "factor=1e+308 is not a factor in [0.001, 1e+06]"),
     (["run", "--fault", "com:dx=1e308@1"], "dx=1e+308 is not a distance in metres, |d| <= 1000"),
     (["run", "--fault", "invert:rotor=1,factor=1e60@1", "--fault", "kf:rotor=1,factor=1e60@2"],
      "takes the vehicle's gear to 1.1e+119 at t = 2 s, beyond 1e+100"),
     (["run", "--seed", str(2**63)], "seed must be an integer in [0, 2^63 - 1]"),
     (["run", "--duration", "1e-9"], "duration 1e-09 s is 0 control steps of 0.001 s"),
     (["run", "--control-rate", "0.001"], "duration 30 s is 0 control steps of 1000 s"),
-    (["run", "--duration", "1e6"], "would need"),
-    (["run", "--duration", "1e9"], "would need"),
-    (["compare", "--duration", "1e9"], "would need"),
+    # Beyond a day: refused by the duration's bound before the memory budget is reached (that
+    # is tested with a given machine below: no duration within a day needs more than ~77 GB).
+    (["run", "--duration", "1e6"], "duration must be <= 86400 s"),
+    (["run", "--duration", "1e9"], "duration must be <= 86400 s"),
+    (["compare", "--duration", "1e9"], "--duration must be <= 86400 s"),
 ])
 def test_hostile_flags_are_one_line_errors_before_flying(capsys, argv, needle):
     err = one_line_error(capsys, argv, needle)

@@ -404,13 +404,21 @@ RUN_FLAGS = {
     "--export": st.sampled_from(["out.csv", "data/table.csv", "notes.txt", "dir.png", "/proc/x.csv"]),
     "--sensor-noise": st.sampled_from(["0", "0.01", "-1", "nan"]),
     "--climb": st.sampled_from(["1", "-2", "inf", "1e308"]),
+    # Issue 21's bounds: finite extremes that once reached arithmetic, or were accepted silently.
+    "--climb-time": st.sampled_from(["3", "1e-300", "1e308", "0.5"]),
+    "--climb-start": st.sampled_from(["2", "1e308", "0"]),
+    "--timestep": st.sampled_from(["0.001", "0.002", "1e-308", "1e308", "1e-7", "0", "nan"]),
+    "--live-rate": st.sampled_from(["30", "nan", "inf", "0", "1e-308"]),
+    "--motor-tau": st.sampled_from(["0.05", "1e308", "-1", "nan"]),
+    "--delay": st.sampled_from(["0.001", "1e-308", "1e300", "0"]),
     "--unmatched": st.sampled_from(["none", "dc", "ac"]),
     "--models": st.sampled_from(["nominal,1,2", "nominal,9", "", "t1"]),
     "--json": st.just(None),
     "--bogus": st.just(None),
 }
 OTHER_COMMANDS = {
-    "compare": {"--duration": st.sampled_from(["0.01", "1e9", "0", "nan", "-1", "1e-9", "1e6"]),
+    "compare": {"--duration": st.sampled_from(["0.01", "1e9", "0", "nan", "-1", "1e-9", "1e6", "1e308"]),
+                "--timestep": st.sampled_from(["0.001", "1e-7", "1e308", "1e-308"]),
                 "--seed": st.sampled_from(["0", "-1", str(2**64), "-5"]),
                 "--plot": st.sampled_from(["c.png", "dir.png", "/proc/c.png", "c.txt"]),
                 "--model": st.sampled_from(["nonexistent.xml", "notes.txt"]), "--json": st.just(None)},
