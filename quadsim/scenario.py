@@ -33,8 +33,11 @@ from typing import Any
 import numpy as np
 
 from quadsim import builtins  # noqa: F401  (registers the built-in plant and sensing components)
+from quadsim.limits import (  # noqa: F401  (the bounds, importable from here)
+    BOUNDS, MAX_CLIMB, MAX_CONTROL_RATE, MAX_DURATION, MAX_PHYSICS_STEPS, MAX_TIMESTEP, MIN_CLIMB_TIME,
+    MIN_CONTROL_RATE, MIN_TIMESTEP, check_physics_steps)
 from quadsim.faults import Fault, fault_from_table, parse_fault
-from quadsim.errors import ConfigError, SpecError
+from quadsim.errors import ConfigError, SpecError, no_nul
 from quadsim.vehicle.model import ROTOR_DIRECTIONS
 
 
@@ -110,6 +113,8 @@ class Scenario:
                 raise ConfigError(f"{key} must be a string, got {_short(value)}")
         if self.model is not None and not isinstance(self.model, str):
             raise ConfigError(f"model must be the path of an MJCF file, got {_short(self.model)}")
+        if self.model is not None:
+            no_nul(self.model, "model file")
         if isinstance(self.faults, str) or not all(isinstance(f, str) for f in self.faults):
             raise ConfigError(f"faults must be a list of fault spec strings, got {_short(self.faults)}")
         for key in ("duration", "climb", "climb_start", "climb_time", "control_rate", "sensor_noise"):
@@ -127,6 +132,18 @@ class Scenario:
         if self.timestep is not None and (isinstance(self.timestep, bool) or not isinstance(self.timestep, (int, float))
                                           or not math.isfinite(self.timestep) or self.timestep <= 0):
             raise ConfigError(f"timestep must be a positive number of seconds, got {self.timestep!r}")
+        for key, (lo, hi, unit, why_lo, why_hi) in BOUNDS.items():
+            value = getattr(self, key)
+            if value is None:
+                continue
+            size = abs(value) if key == "climb" else value
+            what = "|climb|" if key == "climb" else key
+            if lo is not None and size < lo:
+                raise ConfigError(f"{what} must be >= {lo:g} {unit} ({why_lo}), got {value!r}")
+            if hi is not None and size > hi:
+                raise ConfigError(f"{what} must be <= {hi:g} {unit} ({why_hi}), got {value!r}")
+        if self.timestep is not None:
+            check_physics_steps(self.duration, self.timestep, "the scenario's")
         if self.rotor_direction is not None and self.rotor_direction not in ROTOR_DIRECTIONS:
             raise ConfigError(
                 f"unknown rotor direction {self.rotor_direction!r}; choose one of {', '.join(ROTOR_DIRECTIONS)}"
@@ -210,6 +227,16 @@ def flag_fields() -> list:
 #: Largest seed: campaign results store it as an SQLite INTEGER (signed 64 bits).
 MAX_SEED = 2**63 - 1
 
+def fault_warnings(scenario: Scenario) -> list[str]:
+    """One line per fault that starts at or after the end of the flight: it never acts (an onset
+    of 1e308 s is a valid number, and a typo of 130 for 13 is easy)."""
+    out = []
+    for spec, fault in zip(scenario.faults, scenario.parsed_faults()):
+        if fault.start >= scenario.duration:
+            out.append(f"fault {_short(spec)} starts at {fault.start:g} s, not before the end of the "
+                       f"{scenario.duration:g} s flight: it never acts")
+    return out
+
 
 def _short(value: Any, limit: int = 60) -> str:
     """repr(value), cut to ``limit`` characters (a message stays one readable line)."""
@@ -220,8 +247,9 @@ def _short(value: Any, limit: int = 60) -> str:
 def scenario_from_dict(data: dict[str, Any], source: str = "scenario", base_dir: Path | None = None,
                        overrides: dict[str, Any] | None = None) -> Scenario:
     """Build a Scenario from a TOML-like dict; unknown keys are errors naming the key. Plugin
-    files (key ``plugins``, relative to ``base_dir``) are loaded first, so their fault kinds and
-    controllers are known. ``overrides`` (Scenario fields; None values ignored, as
+    files (key ``plugins``) are loaded first, so their fault kinds and controllers are known;
+    they and the ``model`` file are relative to ``base_dir`` (the file's directory; None: as
+    given, i.e. the working directory). ``overrides`` (Scenario fields; None values ignored, as
     :meth:`Scenario.with_overrides`) replace the file's values *before* the settings are
     checked, so a flag can complete a file (``--sensors mocap`` for a file whose ``[sensors]``
     table sets a noise but no preset); ``faults`` replaces the file's faults and ``[[fault]]``
@@ -235,10 +263,17 @@ def scenario_from_dict(data: dict[str, Any], source: str = "scenario", base_dir:
         if not isinstance(plugins, list):
             raise SpecError(f"{source}: 'plugins' must be a list of file names")
         try:
+            for plugin in plugins:
+                no_nul(plugin, "plugin file")
             data["plugins"] = resolve_paths(plugins, base_dir)
             load_plugins(data["plugins"])
         except ConfigError as exc:
             raise SpecError(f"{source}: {exc}") from None
+    if isinstance(data.get("model"), str):
+        no_nul(data["model"], f"{source}: model file", SpecError)
+    if base_dir is not None and isinstance(data.get("model"), str) and data["model"]:
+        # Every path in a file is relative to the file (as its plugins are), not to the cwd.
+        data["model"] = str((Path(base_dir) / data["model"]).resolve())
     tables = data.pop("fault", [])
     for key, name_key, params_key in (("controller", "name", "controller_params"), ("plant", "preset", "plant_params"),
                                       ("sensors", "preset", "sensor_params")):
@@ -300,6 +335,9 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as exc:
         detail = " ".join(str(exc).split())
         raise SpecError(f"{what} {path} is not valid TOML: {detail}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise SpecError(f"{what} {path} nests arrays or tables too deeply to read (hundreds of levels; "
+                        "a scenario needs two)") from None
 
 
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:

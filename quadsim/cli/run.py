@@ -12,7 +12,7 @@ import sys
 
 from quadsim.cli.app import print_json
 from quadsim.errors import ConfigError
-from quadsim.scenario import Scenario, load_scenario
+from quadsim.scenario import Scenario, fault_warnings, load_scenario
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
@@ -105,6 +105,8 @@ def main(args: argparse.Namespace) -> int:
     from quadsim.loop.rollout import Rollout
 
     scenario = scenario_from_args(args)
+    if not (math.isfinite(args.live_rate) and args.live_rate > 0):
+        raise ConfigError(f"--live-rate must be a finite number of frames per simulated second > 0, got {args.live_rate}")
     outputs = command_outputs(args)  # every output checked before flying; published together at the end
     save = outputs.claim(args.save, ".rrd", "--save")
     plot = outputs.claim(args.plot, ".png", "--plot")
@@ -155,6 +157,7 @@ def report_setup(command: str, rollout) -> None:
     from quadsim.cli.vehicle import print_warnings
 
     print_warnings(command, rollout.vehicle.warnings)
+    print_warnings(command, fault_warnings(rollout.scenario))
     if rollout.rates.note:
         print_warnings(command, [rollout.rates.note], kind="note")
     print_warnings(command, rollout.design_warnings)

@@ -52,6 +52,7 @@ from quadsim.plant.physics import Plant
 from quadsim.plugins import load_plugins
 from quadsim.loop.rates import design_warnings, hover_points, make_controller, plan_rates
 from quadsim.loop.result import RolloutResult, climb_reference, climb_reference_table  # noqa: F401
+from quadsim.limits import check_physics_steps
 from quadsim.scenario import Scenario
 from quadsim.vehicle.model import Vehicle, load_vehicle, read_params
 
@@ -76,6 +77,8 @@ class Rollout:
         # Rate policy (quadsim.loop.rates): physics step, control period, and a note if they differ
         # from what was asked.
         self.rates = plan_rates(self.vehicle.model.opt.timestep, scenario.control_rate, scenario.timestep)
+        if scenario.timestep is None:  # the model file's step (the scenario checked its own)
+            check_physics_steps(scenario.duration, self.rates.timestep, "the model file's")
         self.plant = Plant(self.vehicle, timestep=scenario.timestep)
         self.substeps = self.rates.substeps
         self.dt = self.rates.control_period
