@@ -173,20 +173,27 @@ def _fmt(v: float) -> str:
 _REGISTRY: dict[str, type[Fault]] = {}
 
 
-def register(cls: type[Fault]) -> type[Fault]:
-    """Class decorator adding a fault kind under ``cls.kind``; a duplicate kind, a hook that is
-    not one of the loop's, or a missing ``example`` spec of the kind raises ValueError."""
-    from quadsim.loop.hooks import HOOKS
+#: The hooks a fault kind may sit at: every hook of the loop but the recorder. The schedule
+#: applies environment and model faults as edits at their events; the others are components
+#: of the flight at their hook (:meth:`quadsim.faults.schedule.FaultSchedule.components`).
+FAULT_HOOKS = ("environment", "model", "sensing", "command", "actuator")
 
+
+def register(cls: type[Fault]) -> type[Fault]:
+    """Class decorator adding a fault kind under ``cls.kind``; a duplicate kind, a hook not in
+    :data:`FAULT_HOOKS`, or an ``example`` (optional) that is not a spec of the kind raises
+    ValueError."""
     if not isinstance(cls.kind, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", cls.kind):
         raise ValueError(f"fault kind {cls.kind!r} must be a non-empty word of letters, digits, '-', '_' and '.' "
                          "(it starts a spec KIND:key=value@START)")
     if cls.kind in _REGISTRY:
         raise ValueError(f"fault kind {cls.kind!r} is already registered")
-    if cls.hook not in HOOKS[:-1]:
-        raise ValueError(f"fault kind {cls.kind!r}: hook {cls.hook!r} is not one of {', '.join(HOOKS[:-1])}")
-    if not cls.example.startswith(cls.kind + ":") and not cls.example.startswith(cls.kind + "@"):
-        raise ValueError(f"fault kind {cls.kind!r} needs an example spec (class attribute 'example')")
+    if cls.hook not in FAULT_HOOKS:
+        raise ValueError(f"fault kind {cls.kind!r}: hook {cls.hook!r} is not one of {', '.join(FAULT_HOOKS)}")
+    example = getattr(cls, "example", "")
+    if not isinstance(example, str) or (example and not example.startswith((cls.kind + ":", cls.kind + "@"))):
+        raise ValueError(f"fault kind {cls.kind!r}: example {example!r} is not a spec of the kind "
+                         f"('{cls.kind}:key=value@START'; the attribute is optional)")
     _REGISTRY[cls.kind] = cls
     return cls
 

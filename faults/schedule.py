@@ -17,7 +17,7 @@ from collections.abc import Iterable
 import mujoco
 import numpy as np
 
-from quadsim.faults.base import Fault, ModelEdit
+from quadsim.faults.base import FAULT_HOOKS, Fault, ModelEdit
 from quadsim.errors import SpecError
 from quadsim.frames import T_FLIP
 from quadsim.loop.hooks import Component
@@ -40,7 +40,7 @@ class FaultSchedule(Component):
     def __init__(self, faults: Iterable[Fault], vehicle: Vehicle):
         self.faults = list(faults)
         for f in self.faults:
-            if f.hook not in EDIT_HOOKS + ("sensing", "command"):
+            if f.hook not in FAULT_HOOKS:  # what register() accepts
                 raise SpecError(f"fault {f.spec()!r}: unknown hook {f.hook!r}")
         self.vehicle = vehicle
         model = vehicle.model

@@ -170,13 +170,17 @@ class Scenario:
         for key in ("plant", "sensors"):
             if not isinstance(getattr(self, key), str) and not (key == "plant" and self.plant is None):
                 raise ConfigError(f"{key} must be a preset name, got {_short(getattr(self, key))}")
-        from quadsim.loop.components import check_settings
-
-        check_settings(self)
         object.__setattr__(self, "plugins", tuple(self.plugins))
         for plugin in self.plugins:
             if not isinstance(plugin, str) or not plugin:
                 raise ConfigError(f"plugins must be a list of file names, got {plugin!r}")
+        from quadsim.loop.components import check_settings
+
+        if self.plugins:  # a plugin's components claim their settings keys when it loads
+            from quadsim.plugins import load_plugins
+
+            load_plugins(self.plugins)
+        check_settings(self)
 
     def controller_options(self, mixing: np.ndarray | None = None) -> dict[str, Any]:
         """Keyword arguments for the controller's factory: the ``[controller]`` table, plus

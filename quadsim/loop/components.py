@@ -9,7 +9,7 @@ imports); a plugin file's register when the file is loaded.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,6 +26,15 @@ class BuildContext:
     dt: float
     physics_dt: float
 
+    def setting(self, key: str, default: Any = None) -> Any:
+        """The value of ``key`` in the scenario's ``[plant]`` or ``[sensors]`` table (a key the
+        builder claimed with :func:`register`), or ``default`` if the scenario does not set it."""
+        for table in (self.scenario.plant_params, self.scenario.sensor_params):
+            for k, v in table:
+                if k == key:
+                    return v
+        return default
+
 
 #: Builders of the plant components a scenario's settings ask for, in the order they run:
 #: ``builder(ctx: BuildContext) -> list[Component]``; see :func:`builder`.
@@ -37,11 +46,18 @@ CHECKERS: list[Callable[[Any], None]] = []
 
 #: Keys a ``[plant]`` table may hold, claimed by the modules that read them (:func:`plant_keys`).
 PLANT_KEYS: list[str] = []
+#: Keys a ``[sensors]`` table may hold, claimed by the modules that read them (:func:`sensor_keys`).
+SENSOR_KEYS: list[str] = []
 
 
 def plant_keys(*keys: str) -> None:
     """Claim ``[plant]`` table keys for a module's builder (others are refused by name)."""
     PLANT_KEYS.extend(k for k in keys if k not in PLANT_KEYS)
+
+
+def sensor_keys(*keys: str) -> None:
+    """Claim ``[sensors]`` table keys for a module's builder (others are refused by name)."""
+    SENSOR_KEYS.extend(k for k in keys if k not in SENSOR_KEYS)
 
 
 def builder(fn):
@@ -56,13 +72,48 @@ def checker(fn):
     return fn
 
 
+def register(*, plant: Sequence[str] = (), sensors: Sequence[str] = (),
+             check: Callable[[Any], None] | None = None):
+    """Register a component builder with the settings it owns (decorator): the one path for a
+    plant or sensing component that is a setting of the scenario rather than a timed fault.
+
+    ``builder(ctx: BuildContext) -> list[Component]`` runs for every flight and returns the
+    components the scenario's settings ask for (none when its keys are unset); it reads its keys
+    with :meth:`BuildContext.setting`. ``plant`` and ``sensors`` are the keys it claims in the
+    scenario's ``[plant]`` and ``[sensors]`` tables (a key nobody claims is refused by name);
+    ``check(scenario)``, if given, refuses bad values when the scenario is made, before anything
+    is built (raise :class:`quadsim.errors.ConfigError`). A component may sit at any hook
+    (environment, model, sensing, command, actuator, recorder)."""
+    for key in (*plant, *sensors):
+        if not isinstance(key, str) or not key.isidentifier():
+            raise ValueError(f"a settings key must be a name (letters, digits, _), got {key!r}")
+    taken = [k for k in plant if k in PLANT_KEYS] + [k for k in sensors if k in SENSOR_KEYS]
+    if taken:
+        raise ValueError(f"settings key {taken[0]!r} is already claimed by another component")
+
+    def decorate(fn):
+        if not callable(fn):
+            raise ValueError(f"components.register decorates a builder function, got {fn!r}")
+        plant_keys(*plant)
+        sensor_keys(*sensors)
+        if check is not None:
+            checker(check)
+        return builder(fn)
+
+    return decorate
+
+
 def check_settings(scenario) -> None:
-    """Every registered checker on a new Scenario, after refusing unclaimed ``[plant]`` keys."""
+    """Every registered checker on a new Scenario, after refusing unclaimed ``[plant]`` and
+    ``[sensors]`` keys."""
+    from quadsim.errors import ConfigError
+
     for key, _ in scenario.plant_params:
         if key not in PLANT_KEYS:
-            from quadsim.errors import ConfigError
-
             raise ConfigError(f"unknown plant setting {key!r}; known: {', '.join(PLANT_KEYS)}")
+    for key, _ in scenario.sensor_params:
+        if key not in SENSOR_KEYS:
+            raise ConfigError(f"unknown sensor setting {key!r}; known: {', '.join(SENSOR_KEYS)}")
     for check in CHECKERS:
         check(scenario)
 

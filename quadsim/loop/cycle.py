@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from quadsim.loop.hooks import HOOKS, Component, FlightContext
+from quadsim.loop.hooks import HOOKS, Component, FlightContext, check_kernel
 
 
 class Cycle:
@@ -52,6 +52,8 @@ class Cycle:
     def __init__(self, components: Sequence[Component], model: mujoco.MjModel, data: mujoco.MjData,
                  vehicle, substeps: int = 1):
         self.components: list[Component] = sorted(components, key=lambda c: HOOKS.index(c.hook))
+        for c in self.components:
+            check_kernel(c)  # a wrong signature is one line now, not a numba error mid-flight
         by_hook = {h: [c for c in self.components if c.hook == h] for h in HOOKS}
         self.environment = [c for c in by_hook["environment"] if c.kernel() is not None]
         self.sensing = by_hook["sensing"]

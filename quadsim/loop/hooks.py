@@ -40,14 +40,64 @@ import numpy as np
 
 #: The hooks in the order the loop runs them each control step.
 HOOKS = ("environment", "model", "sensing", "command", "actuator", "recorder")
-#: Hooks whose kernels run every step, and the signature each kernel has.
-KERNEL_SIGNATURES = {
-    "environment": "(k, t, wind, p): edit the air's velocity wind (3,) [m/s], MuJoCo's z-up world",
-    "sensing": "(k, x, sd, p) -> x_measured (12,): from the true state x and MuJoCo's sensordata sd",
-    "command": "(k, t, cmd, p): edit the rotor commands cmd (4,) [V^2] in place",
-    "actuator": "(k, t, ctrl, qvel, qfrc, p): edit MuJoCo's rotor controls ctrl (4,) (the command, before MuJoCo clamps it to the ctrlrange) and the free "
+#: Hooks whose kernels run every step: each kernel's parameters, in the order the loop passes them.
+KERNEL_PARAMETERS = {
+    "environment": ("k", "t", "wind", "p"),
+    "sensing": ("k", "x", "sd", "p"),
+    "command": ("k", "t", "cmd", "p"),
+    "actuator": ("k", "t", "ctrl", "qvel", "qfrc", "p"),
+}
+#: What each hook's kernel does with its parameters (k: the control step, t [s], p: the
+#: component's float64 buffer).
+KERNEL_EFFECTS = {
+    "environment": "edit the air's velocity wind (3,) [m/s], MuJoCo's z-up world",
+    "sensing": "-> x_measured (12,): from the true state x and MuJoCo's sensordata sd",
+    "command": "edit the rotor commands cmd (4,) [V^2] in place",
+    "actuator": "edit MuJoCo's rotor controls ctrl (4,) (the command, before MuJoCo clamps it to the ctrlrange) and the free "
                 "joint's applied forces qfrc (6,) (world force [N], body torque [N m]) from its qvel (6,)",
 }
+#: The signature of each hook's kernel, as docs/plugins.md states it (tested against these).
+KERNEL_SIGNATURES = {
+    hook: f"({', '.join(KERNEL_PARAMETERS[hook])})" + (" " if KERNEL_EFFECTS[hook].startswith("->") else ": ")
+    + KERNEL_EFFECTS[hook]
+    for hook in KERNEL_PARAMETERS
+}
+
+
+def check_kernel(component: Component) -> None:
+    """ConfigError (one line naming the component, its kernel and the signature its hook needs)
+    if ``component``'s kernel is not a numba ``@njit`` function taking its hook's parameters
+    (:data:`KERNEL_PARAMETERS`). Called when a flight's cycle is built, before anything flies."""
+    import inspect
+
+    from quadsim.errors import ConfigError
+    from quadsim.loop.stepgen import resolve
+
+    kern = component.kernel()
+    if kern is None:
+        return
+    name = type(component).__name__
+    expected = KERNEL_PARAMETERS.get(component.hook)
+    if expected is None:
+        raise ConfigError(f"{name} at the {component.hook} hook has a kernel, but only the "
+                          f"{', '.join(KERNEL_PARAMETERS)} hooks run kernels")
+    func = resolve(kern.path)
+    py_func = getattr(func, "py_func", None)
+    if py_func is None or not hasattr(func, "targetoptions"):
+        raise ConfigError(f"{name}: compiled kernel {kern.path!r} is not a numba @njit function")
+    try:
+        params = list(inspect.signature(py_func).parameters.values())
+    except (TypeError, ValueError):
+        params = None
+    positional = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    ok = params is not None and len(params) == len(expected) and all(p.kind in positional for p in params)
+    if not ok:
+        found = "(" + ", ".join(p.name for p in params) + ")" if params is not None else "an unreadable signature"
+        raise ConfigError(f"{name}: kernel {kern.path!r} takes {found}; a {component.hook} kernel's signature is "
+                          f"{KERNEL_SIGNATURES[component.hook]}")
+    if not isinstance(kern.params, np.ndarray) or kern.params.dtype != np.float64 or kern.params.ndim != 1:
+        raise ConfigError(f"{name}: kernel {kern.path!r}'s parameter buffer must be a 1-d float64 numpy array, "
+                          f"got {type(kern.params).__name__}")
 
 
 @dataclass(frozen=True)

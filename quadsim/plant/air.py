@@ -94,7 +94,6 @@ from quadsim.loop.components import BuildContext, builder, checker, plant_keys
 from quadsim.errors import ConfigError, as_float
 from quadsim.frames import T_FLIP
 from quadsim.loop.hooks import Component, FlightContext, Kernel
-from quadsim.plant.settings import KEYS as PLANT_KEYS
 
 #: The air's ``[plant]`` keys and their units.
 KEYS = ("density", "rotor_drag")
@@ -165,15 +164,10 @@ def check_limit(key: str, value: float, what: str) -> None:
 
 def air_settings(plant_params: Sequence[tuple[str, object]]) -> AirSettings | None:
     """The air a scenario's ``[plant]`` pairs ask for (None: no air key, the air model is off).
-    ConfigError (one line naming key and value) for a key that is neither the air's nor a motor
-    key (:data:`quadsim.plant.settings.KEYS`), or a value that is not a finite number >= 0."""
-    own = {}
-    for key, value in plant_params:
-        if key in PLANT_KEYS:
-            continue
-        if key not in KEYS:
-            raise ConfigError(f"unknown plant setting {key!r}; known: {', '.join(PLANT_KEYS + KEYS)}")
-        own[key] = _value(key, value)
+    Only the air's keys are read (the registry, :func:`quadsim.loop.components.check_settings`,
+    refuses keys no component claims); ConfigError (one line naming key and value) for a value
+    that is not a finite number >= 0."""
+    own = {key: _value(key, value) for key, value in plant_params if key in KEYS}  # others: their owners' keys
     if not own:
         return None
     return AirSettings(own.get("density"), own.get("rotor_drag", 0.0))

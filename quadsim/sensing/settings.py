@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from quadsim.loop.components import checker
+from quadsim.loop.components import checker, sensor_keys
 from quadsim.errors import ConfigError, as_float
 from quadsim.sensing.estimator import EstimatorGains
 
@@ -281,7 +281,7 @@ def sensor_settings(scenario) -> SensorSettings | None:
     name = scenario.sensors
     if name not in PRESETS:
         raise ConfigError(f"unknown sensors preset {name!r}; choose one of {', '.join(PRESETS)}")
-    params = dict(scenario.sensor_params)
+    params = {k: v for k, v in scenario.sensor_params if k in KEYS}  # other components claim the rest
     base = PRESETS[name]
     if base is None:
         if params:
@@ -313,6 +313,9 @@ def divisor(key: str, rate: float | None, dt: float) -> int:
     if not math.isclose(n * rate, control, rel_tol=1e-9):
         raise ConfigError(f"sensor setting {key} = {rate:g} Hz does not divide the control rate {control:g} Hz")
     return int(n)
+
+
+sensor_keys(*KEYS)
 
 
 @checker
