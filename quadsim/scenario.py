@@ -276,8 +276,13 @@ def scenario_from_dict(data: dict[str, Any], source: str = "scenario", base_dir:
     if isinstance(data.get("model"), str):
         no_nul(data["model"], f"{source}: model file", SpecError)
     if base_dir is not None and isinstance(data.get("model"), str) and data["model"]:
-        # Every path in a file is relative to the file (as its plugins are), not to the cwd.
-        data["model"] = str((Path(base_dir) / data["model"]).resolve())
+        # Every path in a file is relative to the file (as its plugins are), not to the cwd; a
+        # built-in vehicle's name (``model = "crazyflie2"``) stays a name unless such a file exists.
+        from quadsim.vehicle.model import BUILTIN_MODELS
+
+        beside = (Path(base_dir) / data["model"]).resolve()
+        if data["model"] not in BUILTIN_MODELS or beside.exists():
+            data["model"] = str(beside)
     tables = data.pop("fault", [])
     for key, name_key, params_key in (("controller", "name", "controller_params"), ("plant", "preset", "plant_params"),
                                       ("sensors", "preset", "sensor_params")):

@@ -88,7 +88,8 @@ def test_a_delay_holds_each_command_back_by_whole_steps():
 @pytest.mark.parametrize("argv,needle", [
     (["--motor-tau", "-0.01"], "motor_tau must be a finite number >= 0"),
     (["--motor-tau", "nan"], "--motor-tau must be a finite number"),
-    (["--delay", "0.0005"], "not a whole number of physics steps"),
+    (["--delay", "0.0015"], "not a whole number of physics steps"),
+    (["--delay", "0.0005"], "less than half a physics step of 0.001 s: it would round to no delay"),
     (["--plant", "nosuch"], "unknown plant preset 'nosuch'"),
     (["--plant", "realistic", "--control-rate", "500"], "must run at the physics rate"),
     # A delay line of one row per physics step: 1e7 s ran out of memory, 1e300 s overflowed numpy.

@@ -7,6 +7,8 @@ without code changes, random flight raises no MuJoCo warning, and bad models fai
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -340,3 +342,23 @@ def test_quadsim_vehicle_json_of_the_x_pro_is_the_paper(capsys):
     assert d["authority"]["yaw"] == pytest.approx([-K_TAU * (4 * u_max - w), K_TAU * (4 * u_max - w)], rel=1e-9)
     assert d["physics"]["timestep"] == 0.001 and d["physics"]["integrator"] == "rk4"
     assert d["warnings"] == []
+
+
+def test_built_in_vehicles_are_found_by_name_inside_the_package(tmp_path, monkeypatch):
+    """``--model crazyflie2`` (and ``model = "crazyflie2"`` in a scenario file) is the shipped
+    file, found through the installed package (importlib.resources), from any directory; a file
+    of that name in the working directory wins, as a path."""
+    from quadsim.scenario import load_scenario
+    from quadsim.vehicle.model import ASSETS_DIR, model_path
+
+    import quadsim.assets
+
+    assert ASSETS_DIR == Path(quadsim.assets.__file__).parent
+    monkeypatch.chdir(tmp_path)
+    assert model_path("crazyflie2") == ASSETS_DIR / "crazyflie2" / "scene.xml"
+    assert model_path("xpro") == model_path(None) == DEFAULT_MODEL
+    assert load_vehicle("crazyflie2").params.mass == pytest.approx(load_vehicle(ASSETS_DIR / "crazyflie2" / "scene.xml").params.mass)
+    (tmp_path / "s.toml").write_text('model = "crazyflie2"\n')
+    assert model_path(load_scenario(tmp_path / "s.toml").model) == ASSETS_DIR / "crazyflie2" / "scene.xml"
+    (tmp_path / "crazyflie2").write_text("not a model")
+    assert model_path("crazyflie2") == Path("crazyflie2")  # the user's own file, by its path
