@@ -14,7 +14,7 @@ import pytest
 from quadsim.analysis import compare as compare_mod
 from quadsim import frames
 from quadsim.vehicle.analytic import AnalyticModel, output_matrix
-from quadsim.analysis import compare
+from quadsim.analysis.compare import compare
 from quadsim.frames import P, PHI, PSI, Q, R, THETA, U, V, W, X, Y, Z
 from quadsim.vehicle.model import load_vehicle
 

@@ -18,7 +18,7 @@ from quadsim.report import envelope, envelope_air
 from quadsim.campaign import RECOVERY_TOLERANCE, local_pool
 from quadsim.errors import ConfigError
 from quadsim.analysis.metrics import summarise
-from quadsim.report import paper_runs
+from quadsim.report.paper_runs import paper_runs
 from quadsim.scenario import Scenario
 from quadsim.loop.rollout import Rollout
 

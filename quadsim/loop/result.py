@@ -39,6 +39,9 @@ class RolloutResult:
             latency later), then its NED position [m] (noise and bias included); None with ideal
             sensing or when not recorded (:func:`quadsim.sensing.sensors.position_samples` reads them
             from the rollout).
+        motor_state: (N, 4) with a motor model, the motor state s_i [V] that set rotor i's thrust
+            over [t_k, t_k+1) (s_i(t_k + h), thrust g_z,i s_i|s_i|), recorded by the motor
+            component as it flew; the last row repeats the previous one; None without a motor.
         active_model: (N,) active model index of a multiple-model controller, else None.
         costs: (N, M) switching costs J_i of Eq. (27), else None.
         signals: name -> (N, k) internal controller signals (estimates, prediction error).
@@ -70,6 +73,7 @@ class RolloutResult:
     vehicle_warnings: list[str] = field(default_factory=list)
     rotor_direction: str | None = None  # as flown (the scenario's may be None: the file's)
     position_samples: np.ndarray | None = None
+    motor_state: np.ndarray | None = None
 
     @property
     def position_error(self) -> np.ndarray:

@@ -32,10 +32,12 @@ from quadsim.plant.settings import PlantSettings, check_layer, preset, resolve_p
 
 # Motor buffer layout: h, then per rotor (4 each): lower limit, upper limit, tau_up, tau_down,
 # state s [V], command scratch, s before the step; then the rotor-inertia block: J_r, k_omega,
-# spin (4), axes (4 x 3), torque scratch (3).
+# spin (4), axes (4 x 3), torque scratch (3); then the record: rows it holds, rows written, and
+# s after each step (rows of 4).
 _H, _LO, _HI, _UP, _DOWN, _S, _U, _S0 = 0, 1, 5, 9, 13, 17, 21, 25
 _JR, _KW, _SPIN, _AXES, _TORQUE = 29, 30, 31, 35, 47
-_MOTOR_SIZE = 50
+_NLOG, _NDONE, _LOG = 50, 51, 52
+_MOTOR_SIZE = 52
 
 
 @njit(cache=True, nogil=True)
@@ -72,6 +74,11 @@ def motor_actuator(k, t, ctrl, qvel, qfrc, p):
         motor.rotor_inertia_torque(s0, s, p[_H], qvel[3:6], p[_SPIN:_SPIN + 4], axes, p[_JR], p[_KW], tau)
         for j in range(3):
             qfrc[3 + j] += tau[j]
+    if k < p[_NLOG]:  # the record: s after step k, which set the thrust over it
+        row = _LOG + 4 * k
+        for j in range(4):
+            p[row + j] = s[j]
+        p[_NDONE] = k + 1
 
 
 class CommandDelay(Component):
@@ -98,9 +105,11 @@ class Motor(Component):
 
     hook = "actuator"
 
-    def __init__(self, settings: PlantSettings, physics_dt: float):
+    def __init__(self, settings: PlantSettings, physics_dt: float, steps: int = 0):
+        """``steps``: how many physics steps the flight records (its motor states, :meth:`records`)."""
         self.settings = settings
-        self._p = np.zeros(_MOTOR_SIZE)
+        self._p = np.zeros(_MOTOR_SIZE + 4 * max(int(steps), 0))
+        self._p[_NLOG] = max(int(steps), 0)
         self._p[_H] = physics_dt
         self._p[_UP:_UP + 4] = settings.tau_up
         self._p[_DOWN:_DOWN + 4] = settings.tau_down
@@ -116,10 +125,20 @@ class Motor(Component):
         spin, axes = motor.rotor_spin_axes(model, v.body_id, v.actuator_ids, v.site_ids)
         self._p[_SPIN:_SPIN + 4] = spin
         self._p[_AXES:_AXES + 12] = axes.ravel()
+        self._p[_NDONE] = 0
 
     def state(self) -> np.ndarray:
         """The motor states s (4,) [V] now."""
         return self._p[_S:_S + 4].copy()
+
+    def records(self) -> dict:
+        """``motor_state`` (N, 4) [V] for the flight's result: s_i(t_k + h), the motor state that
+        set rotor i's thrust over step k (thrust g_z,i s_i|s_i|), as the kernel computed it; the
+        last row repeats the one before it, as the result's commands do. Empty rows before the
+        first step."""
+        done = int(self._p[_NDONE])
+        log = self._p[_LOG:_LOG + 4 * done].reshape(done, 4).copy()
+        return {"motor_state": np.vstack([log, log[-1:]]) if done else np.zeros((1, 4))}
 
     def kernel(self) -> Kernel:
         return Kernel("quadsim.plant.actuators:motor_actuator", self._p)
@@ -155,5 +174,6 @@ def _build(ctx: BuildContext) -> list[Component]:
     if steps:
         out.append(CommandDelay(steps))
     if settings.has_motor or settings.has_rotor_inertia:
-        out.append(Motor(settings, ctx.physics_dt))
+        duration = getattr(ctx.scenario, "duration", 0.0)
+        out.append(Motor(settings, ctx.physics_dt, steps=int(round(duration / ctx.physics_dt)) + 1))
     return out

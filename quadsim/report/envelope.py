@@ -179,7 +179,7 @@ def fly(pool, model: str | None = None, variants: list[tuple[str, dict[str, Any]
         return EnvelopeResults(skipped="the envelope is flown for the Draganfly X-pro only (the realistic preset "
                                        "is its motor); it was not flown for --model")
     from quadsim.report.paper_report import evaluate_claims
-    from quadsim.report import paper_runs
+    from quadsim.report.paper_runs import paper_runs
 
     started = time.perf_counter()
     env = envelope_runs(variants, duration=duration, onset=onset)

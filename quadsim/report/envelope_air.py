@@ -125,7 +125,7 @@ def air_runs(variants: tuple[Variant, ...] = VARIANTS, designs=DESIGNS, seeds: t
 def claim_runs(variants: tuple[Variant, ...] = VARIANTS, duration: float = CLAIM_DURATION) -> list[EnvelopeRun]:
     """The runs of Section 5 on each variant, keyed "claims/LABEL/PAPER_KEY"."""
     from quadsim.report.paper_runs import ONSET as PAPER_ONSET
-    from quadsim.report import paper_runs
+    from quadsim.report.paper_runs import paper_runs
 
     return [EnvelopeRun(f"claims/{v.label}/{r.key}", variant_scenario(r.scenario, v), v.label,
                         r.scenario.controller, r.key, PAPER_ONSET)

@@ -374,29 +374,14 @@ def plant_settings(result, vehicle: Vehicle):
 
 
 def motor_states(result, vehicle: Vehicle) -> np.ndarray:
-    """(N, 4) the motor state s_i [V] that set rotor i's thrust over [t_k, t_k+1): s_i(t_k + h).
-
-    Exact, not an estimate: the applied commands ``result.u`` (after the command hook, so the
-    delay is in them, and saturated as the motor kernel saturates them) run through the motor
-    law of the flight's plant settings with :func:`quadsim.plant.motor.simulate`, which calls the
-    kernel's own per-step function from the same start (at rest on the hover command), so the
-    states are the kernel's bit for bit. The thrust MuJoCo applied is then g_z,i s_i|s_i| with
-    the rotor's gear as faulted. With the ideal actuator s_i = sign(u_i) sqrt(|u_i|). The last
-    row repeats the one before it (as ``result.u`` does).
-    """
-    from quadsim.plant import motor
-
+    """(N, 4) the motor state s_i [V] that set rotor i's thrust over [t_k, t_k+1): s_i(t_k + h),
+    as the motor component recorded it in flight (:attr:`RolloutResult.motor_state`). Without a
+    motor model the rotor follows its command at once: s_i = sign(u_i) sqrt(|u_i|). The thrust
+    MuJoCo applied is g_z,i s_i|s_i| with the rotor's gear as faulted."""
+    if getattr(result, "motor_state", None) is not None:
+        return np.asarray(result.motor_state, dtype=float)
     u = np.asarray(result.u, dtype=float)
-    h = _physics_dt(result, vehicle)
-    settings = plant_settings(result, vehicle)
-    n = len(u)
-    out = np.empty_like(u)
-    if n == 0:
-        return out
-    _, s = motor.simulate(u[:-1], h, settings.tau_up, settings.tau_down, u0=hover_command(vehicle))
-    out[:-1] = s[1:]
-    out[-1] = s[-1]
-    return out
+    return np.sign(u) * np.sqrt(np.abs(u))
 
 
 def _signal_sizes(result) -> dict[str, int]:
