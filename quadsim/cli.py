@@ -13,13 +13,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import signal
 import sys
 import threading
 from collections.abc import Sequence
 from typing import Any
 
 from quadsim.errors import QuadsimError, one_line
+from quadsim.interrupts import ending_signals_raise, exit_status, message
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -62,32 +62,37 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one command; its exit status (130 after a Ctrl-C, with one line on stderr). Without
-    ``argv`` this is the program itself (the ``quadsim`` entry point): once the command has
-    finished, a late Ctrl-C is ignored, so it cannot interrupt the interpreter's exit (which
-    would end the process by SIGINT instead of with the command's status); and a Ctrl-C that a
-    library's C callback could not raise (llvmlite's, while numba compiles) still counts."""
+    """Run one command; its exit status. A signal that ends a command (Ctrl-C, SIGTERM, SIGHUP;
+    :mod:`quadsim.interrupts`) unwinds it as a Ctrl-C does (temporary files removed, workers
+    ended) and ends it with one line on stderr and status 128 + the signal's number (130 after
+    a Ctrl-C). Without ``argv`` this is the program itself (the ``quadsim`` entry point): once
+    the command has finished, a late Ctrl-C is ignored, so it cannot interrupt the
+    interpreter's exit (which would end the process by SIGINT instead of with the command's
+    status); and a Ctrl-C that a library's C callback could not raise (llvmlite's, while numba
+    compiles) still counts."""
     program = argv is None and threading.current_thread() is threading.main_thread()
     lost = _LostInterrupts(sys.unraisablehook) if program else None
     if lost is not None:
         sys.unraisablehook = lost
     command = "quadsim"
-    try:
-        argv = list(sys.argv[1:] if argv is None else argv)
-        first = next((a for a in argv if not a.startswith("-")), None)
-        command = f"quadsim {first}" if first in COMMANDS else "quadsim"
-        status = _main(argv, program)
-    except (KeyboardInterrupt, Exception) as exc:  # outside the command, or turned into an error
-        if not isinstance(exc, KeyboardInterrupt) and not (lost is not None and lost.seen):
-            raise
-        if program:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        print(f"{command}: interrupted", file=sys.stderr)
-        status = 130
-    finally:
-        if program:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if status == 130:
+    interrupted: BaseException | None = None
+    with ending_signals_raise(ignore_sigint_after=program) as handler:
+        if lost is not None:
+            lost.handler = handler
+        try:
+            argv = list(sys.argv[1:] if argv is None else argv)
+            first = next((a for a in argv if not a.startswith("-")), None)
+            command = f"quadsim {first}" if first in COMMANDS else "quadsim"
+            status = _main(argv, program, handler)
+        except (KeyboardInterrupt, Exception) as exc:  # outside the command, or turned into an error
+            if not isinstance(exc, KeyboardInterrupt) and not (lost is not None and lost.seen is not None):
+                raise
+            interrupted = exc if isinstance(exc, KeyboardInterrupt) else lost.seen  # type: ignore[union-attr]
+            _ending(handler)
+            status = _say_interrupted(command, interrupted)
+    # From here SIGINT is ignored in the program; SIGTERM and SIGHUP have their previous
+    # dispositions again (their defaults: the interpreter's exit can still be stopped).
+    if interrupted is not None or status > 128:
         # CPython (3.11-3.13) marks a KeyboardInterrupt that left a string exec() as unhandled
         # even when it is caught (dataclasses build methods that way, so a Ctrl-C during an
         # import often does), and under `python -m` then ends the process by SIGINT instead of
@@ -98,24 +103,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     return status
 
 
+def _ending(handler) -> None:
+    """The command is ending by a signal: a further one is dropped."""
+    if handler is not None:
+        handler.raised = True
+
+
+def _say_interrupted(command: str, exc: BaseException) -> int:
+    """The one line of a command ended by a signal; its exit status."""
+    print(f"{command}: {message(exc)}", file=sys.stderr)
+    return exit_status(exc)
+
+
 class _LostInterrupts:
     """``sys.unraisablehook`` of the program: notes a KeyboardInterrupt raised where Python
-    cannot propagate it (a C callback, a ``__del__``) instead of printing it, and after an
-    interrupt stays quiet, since objects the Ctrl-C left half-built complain when collected."""
+    cannot propagate it (a C callback, a ``__del__``) instead of printing it (and lets the next
+    signal raise again, since this one never reached the command), and after an interrupt
+    stays quiet, since objects the Ctrl-C left half-built complain when collected."""
 
     def __init__(self, fallback) -> None:
         self.fallback = fallback
-        self.seen = False
+        self.seen: BaseException | None = None
         self.quiet = False
+        self.handler = None
 
     def __call__(self, unraisable) -> None:
         if isinstance(unraisable.exc_value, KeyboardInterrupt):
-            self.seen = True
+            self.seen = unraisable.exc_value
+            if self.handler is not None:
+                self.handler.rearm()
         elif not self.quiet:
             self.fallback(unraisable)
 
 
-def _main(argv: list[str], program: bool) -> int:
+def _main(argv: list[str], program: bool, handler=None) -> int:
     if "numba" not in sys.modules:  # a read-only install still gets a cache for the kernels
         from quadsim.numba_cache import ensure_cache_dir
 
@@ -145,9 +166,9 @@ def _main(argv: list[str], program: bool) -> int:
     except MemoryError:
         print(f"quadsim {args.command}: error: out of memory", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"quadsim {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        _ending(handler)
+        return _say_interrupted(f"quadsim {args.command}", exc)
 
 
 if __name__ == "__main__":

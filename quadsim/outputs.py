@@ -7,17 +7,18 @@ The rule (README, "bad input"): nothing a user owns is deleted or overwritten by
   :func:`output_file`): a path that exists, even as a dangling symlink, is a one-line
   :class:`~quadsim.errors.ConfigError` naming it;
 * every file is written to a fresh temporary file in its own directory (:func:`new_file`):
-  ``.NAME.XXXXXXXX.part.SUFFIX``, removed on any failure or Ctrl-C;
+  ``.NAME.XXXXXXXX.part.SUFFIX``, removed on any failure or interrupt;
 * and published with ``os.link(tmp, final)``, which fails if ``final`` exists (a file system
   without hard links: ``O_CREAT | O_EXCL`` and a copy), so a second process racing for the same
   name, or a file that appeared during the flight, gets the same one-line error instead of
   being replaced.
 
 A command's files are published together (:meth:`Outputs.publish`), all or none: if one name
-is taken, the links already made are undone. Interrupts: a Ctrl-C (or a SIGTERM the command
-turns into one) before publishing removes the temporary files and publishes nothing; one that
-arrives while the links are made is held, and undoes them; from the end of publishing until the
-:class:`Outputs` block closes the command has finished, so a Ctrl-C is too late and is dropped.
+is taken, the links already made are undone. Interrupts (Ctrl-C, SIGTERM and SIGHUP, which
+every command turns into one, :mod:`quadsim.interrupts`): one before publishing removes the
+temporary files and publishes nothing; one that arrives while the links are made is held, and
+undoes them; from the end of publishing until the :class:`Outputs` block closes the command has
+finished, so an interrupt is too late and is dropped.
 
 Two outputs are reopened on purpose and are not written here: the campaign database (``--out``
 resumes a campaign's own SQLite file) and a paper directory, whose earlier ``quadsim paper``
@@ -30,14 +31,12 @@ import contextlib
 import errno
 import os
 import shutil
-import signal
 import tempfile
-import threading
 from collections.abc import Iterator
 from pathlib import Path
-from types import FrameType
 
 from quadsim.errors import ConfigError
+from quadsim.interrupts import Hold, held
 
 #: The end of every refusal of an existing path.
 NO_OVERWRITE = "quadsim does not overwrite files (remove it or choose another name)"
@@ -139,15 +138,16 @@ class Outputs:
 
     Args:
         ignore_late_interrupts: for the ``quadsim`` program, which exits once its command
-            returns: after publishing, SIGINT is left ignored when the block closes instead of
-            getting its handler back, so a Ctrl-C in the milliseconds the command takes to
-            return cannot turn a finished run into an interrupted one.
+            returns: after publishing, the ending signals (SIGINT, SIGTERM, SIGHUP) are left
+            ignored when the block closes instead of getting their handlers back, so a Ctrl-C
+            in the milliseconds the command takes to return cannot turn a finished run into an
+            interrupted one.
     """
 
     def __init__(self, ignore_late_interrupts: bool = False) -> None:
         self._names: dict[Path, str] = {}
         self._staged: list[tuple[Path, Path]] = []
-        self._hold = _InterruptHold()
+        self._hold = Hold()
         self._published = False
         self._ignore_late = ignore_late_interrupts
 
@@ -183,15 +183,15 @@ class Outputs:
         Raises:
             ConfigError: a final name exists now (it appeared during the run, or another process
                 took it): the files already linked are removed again, nothing is published.
-            KeyboardInterrupt: a Ctrl-C arrived while publishing; nothing is published.
+            KeyboardInterrupt: a Ctrl-C (or :class:`~quadsim.interrupts.Interrupted`, another
+                ending signal) arrived while publishing; nothing is published.
         """
-        self._hold.start()  # until the block closes: a Ctrl-C from here on is noted, not raised
+        self._hold.start()  # until the block closes: an ending signal from here on is noted, not raised
         done: list[tuple[Path, os.stat_result]] = []
         try:
             for tmp, final in self._staged:
                 done.append((final, _link_new(tmp, final, self.name(final))))
-            if self._hold.noted:  # while linking: undo, as if it had come just before
-                raise KeyboardInterrupt
+            self._hold.deliver()  # one noted while linking raises now: undo, as if it had come just before
         except BaseException:
             for final, st in done:
                 _remove_if_ours(final, st)
@@ -205,7 +205,7 @@ class Outputs:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._hold.stop(ignore_sigint=self._published and self._ignore_late)  # a late Ctrl-C is dropped
+        self._hold.stop(ignore=self._published and self._ignore_late)  # a late signal is dropped
         if not self._published:
             for tmp, _ in self._staged:
                 with contextlib.suppress(OSError):
@@ -220,48 +220,13 @@ def command_outputs(args: object) -> Outputs:
     return given if isinstance(given, Outputs) else Outputs()
 
 
-class _InterruptHold:
-    """From :meth:`start` to :meth:`stop`, SIGINT (and a SIGTERM with a Python handler, such as
-    the campaign's) only sets :attr:`noted`. Only the main thread can hold (elsewhere, nothing is
-    held: a signal's Python handler runs in the main thread anyway)."""
-
-    def __init__(self) -> None:
-        self.noted = False
-        self._saved: dict[int, object] = {}
-
-    def start(self) -> None:
-        if self._saved or threading.current_thread() is not threading.main_thread():
-            return
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            handler = signal.getsignal(sig)
-            if callable(handler):  # SIG_DFL (SIGTERM's usual) kills at once; SIG_IGN stays
-                self._saved[sig] = handler
-                signal.signal(sig, self._note)
-
-    def _note(self, signum: int, frame: FrameType | None) -> None:
-        self.noted = True
-
-    def stop(self, ignore_sigint: bool = False) -> None:
-        """Give each signal its handler back (SIGINT: SIG_IGN instead, with ``ignore_sigint``)."""
-        for sig, handler in self._saved.items():
-            ignored = ignore_sigint and sig == signal.SIGINT
-            signal.signal(sig, signal.SIG_IGN if ignored else handler)  # type: ignore[arg-type]
-        self._saved = {}
-
-
 @contextlib.contextmanager
 def interrupts_held() -> Iterator[None]:
     """Run a short step that must not be cut in two (a third-party object half-built by a
-    KeyboardInterrupt complains on stderr when collected): a Ctrl-C during it is raised as
-    KeyboardInterrupt once it is done."""
-    hold = _InterruptHold()
-    hold.start()
-    try:
+    KeyboardInterrupt complains on stderr when collected): a signal that ends the command
+    (Ctrl-C, SIGTERM, SIGHUP: :mod:`quadsim.interrupts`) during it is raised once it is done."""
+    with held():
         yield
-    finally:
-        hold.stop()
-    if hold.noted:
-        raise KeyboardInterrupt
 
 
 #: What a temporary file's name adds to its target's: "." + "." + 8 random characters + ".part".

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 from pathlib import Path
 
 from quadsim.campaign.db import ResultsDB, check_database
@@ -14,6 +12,8 @@ from quadsim.campaign.spec import load_campaign
 from quadsim.campaign.summary import format_summary, plot_heatmap, summary_table
 from quadsim.campaign.worker import RECORD_CHOICES
 from quadsim.errors import ConfigError
+from quadsim.interrupts import exit_status
+from quadsim.interrupts import message as interrupt_message
 from quadsim.outputs import NO_OVERWRITE, check_writable_file, command_outputs, new_file, writable_dir
 
 
@@ -87,10 +87,6 @@ def _axes_of(axis_dicts) -> list[str]:
     return list(dict.fromkeys(name for axes in axis_dicts for name in axes))
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def main(args: argparse.Namespace) -> int:
     outputs = command_outputs(args)  # checked before any work; published together after the summary
     export = outputs.claim(args.export, ".csv", "--export")
@@ -138,11 +134,11 @@ def main(args: argparse.Namespace) -> int:
         when = args.save_rrd_for or "all"
         record = None if record_dir is None else {"dir": str(record_dir.resolve()), "when": when}
         db = None
-        # SIGTERM stops the campaign as Ctrl-C does: rows flown so far are kept, workers end.
-        in_main_thread = threading.current_thread() is threading.main_thread()
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt) if in_main_thread else None
+        # Ctrl-C, SIGTERM and SIGHUP (quadsim.interrupts) stop the campaign: rows flown so far are
+        # kept, the workers end.
         try:
-            with _Executor(args.workers, args.executor) as (executor, in_flight, where):
+            pool = _Executor(args.workers, args.executor)
+            with pool as (executor, in_flight, where):
                 # Made once the executor is up: a cluster that cannot be reached leaves nothing behind.
                 # Locked before anything is written: a second campaign on this file is refused.
                 db = ResultsDB(args.out, allow_other_tables=args.allow_other_tables, lock=True)
@@ -150,22 +146,19 @@ def main(args: argparse.Namespace) -> int:
                     record_dir.mkdir(exist_ok=True)
                 done = db.keys()
                 progress = Progress(sum(1 for c in spec.configurations if c.key not in done))
-                report = run_campaign(spec, db, executor, in_flight, progress, record)
-        except KeyboardInterrupt:
+                report = run_campaign(spec, db, executor, in_flight, progress, record, restart=pool.restart)
+        except KeyboardInterrupt as exc:
             keys = {c.key for c in spec.configurations}
             saved = len(db.keys() & keys) if db is not None else 0
             if db is not None:
                 db.close()
-            print(f"quadsim campaign: interrupted; {saved} of {len(keys)} rollouts are saved in {args.out}; "
-                  "rerun the same command to resume", file=sys.stderr)
-            return 130
+            print(f"quadsim campaign: {interrupt_message(exc)}; {saved} of {len(keys)} rollouts are saved in "
+                  f"{args.out}; rerun the same command to resume", file=sys.stderr)
+            return exit_status(exc)
         except BaseException:
             if db is not None:
                 db.close()
             raise
-        finally:
-            if in_main_thread:
-                signal.signal(signal.SIGTERM, previous)
         print(f"campaign {args.spec}: {report.total} configurations ({spec.grid_size} in the grid), "
               f"{report.skipped} already in {args.out}; ran {report.ran} ({report.ok} ok, {report.diverged} "
               f"diverged, {report.error} error) in {report.elapsed:.1f} s on {where}")

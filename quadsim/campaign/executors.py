@@ -3,13 +3,18 @@ writes each result as it arrives, and the progress line."""
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
+import contextlib
 import math
 import os
 import signal
 import sys
+import threading
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from quadsim.campaign.db import ResultsDB
@@ -75,41 +80,42 @@ class Progress:
 
 
 def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_flight: int,
-                 progress: Progress | None = None, record: dict[str, str] | None = None) -> CampaignReport:
+                 progress: Progress | None = None, record: dict[str, str] | None = None,
+                 restart: Callable[[], cf.Executor] | None = None) -> CampaignReport:
     """Run every configuration of ``spec`` not yet in ``db`` on ``executor``; each result is
     written as it arrives. At most ``in_flight`` rollouts are submitted at a time. ``record``
-    is passed to :func:`run_config` (rerun recordings of the rollouts flown now)."""
+    is passed to :func:`run_config` (rerun recordings of the rollouts flown now).
+
+    ``restart`` (a local pool's): stops the broken pool and returns a new one. A worker process
+    that dies (a plugin's ``os._exit``, a crash in compiled code, the kernel's out-of-memory
+    killer) breaks a local pool, and every rollout in flight on it fails with it. Each of those
+    is then flown again alone, in a one-worker pool of its own (:func:`fly_alone`): one that
+    ends its worker again is recorded as an ``error`` row naming how the worker died
+    (:func:`died_outcome`), the others as they fly; then the campaign goes on with the pool
+    ``restart`` gives. Without ``restart``, or if even a new one-worker pool cannot fly, the
+    rollouts left are counted in ``not_run`` (a rerun retries them)."""
     done = db.keys()
     todo = [c for c in spec.configurations if c.key not in done]
     report = CampaignReport(total=len(spec.configurations), skipped=len(spec.configurations) - len(todo))
     started = time.perf_counter()
     pending: dict[cf.Future, Configuration] = {}
-    queue = iter(todo)
+    queue = collections.deque(todo)
+    suspects: list[Configuration] = []  # in flight when the pool broke
     broken = False
+    broken_by = ""
 
     def fill() -> None:
         nonlocal broken
-        while not broken and len(pending) < in_flight:
-            conf = next(queue, None)
-            if conf is None:
-                return
+        while not broken and len(pending) < in_flight and queue:
+            conf = queue.popleft()
             try:
                 pending[executor.submit(run_config, conf.config, record)] = conf
             except (cf.BrokenExecutor, RuntimeError) as exc:
                 broken = True
-                report.failures.append(f"executor failed: {one_line(exc) or type(exc).__name__}")
-                report.not_run += 1
+                queue.appendleft(conf)
+                broken_by = broken_by or f"executor failed: {one_line(exc) or type(exc).__name__}"
 
-    def record_outcome(fut: cf.Future) -> None:
-        nonlocal broken
-        conf = pending.pop(fut)
-        try:
-            outcome = fut.result()
-        except Exception as exc:  # noqa: BLE001 - the worker itself died; no row, rerun retries
-            report.not_run += 1
-            report.failures.append(f"{type(exc).__name__}: {one_line(exc)}")
-            broken = broken or isinstance(exc, cf.BrokenExecutor)
-            return
+    def insert(conf: Configuration, outcome: dict[str, Any]) -> None:
         db.insert(conf, outcome)
         report.ran += 1
         if "recording" in outcome:
@@ -120,26 +126,100 @@ def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_fl
         if progress is not None:
             progress.update(report)
 
+    def record_outcome(fut: cf.Future) -> None:
+        nonlocal broken, broken_by
+        conf = pending.pop(fut)
+        exc = fut.exception()  # done: this does not wait
+        if isinstance(exc, cf.BrokenExecutor):  # a worker died: which rollout did it, if any, is found below
+            broken = True
+            suspects.append(conf)
+            broken_by = broken_by or f"{type(exc).__name__}: {one_line(exc)}"
+        elif isinstance(exc, Exception):  # the worker could not run it; no row, rerun retries
+            report.not_run += 1
+            report.failures.append(f"{type(exc).__name__}: {one_line(exc)}")
+        elif exc is not None:  # a KeyboardInterrupt the rollout's own code raised in its worker
+            insert(conf, {"status": "error", "summary": None, "error": f"{type(exc).__name__}: {one_line(exc)}"})
+        else:
+            insert(conf, fut.result())
+
     try:
-        fill()
-        while pending:
-            finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
-            for fut in finished:
-                record_outcome(fut)
+        while True:
             fill()
+            while pending:
+                finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                for fut in finished:
+                    record_outcome(fut)
+                fill()
+            if not broken or restart is None or not suspects:
+                break
+            with contextlib.closing(fly_alone(list(suspects), record)) as alone:
+                for conf, outcome in alone:
+                    if outcome is None:  # even a fresh one-worker pool cannot fly: give up
+                        break
+                    insert(conf, outcome)
+                    suspects.remove(conf)
+            if suspects:
+                break
+            executor = restart()
+            broken, broken_by = False, ""
     except KeyboardInterrupt:
-        # Ctrl-C (or SIGTERM, see quadsim.campaign.cli): keep every rollout already flown, then stop.
+        # Ctrl-C, SIGTERM or SIGHUP (quadsim.interrupts): keep every rollout already flown, then stop.
         for fut in [f for f in pending if f.done() and not f.cancelled()]:
             record_outcome(fut)
         report.interrupted = True
         if progress is not None:
             progress.close(report)
         raise
-    report.not_run += sum(1 for _ in queue) if broken else 0
+    if broken:
+        report.not_run += len(suspects) + len(queue)
+        report.failures.insert(0, broken_by)
     report.elapsed = time.perf_counter() - started
     if progress is not None:
         progress.close(report)
     return report
+
+
+def fly_alone(confs: list[Configuration], record: dict[str, str] | None
+              ) -> Iterator[tuple[Configuration, dict[str, Any] | None]]:
+    """Fly each configuration in a one-worker local pool, one at a time: ``(conf, outcome)``,
+    the outcome of :func:`run_config`, or :func:`died_outcome` if the rollout ended its worker
+    (the pool is then replaced for the next). ``(conf, None)`` ends it if a new pool cannot even
+    run a trivial task: the pool itself is broken, not the rollout."""
+    pool = None
+    try:
+        for conf in confs:
+            if pool is None:
+                pool = local_pool(1)
+                try:
+                    pool.submit(os.getpid).result()  # the worker is up before the rollout is blamed
+                except cf.BrokenExecutor:
+                    yield conf, None
+                    return
+            worker = next(iter(pool._processes.values()))  # noqa: SLF001 - its exit code names the cause
+            try:
+                outcome = pool.submit(run_config, conf.config, record).result()
+            except cf.BrokenExecutor:
+                worker.join(timeout=60)
+                outcome = died_outcome(worker.exitcode)
+                stop_pool(pool)
+                pool = None
+            yield conf, outcome
+    finally:
+        if pool is not None:
+            stop_pool(pool)
+
+
+def died_outcome(exitcode: int | None) -> dict[str, Any]:
+    """The ``error`` outcome of a rollout whose worker process died while flying it alone."""
+    if exitcode is not None and exitcode < 0:
+        try:
+            how = f"was killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            how = f"was killed by signal {-exitcode}"
+    else:
+        how = f"exited with status {exitcode}" if exitcode is not None else "died"
+    return {"status": "error", "summary": None,
+            "error": f"WorkerDied: the worker process flying this rollout {how} (it was flown alone)"}
 
 
 def default_workers() -> int:
@@ -173,8 +253,18 @@ def local_pool(workers: int) -> cf.ProcessPoolExecutor:
     cheap worker starts, and safe even when the caller has threads (a fork of a threaded
     process can deadlock). As with any spawn/forkserver pool, a script that calls this (or
     :func:`quadsim.bench.parallel_efficiency`) must keep its top-level work under
-    ``if __name__ == "__main__":``, since the server imports the main module."""
+    ``if __name__ == "__main__":``, since the server imports the main module.
+
+    The signals that end a command (SIGINT, SIGTERM, SIGHUP: :mod:`quadsim.interrupts`) are the
+    owner's: a terminal sends Ctrl-C and a hang-up to the whole process group, a job scheduler
+    its SIGTERM to every process of the job, and the owner, not each worker, decides what
+    happens (the rows flown are kept, then the pool is stopped). So the forkserver (and
+    Python's resource tracker beside it) start with those signals blocked, and each worker
+    ignores them (:func:`_worker_start`) but for a SIGTERM from the owner itself
+    (:func:`stop_pool`, or the pool ending its workers when one has died). Every process of the
+    pool ends with its owner, however the owner ends (SIGKILL included)."""
     import multiprocessing
+    from multiprocessing import forkserver, resource_tracker
 
     # One BLAS thread per worker process. With OpenBLAS's default (a thread per core, spinning
     # after each call) two workers on two cores fight over the cores: measured here, 2-worker
@@ -185,36 +275,104 @@ def local_pool(workers: int) -> cf.ProcessPoolExecutor:
         os.environ.setdefault(var, "1")
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["quadsim.campaign", "quadsim.sim", "quadsim.metrics"])
+    # Each process started meanwhile inherits the block (and so every worker the server forks).
+    # The tracker's own start blocks SIGINT and SIGTERM and then unblocks them (it ignores them
+    # itself): blocked again before the server starts.
+    with _ending_signals_blocked() as block_again:
+        resource_tracker.ensure_running()
+        block_again()
+        forkserver.ensure_running()
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_start,
-                                  initargs=(os.getpid(),))
+                                  initargs=(os.getpid(), _start_time(os.getpid())))
+
+
+@contextlib.contextmanager
+def _ending_signals_blocked() -> Iterator[Callable[[], None]]:
+    """Block SIGINT, SIGTERM and SIGHUP in this thread (a process started meanwhile inherits the
+    mask); one that arrives meanwhile is delivered at the end. Yields a function that blocks
+    them again (after a library unblocked some)."""
+    from quadsim.interrupts import ENDING_SIGNALS
+
+    def block() -> None:
+        signal.pthread_sigmask(signal.SIG_BLOCK, ENDING_SIGNALS)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: None  # this thread's mask is not the one a process started from here would get
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, ENDING_SIGNALS)
+    try:
+        yield block
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 #: [s] how often a pool worker checks that the process that started the pool is alive.
 ORPHAN_CHECK_INTERVAL = 0.2
 
 
-def _worker_start(owner: int) -> None:
-    """Initializer of each local pool worker: Ctrl-C is the owner's to handle (a terminal sends
-    SIGINT to the whole process group; the owner stops the workers), and a watchdog thread ends
-    the worker as soon as the owner is gone (SIGKILL leaves no chance to clean up): its parent,
-    the forkserver, exits when the owner dies, so the worker's parent changes, or the owner's
-    pid no longer exists. The forkserver and the resource tracker end with the last of them."""
-    import threading
-
+def _worker_start(owner: int, owner_started: str | None) -> None:
+    """Initializer of each local pool worker. The ending signals are the owner's (see
+    :func:`local_pool`): SIGINT and SIGHUP are ignored, SIGTERM is blocked and taken by a
+    watchdog thread, which ends the worker only for a SIGTERM sent by the owner. The same
+    thread ends the worker as soon as the owner is gone (SIGKILL leaves the owner no chance to
+    clean up): the owner's pid no longer names it (exited, a zombie, or reused), or the
+    worker's parent, the forkserver, has exited. The worker lets go of its copy of the
+    forkserver's "alive" pipe, so the forkserver exits as soon as the owner does."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # threads started later inherit it
+    _release_forkserver()
     server = os.getppid()
 
     def watch() -> None:
         while True:
-            time.sleep(ORPHAN_CHECK_INTERVAL)
-            if os.getppid() != server or not _alive(owner):
+            info = signal.sigtimedwait({signal.SIGTERM}, ORPHAN_CHECK_INTERVAL)
+            if info is not None and info.si_pid == owner:
+                os._exit(128 + signal.SIGTERM)
+            if os.getppid() != server or not _alive(owner, owner_started):
                 os._exit(1)
 
     threading.Thread(target=watch, name="quadsim-orphan-watch", daemon=True).start()
 
 
-def _alive(pid: int) -> bool:
+def _release_forkserver() -> None:
+    """Close this worker's copy of the forkserver's "alive" pipe (each worker inherits one, and
+    the server runs until every copy is closed), so the server ends with the owner."""
     try:
+        from multiprocessing import forkserver
+
+        server = forkserver._forkserver  # noqa: SLF001 - no public way to let go of it
+        fd = server._forkserver_alive_fd  # noqa: SLF001
+    except AttributeError:
+        return
+    if fd is not None:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+        server._forkserver_alive_fd = None  # noqa: SLF001
+
+
+def _start_time(pid: int) -> str | None:
+    """The start time of process ``pid`` (field 22 of /proc/PID/stat; None without /proc)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat[stat.rindex(")") + 2:].split()[19]
+
+
+def _alive(pid: int, started: str | None = None) -> bool:
+    """Whether process ``pid`` is still the one that started at ``started`` and has not exited
+    (a zombie, exited but not yet reaped by its parent, counts as gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    except OSError:
+        stat = None
+    if stat is not None:
+        fields = stat[stat.rindex(")") + 2:].split()
+        return fields[0] not in ("Z", "X", "x") and (started is None or fields[19] == started)
+    try:  # no /proc
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
@@ -225,28 +383,32 @@ def _alive(pid: int) -> bool:
 
 def stop_pool(executor: cf.ProcessPoolExecutor) -> None:
     """Stop a local pool now: cancel what has not started and end the workers (the rollouts
-    they were flying are lost; each finished one is already in the database)."""
+    they were flying are lost; each finished one is already in the database). Returns once
+    every worker has exited."""
     procs = list((getattr(executor, "_processes", None) or {}).values())
     executor.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         if p.is_alive():
-            p.terminate()
+            p.kill()
     for p in procs:
         p.join(timeout=60)
 
 
 class _Executor:
-    """Context manager yielding (executor, in_flight, description) for the CLI options."""
+    """Context manager yielding (executor, in_flight, description) for the CLI options; for a
+    local pool, :attr:`restart` replaces a broken pool (see :func:`run_campaign`)."""
 
     def __init__(self, workers: int | None, address: str | None):
         self.workers, self.address = workers, address
         self.client: Any = None
         self.executor: cf.Executor | None = None
+        self.restart: Callable[[], cf.Executor] | None = None
 
     def __enter__(self) -> tuple[cf.Executor, int, str]:
         if self.address is None:
             n = self.workers or default_workers()
             self.executor = local_pool(n)
+            self.restart = self._restart
             return self.executor, IN_FLIGHT_PER_WORKER * n, f"{n} worker{'s' if n != 1 else ''}"
         try:
             from dask.distributed import Client
@@ -261,6 +423,14 @@ class _Executor:
         self.executor = self.client.get_executor(pure=False)
         where = f"Dask at {self.address} ({threads} threads)"
         return self.executor, max(IN_FLIGHT_PER_WORKER * threads, 4), where
+
+    def _restart(self) -> cf.Executor:
+        """Stop the (broken) local pool and start a new one of the same size."""
+        old, self.executor = self.executor, None
+        if isinstance(old, cf.ProcessPoolExecutor):
+            stop_pool(old)
+        self.executor = local_pool(self.workers or default_workers())
+        return self.executor
 
     def __exit__(self, *exc: object) -> None:
         interrupted = exc[0] is not None

@@ -27,8 +27,8 @@ def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> 
 
     Returns ``{"status": "ok"|"diverged"|"error", "error": message or None, "summary":
     summarise() dict or None}``, plus ``"recording"`` (the path written) or
-    ``"recording_error"`` (one line) when a recording was asked for. A rollout that raises is
-    an ``error`` outcome, not an exception; a recording that cannot be written leaves the row
+    ``"recording_error"`` (one line) when a recording was asked for. A rollout that raises
+    (``sys.exit`` in a plugin included) is an ``error`` outcome, not an exception; a recording that cannot be written leaves the row
     as flown.
     """
     try:
@@ -39,7 +39,7 @@ def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> 
         on_step = _wind_switch(rollout, config["wind"]) if config.get("wind") else None
         result = rollout.run(on_step=on_step)
         summary = summarise(result)
-    except Exception as exc:  # noqa: BLE001 - any failure of one rollout is recorded, not raised
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - any failure of one rollout is recorded, not raised
         return {"status": "error", "error": f"{type(exc).__name__}: {one_line(exc)}", "summary": None}
     status = "diverged" if summary["diverged"] else "ok"
     outcome: dict[str, Any] = {"status": status, "error": None, "summary": summary}
