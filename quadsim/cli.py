@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 import threading
 from collections.abc import Sequence
@@ -71,6 +72,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     status); and a Ctrl-C that a library's C callback could not raise (llvmlite's, while numba
     compiles) still counts."""
     program = argv is None and threading.current_thread() is threading.main_thread()
+    if program and "numpy" not in sys.modules:
+        # One OpenBLAS thread: quadsim's matrices are 12 x 12, too small for BLAS to use threads,
+        # and each thread's buffers take ~80 MB of address space (VmPeak of `run` 0.82 GB -> 0.74
+        # GB on two cores; it grows with the cores). A value the user set is kept. Campaign
+        # workers run so too (quadsim.campaign.local_pool); the results are the same.
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     lost = _LostInterrupts(sys.unraisablehook) if program else None
     if lost is not None:
         sys.unraisablehook = lost
@@ -136,12 +143,38 @@ class _LostInterrupts:
             self.fallback(unraisable)
 
 
+#: [bytes] The least address space (``ulimit -v``, RLIMIT_AS) a command starts with. Before a
+#: command runs, its libraries (numpy, scipy, numba's LLVM, MuJoCo) map 0.57-0.83 GB of
+#: address space (measured: VmPeak of `vehicle` 0.57 GB, `run --duration 1` 0.74 GB, a small
+#: campaign 0.83 GB; `--save` adds rerun's 1.9 GB). Below the limit they fail in ways quadsim
+#: cannot turn into a message: scipy's OpenBLAS retries mapping its buffers forever, in C, while
+#: it loads (a process that ignores Ctrl-C), or a library fails to load with a traceback.
+MIN_ADDRESS_SPACE = 1 << 30
+
+
+def _address_space_error() -> str | None:
+    """Why the address-space limit is too small for a command (None if it is not)."""
+    try:
+        import resource
+    except ImportError:  # not POSIX: no such limit
+        return None
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY or soft >= MIN_ADDRESS_SPACE:
+        return None
+    return (f"the address-space limit (ulimit -v) is {soft >> 20} MB; quadsim needs at least "
+            f"{MIN_ADDRESS_SPACE >> 20} MB (its libraries map about 0.8 GB before a command starts); "
+            "raise the limit")
+
+
 def _main(argv: list[str], program: bool, handler=None) -> int:
+    command = next((a for a in argv if not a.startswith("-")), None)
+    if command in COMMANDS and (why := _address_space_error()) is not None:
+        print(f"quadsim {command}: error: {why}", file=sys.stderr)
+        return 2
     if "numba" not in sys.modules:  # a read-only install still gets a cache for the kernels
         from quadsim.numba_cache import ensure_cache_dir
 
         ensure_cache_dir()
-    command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command if command in COMMANDS else None)
     try:
         args = parser.parse_args(argv)
@@ -165,6 +198,11 @@ def _main(argv: list[str], program: bool, handler=None) -> int:
         return 2
     except MemoryError:
         print(f"quadsim {args.command}: error: out of memory", file=sys.stderr)
+        return 2
+    except ImportError as exc:  # a compiled library that could not be mapped: memory, not a bug
+        if "failed to map segment" not in str(exc) and "cannot allocate memory" not in str(exc).lower():
+            raise
+        print(f"quadsim {args.command}: error: out of memory (loading {exc.path or exc.name})", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
         _ending(handler)

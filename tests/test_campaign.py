@@ -77,7 +77,12 @@ def processes_in_group(pgid: int) -> list[int]:
     return found
 
 
-def wait_for_no_process_in_group(pgid: int, within: float) -> list[int]:
+#: [s] How long the processes of a campaign that has ended may take to go: they go at once, but
+#: a loaded machine may take seconds to schedule them (a hang guard, not a measure of speed).
+GONE_WITHIN = 60.0
+
+
+def wait_for_no_process_in_group(pgid: int, within: float = GONE_WITHIN) -> list[int]:
     """The group's live processes once it is empty or ``within`` seconds have passed."""
     deadline = time.monotonic() + within
     while (left := processes_in_group(pgid)) and time.monotonic() < deadline:
@@ -191,8 +196,8 @@ def test_sigkill_then_rerun_resumes_without_loss_or_duplicates(pool_db, spec_fil
                     con.close()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
-        # Its pool workers, forkserver and resource tracker follow it: none alive 5 s later.
-        assert wait_for_no_process_in_group(proc.pid, within=5.0) == []
+        # Its pool workers, forkserver and resource tracker follow it.
+        assert wait_for_no_process_in_group(proc.pid) == []
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)  # only if the assertion above failed
@@ -536,7 +541,7 @@ def test_a_second_campaign_on_the_same_database_flies_nothing_and_ctrl_c_keeps_w
     """Campaign A runs (and is frozen with SIGSTOP part-way, so nothing depends on speed):
     campaign B on the same file is refused before flying a rollout. Ctrl-C (SIGINT to A's whole
     process group, as a terminal sends it) stops A with one line and exit 130, its processes
-    gone within 5 s; rerunning gives every row once, equal to the pool's."""
+    gone; rerunning gives every row once, equal to the pool's."""
     db, rrd_a, rrd_b = tmp_path / "shared.sqlite", tmp_path / "rrd_a", tmp_path / "rrd_b"
     log_path = tmp_path / "stderr.txt"
     with open(log_path, "wb") as log:
@@ -558,7 +563,7 @@ def test_a_second_campaign_on_the_same_database_flies_nothing_and_ctrl_c_keeps_w
             os.killpg(proc.pid, signal.SIGINT)  # pending until the group runs again
             os.killpg(proc.pid, signal.SIGCONT)
             assert proc.wait(timeout=600) == 130
-            assert wait_for_no_process_in_group(proc.pid, within=5.0) == []
+            assert wait_for_no_process_in_group(proc.pid) == []
         finally:
             try:
                 os.killpg(proc.pid, signal.SIGKILL)  # only if an assertion above failed

@@ -286,21 +286,25 @@ def test_an_interrupt_while_writing_any_output_leaves_none_of_them(stage, tmp_pa
     assert _listing(tmp_path) == []
 
 
-def test_a_sigint_while_publishing_undoes_what_was_published(tmp_path, monkeypatch, capsys):
-    """A SIGINT that arrives after the first file is linked is held until all are linked, then
-    undoes them: exit 130, no output, no temporary file."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
+def test_an_ending_signal_while_publishing_undoes_what_was_published(tmp_path, monkeypatch, capsys, sig):
+    """A SIGINT (or SIGTERM, SIGHUP) that arrives after the first file is linked is held until
+    all are linked, then undoes them: one line, exit 128 + the signal, no output, no temporary
+    file."""
     link = outputs._link_new
     count = iter(range(10))
 
-    def link_then_sigint(*args):
+    def link_then_signal(*args):
         stat = link(*args)
         if next(count) == 0:
-            signal.raise_signal(signal.SIGINT)  # the handler runs before this returns
+            signal.raise_signal(sig)  # the handler runs before this returns
         return stat
 
-    monkeypatch.setattr(outputs, "_link_new", link_then_sigint)
+    monkeypatch.setattr(outputs, "_link_new", link_then_signal)
     argv, _ = _run_with_outputs(tmp_path)
-    _interrupted(capsys, argv)
+    assert cli.main(argv) == 128 + sig
+    how = "interrupted" if sig == signal.SIGINT else f"interrupted by {sig.name}"
+    assert capsys.readouterr().err == f"quadsim run: {how}\n"
     assert _listing(tmp_path) == []
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import signal
 import socket
 import subprocess
+import sys
 import time
 import warnings
 
@@ -574,13 +575,20 @@ def _free_port() -> int:
 HANG_GUARD = 600.0
 
 
+#: Runs the program in argv[1:] with SIGINT at its default and no signal blocked, whatever this
+#: test process has (a child inherits an ignored or blocked SIGINT, and a server that never sees
+#: the SIGINT below never exits).
+_DEFAULT_SIGINT = ("import os, signal, sys; signal.pthread_sigmask(signal.SIG_SETMASK, []); "
+                   "signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])")
+
+
 def _start_rerun_server(exe: str, received) -> tuple[subprocess.Popen, int]:
     """A `rerun` gRPC server saving to ``received``, once it accepts connections. A port taken
     by another process between choosing and binding it makes the server exit: try another."""
     for _ in range(5):
         port = _free_port()
-        server = subprocess.Popen([exe, "--port", str(port), "--save", str(received)],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        server = subprocess.Popen([sys.executable, "-c", _DEFAULT_SIGINT, exe, "--port", str(port), "--save",
+                                   str(received)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + HANG_GUARD
         while server.poll() is None and time.monotonic() < deadline:
             if rerun_log._listening(f"rerun+http://127.0.0.1:{port}/proxy", timeout=5.0)[0]:
