@@ -61,8 +61,11 @@ One campaign at a time per database: the file is locked (``flock``) while a camp
 and a second campaign on it exits 2 before flying anything (the lock goes with its process,
 so a killed campaign never blocks the next). A file that is not SQLite, or that holds other
 applications' tables (unless ``--allow-other-tables``), is refused before any write;
-``--summary`` only reads. Ctrl-C or SIGTERM stops a campaign: every rollout already finished
-is written, the workers are stopped, one line says how many rows are saved (exit 130).
+``--summary`` only reads. Ctrl-C, SIGTERM or SIGHUP stops a campaign: every rollout already
+finished is written, the workers are stopped, one line says how many rows are saved (exit
+128 + the signal's number, 130 for Ctrl-C; :mod:`quadsim.interrupts`). A rollout that kills its
+worker process is recorded as an ``error`` row, and the rest fly
+(:func:`~quadsim.campaign.executors.run_campaign`).
 
 Recordings: with ``--save-rrd DIR`` each rollout flown is also saved as a rerun recording
 ``DIR/KEY.rrd`` (KEY: its row's key) by the worker that flew it (:func:`run_config`), every
@@ -77,8 +80,8 @@ counted apart and are not in the rate.
 Execution: a local :class:`concurrent.futures.ProcessPoolExecutor` (``--workers``, default all
 cores) or, with ``--executor ADDR``, a Dask distributed cluster through its concurrent.futures
 executor (``Client(ADDR).get_executor()``); at most two rollouts per worker are in flight.
-Local workers end with the campaign, even after SIGKILL: each watches for its owner's death
-(:func:`~quadsim.campaign.executors.local_pool`). A Dask cluster's workers are the cluster's:
+Local workers end with the campaign, even after SIGKILL: each watches for its owner's death, and
+the ending signals are the owner's to handle (:func:`~quadsim.campaign.executors.local_pool`). A Dask cluster's workers are the cluster's:
 when the campaign's client goes, the scheduler drops its queued rollouts, and one already
 running finishes on its worker, unrecorded.
 
