@@ -51,13 +51,13 @@ Two checks, both computed from the vehicle parameters read from the MJCF model:
 
 Every number comes from the run; nothing is tabulated. The checks live in :mod:`quadsim.analysis.compare_linear`,
 :mod:`quadsim.analysis.compare_motor` and :mod:`quadsim.analysis.compare_air` (the shared flights in
-:mod:`quadsim.analysis.open_loop`); their names are importable from here too.
+:mod:`quadsim.analysis.open_loop`); their names are importable from here too. The command line
+(flags, the text report) is :mod:`quadsim.cli.compare`.
 """
 
 
 from __future__ import annotations
 
-import argparse
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -96,7 +96,7 @@ from quadsim.analysis.compare_linear import (  # noqa: F401
 )
 from quadsim.analysis.compare_motor import EFFECTS, Effect, _only_settings, fly_motor, plant_scenario  # noqa: F401
 from quadsim.errors import ConfigError
-from quadsim.outputs import Outputs, command_outputs, new_file
+from quadsim.outputs import Outputs, new_file
 from quadsim.plant.physics import Plant
 from quadsim.plant.settings import resolve_plant_settings
 from quadsim.vehicle.model import Vehicle, load_vehicle
@@ -196,7 +196,7 @@ def fly_both(vehicle: Vehicle, seed: int, duration: float, timestep: float | Non
 
 
 # --------------------------------------------------------------------------------------------
-# The library function and the command
+# The library function
 # --------------------------------------------------------------------------------------------
 
 
@@ -380,142 +380,3 @@ def plot_residuals(result: dict[str, Any], path: str | Path, *, outputs: Outputs
             fig.savefig(tmp, dpi=120)
     finally:
         plt.close(fig)
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--plot", metavar="FILE.png", help="plot the residuals vs time")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the input sequence (default 0)")
-    parser.add_argument("--duration", type=float, default=5.0, help="flight time [s] (default 5)")
-    parser.add_argument("--model", help="MJCF file of the vehicle (default the Draganfly X-pro)")
-    parser.add_argument("--timestep", type=float, metavar="S", help="physics step [s] (default the model file's)")
-    parser.add_argument("--integrator", choices=("rk4", "euler", "implicit", "implicitfast"),
-                        help="MuJoCo integrator (default the model file's)")
-    parser.add_argument("--plant", metavar="PRESET",
-                        help="plant preset of the motor: paper (the ideal actuator) | realistic (default the "
-                             "model file's own)")
-    parser.add_argument("--motor-tau", type=float, metavar="S", dest="motor_tau",
-                        help="motor time constant [s], spin-up and spin-down")
-    parser.add_argument("--delay", type=float, metavar="S",
-                        help="command transport delay [s] (whole physics steps)")
-    parser.add_argument("--air", action="store_true",
-                        help="also compare in air, per effect (body drag, rotor drag, wind); defaults: "
-                             "density 1.204 kg/m^3, the X-pro's rotor drag, 3 m/s wind from the north")
-    parser.add_argument("--density", type=float, metavar="RHO", help="air density [kg/m^3] of the air check")
-    parser.add_argument("--rotor-drag", type=float, metavar="KD", dest="rotor_drag",
-                        help="rotor-drag coefficient at hover speed [N per m/s] of the air check")
-    parser.add_argument("--wind", metavar="VX,VY,VZ", help="steady wind of the air check [m/s, NED]")
-
-
-def air_case(args: argparse.Namespace) -> AirCase | None:
-    """The air check the flags ask for (None: none); ConfigError (one line) on a bad value."""
-    from quadsim.plant import air
-
-    given = [args.density, args.rotor_drag, args.wind]
-    if not args.air and all(v is None for v in given):
-        return None
-    for flag, key, value in (("--density", "density", args.density),
-                             ("--rotor-drag", "rotor_drag", args.rotor_drag)):
-        if value is not None and not (math.isfinite(value) and value >= 0):
-            raise ConfigError(f"{flag} must be a finite number >= 0, got {value}")
-        if value is not None:
-            air.check_limit(key, value, flag)
-    if args.wind is not None:
-        try:
-            wind = tuple(float(v) for v in args.wind.split(","))
-        except ValueError:
-            raise ConfigError(f"--wind must be three numbers VX,VY,VZ [m/s, NED], got {args.wind!r}"
-                              ) from None
-        if len(wind) != 3 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in wind):
-            raise ConfigError(f"--wind must be three finite numbers VX,VY,VZ within +-100 m/s, "
-                              f"got {args.wind!r}")
-    else:
-        wind = (-3.0, 0.0, 0.0) if args.air else (0.0, 0.0, 0.0)
-    density = args.density if args.density is not None else (air.AIR_DENSITY if args.air else 0.0)
-    rotor_drag = args.rotor_drag if args.rotor_drag is not None else (
-        air.XPRO_ROTOR_DRAG if args.air else 0.0)
-    if density == 0 and rotor_drag == 0:
-        raise ConfigError("the air check needs --density or --rotor-drag > 0 (or --air)")
-    return AirCase(density, rotor_drag, wind)
-
-
-def _print_text(r: dict[str, Any]) -> None:
-    lin = r["linearisation"]
-    ex = r["excitation"]
-    print(f"model      {r['model']}")
-    print(f"flight     {r['duration']:g} s, seed {r['seed']}, MuJoCo {r['integrator']} at "
-          f"{1 / r['timestep']:g} Hz vs {r['analytic_integrator']}")
-    print(f"excitation max tilt {math.degrees(ex['max_tilt']):.1f} deg, max rate {ex['max_rate']:.2f} rad/s, "
-          f"max speed {ex['max_speed']:.2f} m/s, commands trim +-{ex['command_deviation_max']:.2f} V^2")
-    print(f"position   max difference {r['max_position_difference']:.3e} m")
-    print(f"attitude   max difference {r['max_attitude_difference']:.3e} rad")
-    print(f"velocity   max difference {r['max_velocity_difference']:.3e} m/s")
-    print(f"rates      max difference {r['max_rate_difference']:.3e} rad/s")
-    fd, rk4 = lin["transitionFD"], lin["rk4_step_logm"]
-    print(f"linearisation (relative to the largest entry): mjd_transitionFD A {fd['A']:.2e}, "
-          f"B {fd['B']:.2e}; RK4 step + logm A {rk4['A']:.2e}, B {rk4['B']:.2e}")
-    for item in r["left_out"]:
-        print(f"left out  {item}")
-    m = r["motor"]
-    print(f"motor      {m.get('preset') or 'the file'}'s: tau_up {m['motor_tau_up']:g} s, tau_down "
-          f"{m['motor_tau_down']:g} s, delay {m['delay']:g} s ({m['delay_steps']} steps), rotor inertia "
-          f"{m['rotor_inertia']:g} kg m^2 at {m['rotor_speed_constant']:g} rad/s per V")
-    wm = r["with_motor_model"]
-    print(f"with motor model (plant with the motor vs analytic model with the same motor): max position "
-          f"difference {wm['max_position_difference']:.3e} m, "
-          f"attitude {wm['max_attitude_difference']:.3e} rad")
-    print("design model residual (motorless analytic model vs the plant with each effect):")
-    for name, e in r["residual_by_effect"].items():
-        print(f"  {name:14s} max position {e['max_position_difference']:.3e} m, attitude "
-              f"{e['max_attitude_difference']:.3e} rad, "
-              f"final position {e['final_position_difference']:.3e} m")
-    if "air" in r:
-        a = r["air"]
-        print(f"air        density {a['density']:g} kg/m^3 ({a.get('fluid_model', 'none')}), rotor drag "
-              f"{a['rotor_drag']:g} N/(m/s), wind {a['wind_ned']} m/s NED")
-        for name, e in a["effects"].items():
-            d, f = e["drag_terms"], e["drag_free"]
-            print(f"  {name:<11} max drag {e['max_drag_force']:.3f} N; with the drag terms: position "
-                  f"{d['max_position_difference']:.3e} m, attitude {d['max_attitude_difference']:.3e} rad; "
-                  f"drag-free: position {f['max_position_difference']:.3e} m, attitude "
-                  f"{f['max_attitude_difference']:.3e} rad")
-    if r["plant_unstable"]:
-        print("warning: MuJoCo raised an instability warning; the comparison is void")
-
-
-def main(args: argparse.Namespace) -> int:
-    from quadsim.cli.app import print_json
-
-    outputs = command_outputs(args)
-    plot_path = outputs.claim(args.plot, ".png", "--plot")
-    if args.seed < 0:
-        raise ConfigError(f"--seed must be an integer >= 0, got {args.seed}")
-    if not math.isfinite(args.duration) or args.duration <= 0:
-        raise ConfigError(f"--duration must be a positive finite number of seconds, got {args.duration}")
-    if args.timestep is not None and (not math.isfinite(args.timestep) or args.timestep <= 0):
-        raise ConfigError(f"--timestep must be a positive number of seconds, got {args.timestep}")
-    from quadsim.cli.vehicle import print_warnings
-
-    for flag, value in (("--motor-tau", args.motor_tau), ("--delay", args.delay)):
-        if value is not None and not math.isfinite(value):
-            raise ConfigError(f"{flag} must be a finite number of seconds, got {value}")
-    if args.plant is not None:
-        from quadsim.plant.settings import preset
-
-        preset(args.plant)  # an unknown preset is refused before the model is loaded
-    case = air_case(args)
-    vehicle = load_vehicle(args.model)
-    print_warnings("compare", vehicle.warnings)
-    result = compare(vehicle, seed=args.seed, duration=args.duration, keep_series=plot_path is not None,
-                     timestep=args.timestep, integrator=args.integrator, plant=args.plant,
-                     plant_params={"motor_tau": args.motor_tau, "delay": args.delay}, air=case)
-    with outputs:
-        if plot_path is not None:
-            plot_residuals(result, plot_path, outputs=outputs)
-        outputs.publish()
-        result.pop("series", None)
-        if args.json:
-            print_json(result)
-        else:
-            _print_text(result)
-    return 0

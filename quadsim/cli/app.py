@@ -25,7 +25,7 @@ from quadsim.errors import QuadsimError, one_line
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("quadsim.cli.run", "fly one scenario on the MuJoCo plant"),
     "paper": ("quadsim.report.paper", "reproduce Section 5 of the paper: figures, summary.json, REPORT.md"),
-    "compare": ("quadsim.analysis.compare", "analytic model vs MuJoCo plant on the same inputs"),
+    "compare": ("quadsim.cli.compare", "analytic model vs MuJoCo plant on the same inputs"),
     "design-check": ("quadsim.analysis.design_check", "A_m poles, Lyapunov P and the L1-norm condition (18)"),
     "campaign": ("quadsim.cli.campaign", "sweep controllers x faults headless into SQLite"),
     "replay": ("quadsim.viz.replay", "open or summarise a saved rerun recording (.rrd)"),
