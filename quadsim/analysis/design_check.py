@@ -19,22 +19,12 @@ The design is made for the control period it would be flown at (the rate policy 
 ``discrete_loop`` says whether its sampled loops, linearised at the flight's hover points, are
 stable at that period (:func:`quadsim.loop.rates.loop_stability`: the design's baseline, and the
 loops of :meth:`~quadsim.controllers.base.Controller.sampled_loops`).
+
+:func:`check_all` returns the report as a dict; the command line (flags, the text report) is
+:mod:`quadsim.cli.design_check`.
 """
 
 from __future__ import annotations
-
-import argparse
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--controller", action="append", metavar="NAME",
-                        help="check only this controller (repeatable; default every registered one)")
-    parser.add_argument("--plugin", action="append", metavar="FILE.py", help="load a plugin file first (repeatable)")
-    parser.add_argument("--model", help="MJCF file of the vehicle (default the Draganfly X-pro)")
-    parser.add_argument("--control-rate", type=float, default=1000.0, help="controller rate [Hz]")
-    parser.add_argument("--timestep", type=float, metavar="S", help="physics step [s] (default the model file's)")
-    parser.add_argument("--climb", type=float, default=1.0, help="climb of the flight [m], for the hover points (default 1)")
 
 
 #: What scales with the control period in the designs (quadsim.controllers.design's docstring).
@@ -84,50 +74,3 @@ def check_all(model_path: str | None = None, control_rate: float = 1000.0,
                               f"{one_line(exc)}") from None
         out["controllers"][name] = {**base, **extra, "margins": margins, "discrete_loop": discrete}
     return out
-
-
-def main(args: argparse.Namespace) -> int:
-    from quadsim.cli.app import print_json
-    from quadsim.errors import ConfigError
-
-    if not (args.control_rate > 0 and args.control_rate < float("inf")):  # nan fails too
-        raise ConfigError(f"--control-rate must be a positive finite number of Hz, got {args.control_rate}")
-    from quadsim.plugins import load_plugins
-    from quadsim.cli.vehicle import print_warnings
-
-    load_plugins(args.plugin or ())
-    result = check_all(args.model, args.control_rate, args.controller, args.timestep, args.climb)
-    print_warnings("design-check", result["vehicle_warnings"])
-    if result["rate_note"]:
-        print_warnings("design-check", [result["rate_note"]], kind="note")
-    if args.json:
-        print_json(result)
-        return 0
-    print(f"control at {result['control_rate']:g} Hz, physics step {result['timestep']:g} s; "
-          f"discretised {result['discretisation']}")
-    for name, rep in result["controllers"].items():
-        mg = rep["margins"]
-        if mg.get("loop") is not None:
-            def ms(v, scale=1e3):
-                return "-" if v is None else f"{v * scale:.1f} ms"
-            print(f"{name}: delay margin {ms(mg['delay_margin_s'])}, phase margin "
-                  f"{'-' if mg['phase_margin_deg'] is None else format(mg['phase_margin_deg'], '.1f')} deg, "
-                  f"largest motor time constant {ms(mg['motor_tau_max_s'])} ({mg['loop']})")
-        dl = rep["discrete_loop"]
-        radii = ", ".join(f"{k} {v:.6f}" for k, v in dl.items() if k not in ("control_period", "stable"))
-        print(f"{name}: sampled loop at {1 / dl['control_period']:g} Hz {'stable' if dl['stable'] else 'UNSTABLE'} "
-              f"(spectral radius {radii})")
-        if "models" not in rep:
-            worst = max(p[0] for p in rep["a_m_poles"])
-            print(f"{name}: A_m Hurwitz {rep['a_m_hurwitz']} (slowest pole real part {worst:.3f})")
-            continue
-        for idx, m in rep["models"].items():
-            line = (f"{name} model {idx} ({m['name']}): A_m Hurwitz {m['a_m_hurwitz']}, "
-                    f"P > 0 {m['p_positive_definite']} (eig {m['p_eigenvalues'][0]:.3g}..{m['p_eigenvalues'][1]:.3g}, "
-                    f"residual {m['lyapunov_residual']:.1e})")
-            if "condition_18" in m:
-                norms = ", ".join(f"omega={w}: {v:.4g}" for w, v in m["gbar_l1_norm"].items())
-                line += (f"; ||G_bar||_L1 {norms}; L = {m['L']:g}; ||G_bar|| L = {m['condition_18']:.3g} "
-                         f"-> condition (18) {'PASS' if m['condition_18_pass'] else 'FAIL'}")
-            print(line)
-    return 0

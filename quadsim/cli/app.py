@@ -26,7 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("quadsim.cli.run", "fly one scenario on the MuJoCo plant"),
     "paper": ("quadsim.report.paper", "reproduce Section 5 of the paper: figures, summary.json, REPORT.md"),
     "compare": ("quadsim.cli.compare", "analytic model vs MuJoCo plant on the same inputs"),
-    "design-check": ("quadsim.analysis.design_check", "A_m poles, Lyapunov P and the L1-norm condition (18)"),
+    "design-check": ("quadsim.cli.design_check", "A_m poles, Lyapunov P and the L1-norm condition (18)"),
     "campaign": ("quadsim.cli.campaign", "sweep controllers x faults headless into SQLite"),
     "replay": ("quadsim.viz.replay", "open or summarise a saved rerun recording (.rrd)"),
     "bench": ("quadsim.analysis.bench", "speed figures as ratios to a bare plant step"),
