@@ -31,11 +31,13 @@ and the fused step compiled), *second* (another ``PYTHONHASHSEED``: the cache mu
 Also the campaign's parallel efficiency (``quadsim.analysis.bench.parallel_efficiency``), steps per
 second and the real-time factor (simulated seconds per wall second) of every entry, and the
 machine. Absolute times are noisy on a shared machine; the ratios are the figures to compare.
+
+:func:`measure` returns all of it as a dict; the command line (flags, the table) is
+:mod:`quadsim.cli.bench`.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import json
 import platform
@@ -183,17 +185,6 @@ def first_flight(controller: str = "mm-l1", duration: float = 1.0, plugins: tupl
     out["cold_vs_warm"] = out["cold"]["first_flight_s"] / warm
     out["second_vs_warm"] = out["second"]["first_flight_s"] / warm
     return out
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
-    parser.add_argument("--steps", type=int, default=None,
-                        help="control steps per timed flight (default 10000)")
-    parser.add_argument("--rounds", type=int, default=None, help="interleaved rounds (default 5)")
-    parser.add_argument("--quick", action="store_true",
-                        help="short run (2000 steps, 3 rounds, small campaign): noisier figures")
-    parser.add_argument("--plugin", action="append", metavar="FILE.py",
-                        help="load a plugin file first; its controllers are timed too (repeatable)")
 
 
 def _machine() -> dict[str, Any]:
@@ -369,52 +360,3 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     out.update(steps=steps, rounds=rounds, control_period_s=dt, first_flights_s=first_flights_s,
                bench_s=time.perf_counter() - started, machine=_machine())
     return out
-
-
-def _print_table(fig: dict[str, Any]) -> None:
-    m = fig["machine"]
-    print(f"quadsim bench: {fig['rounds']} interleaved rounds of {fig['steps']} steps; "
-          f"{m['cpus']} cpus, {m['cpu']}")
-    print(f"python {m['python']}, numpy {m['numpy']}, mujoco {m['mujoco']}, numba {m['numba']}")
-    print(f"floor (bare mj_step): {fig['floor_us_per_step']:.2f} us/step")
-    print(f"{'entry':18s} {'us/step':>8s} {'x floor':>8s} {'steps/s':>9s} {'x real time':>11s}")
-    for name, ratio in fig["ratios"].items():
-        us = fig["us_per_step"][name]
-        print(f"{name:18s} {us:8.2f} {ratio:8.2f} {fig['steps_per_second'][name]:9.0f} "
-              f"{fig['real_time_factor'][name]:11.1f}")
-    print(f"mm-l1, 11 vs 5 models: x{fig['mm_l1_11_vs_5_models']:.2f} per step")
-    if "rerun" in fig:
-        r = fig["rerun"]
-        print(f"rerun: {r['steps']} steps flown in {r['flight_s']:.3f} s, saved in {r['save_s']:.3f} s "
-              f"(medians of {r['rounds']} rounds): saving adds {r['save_overhead']:+.1%} to the flight")
-    if "first_flight" in fig:
-        f = fig["first_flight"]
-        print(f"first flight of a fresh process ({f['controller']}, {f['duration_s']:g} s): "
-              f"cold {f['cold']['first_flight_s']:.2f} s, second process {f['second']['first_flight_s']:.2f} s "
-              f"(x{f['second_vs_warm']:.2f}), warm cache {f['warm']['first_flight_s']:.2f} s; whole process "
-              f"{f['cold']['process_s']:.2f} / {f['second']['process_s']:.2f} / {f['warm']['process_s']:.2f} s")
-    if "campaign" in fig:
-        c = fig["campaign"]
-        print(f"campaign: {c['rollouts']} rollouts, {c['workers']} workers: speedup {c['speedup']:.2f}, "
-              f"parallel efficiency {c['efficiency']:.2f}")
-    for target, ok in fig["targets"].items():
-        print(f"target {target}: {'met' if ok else 'NOT met'}")
-    for note in fig["notes"]:
-        print(f"note: {note}")
-
-
-def main(args: argparse.Namespace) -> int:
-    from quadsim.cli.app import print_json
-    from quadsim.plugins import load_plugins
-
-    load_plugins(args.plugin or ())
-    steps = args.steps if args.steps is not None else (2000 if args.quick else 10000)
-    rounds = args.rounds if args.rounds is not None else (3 if args.quick else 5)
-    fig = measure(steps=steps, rounds=rounds, campaign_n=8 if args.quick else 32,
-                  rerun_duration=5.0 if args.quick else 30.0, rerun_rounds=3 if args.quick else 5,
-                  fresh_processes=True)
-    if args.json:
-        print_json(fig)
-    else:
-        _print_table(fig)
-    return 0

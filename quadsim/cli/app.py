@@ -29,7 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "design-check": ("quadsim.cli.design_check", "A_m poles, Lyapunov P and the L1-norm condition (18)"),
     "campaign": ("quadsim.cli.campaign", "sweep controllers x faults headless into SQLite"),
     "replay": ("quadsim.viz.replay", "open or summarise a saved rerun recording (.rrd)"),
-    "bench": ("quadsim.analysis.bench", "speed figures as ratios to a bare plant step"),
+    "bench": ("quadsim.cli.bench", "speed figures as ratios to a bare plant step"),
     "vehicle": ("quadsim.cli.vehicle", "what quadsim reads from a model, and what it refuses or warns about"),
 }
 
