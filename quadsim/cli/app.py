@@ -28,7 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("quadsim.cli.compare", "analytic model vs MuJoCo plant on the same inputs"),
     "design-check": ("quadsim.cli.design_check", "A_m poles, Lyapunov P and the L1-norm condition (18)"),
     "campaign": ("quadsim.cli.campaign", "sweep controllers x faults headless into SQLite"),
-    "replay": ("quadsim.viz.replay", "open or summarise a saved rerun recording (.rrd)"),
+    "replay": ("quadsim.cli.replay", "open or summarise a saved rerun recording (.rrd)"),
     "bench": ("quadsim.cli.bench", "speed figures as ratios to a bare plant step"),
     "vehicle": ("quadsim.cli.vehicle", "what quadsim reads from a model, and what it refuses or warns about"),
 }

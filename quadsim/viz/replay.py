@@ -15,12 +15,12 @@ recording's control period. A recording saved before quadsim recorded those seri
 with a one-line error.
 
 A missing, truncated or non-rerun file is a :class:`~quadsim.errors.RecordingError` (one
-line, exit status 2). rerun is imported only when the command runs.
+line, exit status 2). rerun is imported only when a recording is read. The command line (flags,
+what is printed) is :mod:`quadsim.cli.replay`.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -37,53 +37,15 @@ from quadsim.errors import QuadsimError, RecordingError, one_line
 _INTERNAL = ("/__properties",)
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", metavar="FILE.rrd", help="a recording saved by `quadsim run --save`")
-    parser.add_argument("--summary", action="store_true",
-                        help="print what the recording holds instead of opening the viewer (with --export: "
-                             "as well as writing the table)")
-    parser.add_argument("--export", metavar="FILE.csv|FILE.parquet",
-                        help="write the flight's per-step table (as `quadsim run --export`) instead of "
-                             "opening the viewer")
-
-
-def main(args: argparse.Namespace) -> int:
-    from quadsim.viz.log import display_available
-
-    path = Path(args.file)
-    if args.export is not None:
-        from quadsim.report.export import SUFFIXES, check_path, write_table
-        from quadsim.outputs import command_outputs
-
-        if Path(args.export).resolve() == path.resolve():
-            raise RecordingError(f"--export {args.export} would overwrite the recording it reads")
-        outputs = command_outputs(args)
-        out = check_path(outputs.claim(args.export, SUFFIXES, "--export"))
-        info = read_recording(path)
-        cols = recording_table(info)
-        with outputs:
-            write_table(cols, out, outputs=outputs)
-            outputs.publish()
-            if args.summary:
-                print(format_summary(info))
-            print(f"wrote {len(cols['t'])} rows x {len(cols)} columns to {out}")
-            if missing_wind(info):
-                print("note: the flight had wind but the recording holds no per-step wind (gusts saved "
-                      "without it): the table has no wind_x wind_y wind_z columns")
-        return 0
-    if args.summary or not display_available():
-        info = read_recording(path)
-        if not args.summary:
-            print("no display: printing what the recording holds "
-                  "(open it with `rerun FILE` where there is a display)")
-        print(format_summary(info))
-        return 0
-    _reader, entry, _store = _open_store(path)  # a bad file is an error here, not in a viewer window
+def check_recording(path: str | os.PathLike) -> None:
+    """RecordingError (one line) unless ``path`` is a readable quadsim recording: what the viewer
+    is given is checked first, so a bad file is an error and not an empty viewer window."""
+    path = Path(path)
+    _reader, entry, _store = _open_store(path)
     from quadsim.viz.draw import APPLICATION_ID
 
     if entry.application_id != APPLICATION_ID:
         read_recording(path)  # another program's recording is refused here too (by its entities)
-    return open_viewer(path)
 
 
 def open_viewer(path: Path) -> int:
