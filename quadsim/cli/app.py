@@ -26,11 +26,11 @@ from quadsim.interrupts import ending_signals_raise, exit_status, message
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("quadsim.cli.run", "fly one scenario on the MuJoCo plant"),
     "paper": ("quadsim.report.paper", "reproduce Section 5 of the paper: figures, summary.json, REPORT.md"),
-    "compare": ("quadsim.analysis.compare", "analytic model vs MuJoCo plant on the same inputs"),
-    "design-check": ("quadsim.analysis.design_check", "A_m poles, Lyapunov P and the L1-norm condition (18)"),
+    "compare": ("quadsim.cli.compare", "analytic model vs MuJoCo plant on the same inputs"),
+    "design-check": ("quadsim.cli.design_check", "A_m poles, Lyapunov P and the L1-norm condition (18)"),
     "campaign": ("quadsim.cli.campaign", "sweep controllers x faults headless into SQLite"),
-    "replay": ("quadsim.viz.replay", "open or summarise a saved rerun recording (.rrd)"),
-    "bench": ("quadsim.analysis.bench", "speed figures as ratios to a bare plant step"),
+    "replay": ("quadsim.cli.replay", "open or summarise a saved rerun recording (.rrd)"),
+    "bench": ("quadsim.cli.bench", "speed figures as ratios to a bare plant step"),
     "vehicle": ("quadsim.cli.vehicle", "what quadsim reads from a model, and what it refuses or warns about"),
 }
 
