@@ -25,7 +25,7 @@ from quadsim.interrupts import ending_signals_raise, exit_status, message
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("quadsim.cli.run", "fly one scenario on the MuJoCo plant"),
-    "paper": ("quadsim.report.paper", "reproduce Section 5 of the paper: figures, summary.json, REPORT.md"),
+    "paper": ("quadsim.cli.paper", "reproduce Section 5 of the paper: figures, summary.json, REPORT.md"),
     "compare": ("quadsim.cli.compare", "analytic model vs MuJoCo plant on the same inputs"),
     "design-check": ("quadsim.cli.design_check", "A_m poles, Lyapunov P and the L1-norm condition (18)"),
     "campaign": ("quadsim.cli.campaign", "sweep controllers x faults headless into SQLite"),

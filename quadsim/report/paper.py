@@ -17,25 +17,25 @@ with designs derived from its own MJCF and its motors as its file says. With one
 inversion cannot be recovered (no hover exists, :mod:`quadsim.analysis.feasibility`): the report says so
 and shows the hover LP's verdict.
 
-This module holds the command (:func:`configure`, :func:`main`) and the handling of the
-``--out`` directory; the runs are defined in :mod:`quadsim.report.paper_runs` and the claims, figures
+This module holds :func:`reproduce` and the handling of the ``--out`` directory (the command's
+flags and printing are :mod:`quadsim.cli.paper`); the runs are defined in :mod:`quadsim.report.paper_runs` and the claims, figures
 and report text are made in :mod:`quadsim.report.paper_report` (issue #13: no file over about 500
 lines). Their names are importable from here too.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
 import re
 import shutil
 import stat
-import sys
 import tempfile
 import time
 import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from quadsim.errors import ConfigError
@@ -77,13 +77,6 @@ from quadsim.report.paper_runs import (  # noqa: F401  (the runs, importable fro
     paper_runs,
     sweep_runs,
 )
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", default="paper_out", help="output directory (default paper_out/)")
-    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes (default 2)")
-    parser.add_argument("--save-rrd", action="store_true", help="also save a rerun recording of every run")
-    parser.add_argument("--model", help="MJCF file of the vehicle (default the Draganfly X-pro)")
 
 
 #: The list of files ``quadsim paper`` wrote into its --out directory (relative paths): only
@@ -274,33 +267,53 @@ def _stopped_on_interrupt(pool, stop):
         raise
 
 
-def main(args: argparse.Namespace) -> int:
+@dataclass
+class PaperOutcome:
+    """What :func:`reproduce` did: the claims (each with ``reproduced``), the seconds the paper's
+    runs took, and the envelope's flights and seconds."""
+
+    claims: list[dict]
+    elapsed: float
+    envelope_flights: int
+    envelope_wall_time: float
+
+
+def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | None = None,
+              on_run: Callable[[str, dict], None] | None = None,
+              on_warning: Callable[[str], None] | None = None) -> PaperOutcome:
+    """Fly Section 5's runs, the sweep and the envelope on ``workers`` processes and write the
+    figures, ``summary.json`` and ``REPORT.md`` into ``out`` (all of them or, on an error, none).
+
+    ``out`` is checked before any flight (:func:`check_out_dir`: never a user's file, and
+    writable); what it leaves alone is reported through ``on_warning(text)``. ``on_run(key,
+    summary)`` is called as each of the paper's runs lands (for progress). ``model``: an MJCF
+    file or a built-in vehicle's name (default the X-pro)."""
     from quadsim.campaign import check_workers
 
-    check_workers(args.workers)
-    out = Path(args.out)
+    check_workers(workers)
+    out = Path(out)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ManifestWarning)
         previous = check_out_dir(out)  # before any flight: never a user's files, and writable
     for w in caught:
         if issubclass(w.category, ManifestWarning):
-            print(f"quadsim paper: warning: {w.message}", file=sys.stderr)
+            if on_warning is not None:
+                on_warning(str(w.message))
         else:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     started = time.perf_counter()
-    model = getattr(args, "model", None)
     vehicle_facts = _vehicle_facts(model)
     runs = paper_runs(model=model)
     results = {}
     summaries = {}
     from quadsim.campaign import local_pool, stop_pool
 
-    with local_pool(args.workers) as pool, _stopped_on_interrupt(pool, stop_pool):
+    with local_pool(workers) as pool, _stopped_on_interrupt(pool, stop_pool):
         for key, summary, result in pool.map(_fly, runs):
             summaries[key] = summary
             results[key] = result
-            print(f"  {key:26s} {'DIVERGED' if summary['diverged'] else 'ok':8s} "
-                  f"max err after fault {_m(summary['max_position_error_after_fault'])} m", file=sys.stderr)
+            if on_run is not None:
+                on_run(key, summary)
         # A sweep flight identical to a paper run (the 30 s loss and inversion of the fault
         # kinds) is not flown again.
         flown = {run.scenario: summaries[run.key] for run in runs}
@@ -320,14 +333,14 @@ def main(args: argparse.Namespace) -> int:
         figures.update(write_sweep_figure(sweep, tmp))
         env_figures = envelope.write_figure(env, tmp)
         claims = evaluate_claims(summaries) + evaluate_sweep(sweep) + vehicle_claims(summaries, vehicle_facts)
-        if args.save_rrd:
-            from quadsim.viz.log import save_rrd
+        if save_rrd:
+            from quadsim.viz.log import save_rrd as save
             from quadsim.vehicle.model import load_vehicle
 
             (tmp / "recordings").mkdir()
             for key, res in results.items():
                 vehicle = load_vehicle(res.scenario.model, res.scenario.rotor_direction)
-                save_rrd(res, vehicle, tmp / "recordings" / (key.replace("/", "_") + ".rrd"))
+                save(res, vehicle, tmp / "recordings" / (key.replace("/", "_") + ".rrd"))
         payload = {"runs": summaries, "sweep": sweep, "claims": claims, "elapsed_s": elapsed,
                    **envelope.summary_keys(env)}
         (tmp / "summary.json").write_text(json.dumps(payload, indent=2) + "\n")
@@ -340,7 +353,4 @@ def main(args: argparse.Namespace) -> int:
         if tmp.exists():
             shutil.rmtree(tmp)  # the fresh directory made above: only this run's files
         raise
-    n_ok = sum(c["reproduced"] for c in claims)
-    print(f"{n_ok}/{len(claims)} claims reproduced; report in {out / 'REPORT.md'} ({elapsed:.0f} s; "
-          f"envelope {env.flights} flights, {env.wall_time:.0f} s)")
-    return 0
+    return PaperOutcome(claims, elapsed, env.flights, env.wall_time)

@@ -1,0 +1,34 @@
+"""``quadsim paper``: the flags, the progress lines and the closing line; the work is
+:func:`quadsim.report.paper.reproduce`."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="paper_out", help="output directory (default paper_out/)")
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes (default 2)")
+    parser.add_argument("--save-rrd", action="store_true", help="also save a rerun recording of every run")
+    parser.add_argument("--model", help="MJCF file of the vehicle (default the Draganfly X-pro)")
+
+
+def main(args: argparse.Namespace) -> int:
+    from quadsim.report.paper import _m, reproduce
+
+    def warn(text: str) -> None:
+        print(f"quadsim paper: warning: {text}", file=sys.stderr)
+
+    def landed(key: str, summary: dict) -> None:
+        print(f"  {key:26s} {'DIVERGED' if summary['diverged'] else 'ok':8s} "
+              f"max err after fault {_m(summary['max_position_error_after_fault'])} m", file=sys.stderr)
+
+    outcome = reproduce(args.out, workers=args.workers, save_rrd=args.save_rrd, model=getattr(args, "model", None),
+                        on_run=landed, on_warning=warn)
+    n_ok = sum(c["reproduced"] for c in outcome.claims)
+    out = os.path.join(args.out, "REPORT.md")
+    print(f"{n_ok}/{len(outcome.claims)} claims reproduced; report in {out} ({outcome.elapsed:.0f} s; "
+          f"envelope {outcome.envelope_flights} flights, {outcome.envelope_wall_time:.0f} s)")
+    return 0
