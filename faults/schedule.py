@@ -13,6 +13,7 @@ events; the loop runs them as components of their own hooks (:meth:`FaultSchedul
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -25,6 +26,40 @@ from quadsim.vehicle.model import Vehicle
 
 #: Hooks whose faults the schedule composes into one edit of the model.
 EDIT_HOOKS = ("environment", "model")
+
+
+def compose(faults: Iterable[Fault], levels: Iterable[float], gear0: np.ndarray) -> ModelEdit:
+    """The one composition of fault edits: the edits of the model and environment faults at
+    their levels in [0, 1] (in schedule order; a fault at level 0 adds nothing), applied to the
+    pristine gear ``gear0`` (4, 6). Used by the schedule in flight and by the checks before it."""
+    edit = ModelEdit(np.array(gear0, dtype=float, copy=True), np.zeros(3))
+    for f, lv in zip(faults, levels):
+        if lv > 0.0 and f.hook in EDIT_HOOKS:
+            f.edit(edit, float(lv))
+    return edit
+
+
+@dataclass(frozen=True)
+class ModelEdits:
+    """The model as each of a flight's fault events left it (the schedule's record).
+
+    Attributes:
+        t: (E,) event times [s], the first 0 (the pristine model).
+        gear: (E, 4, 6) the rotors' actuator gears after each event (thrust along gear[:, 2],
+            reaction torque gear[:, 5], MuJoCo's site frame).
+        wind_ned: (E, 3) the environment faults' air velocity [m/s, NED] after each event; NaN
+            rows where no environment fault was blowing (the file's own air).
+        air: whether the flight had an environment fault at all.
+    """
+
+    t: np.ndarray
+    gear: np.ndarray
+    wind_ned: np.ndarray
+    air: bool
+
+    def index_at(self, t: np.ndarray) -> np.ndarray:
+        """(N,) the row in force at each time of ``t`` [s]: the last event at or before it."""
+        return np.searchsorted(self.t, np.asarray(t, dtype=float), side="right") - 1
 
 
 class FaultSchedule(Component):
@@ -61,6 +96,7 @@ class FaultSchedule(Component):
         self._levels = np.zeros(len(self.faults))
         self._body_edited = False
         self._scratch = mujoco.MjData(model)
+        self._edits: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._next_change = self._first_change_time()
 
     def _first_change_time(self) -> float:
@@ -87,7 +123,10 @@ class FaultSchedule(Component):
         self._levels[:] = 0.0
         for f in self.faults:
             f.set_level(0.0)
-        self._write(ModelEdit(self._gear0.copy(), np.zeros(3)))
+        pristine = ModelEdit(self._gear0.copy(), np.zeros(3))
+        self._write(pristine)
+        self._edits = []
+        self._log(0.0, pristine)
         self._next_change = self._first_change_time()
 
     def update(self, t: float) -> bool:
@@ -107,12 +146,25 @@ class FaultSchedule(Component):
             if f.hook not in EDIT_HOOKS and lv != before:
                 f.set_level(float(lv))
         self._levels = levels
-        edit = ModelEdit(self._gear0.copy(), np.zeros(3))
-        for f, lv in zip(self.faults, levels):
-            if lv > 0.0 and f.hook in EDIT_HOOKS:
-                f.edit(edit, lv)
+        edit = compose(self.faults, levels, self._gear0)
         self._write(edit)
+        self._log(t, edit)
         return True
+
+    def _log(self, t: float, edit: ModelEdit) -> None:
+        """Keep the model as this event left it: the flight's record of its edits."""
+        wind = np.full(3, np.nan) if edit.density is None else np.asarray(edit.wind_ned, dtype=float).copy()
+        self._edits.append((float(t), edit.gear.copy(), wind))
+
+    def records(self) -> dict:
+        """What the flight's result keeps of its faults: ``faults``, the parsed faults of the
+        schedule, and ``model_edits``, the model as each event left it (:class:`ModelEdits`:
+        times [s], the rotors' gears (E, 4, 6), and the faults' air velocity (E, 3) [m/s, NED], NaN
+        where no environment fault blew), from the pristine model at t = 0 on."""
+        t = np.array([e[0] for e in self._edits])
+        gear = np.array([e[1] for e in self._edits]).reshape(len(self._edits), *self._gear0.shape)
+        wind = np.array([e[2] for e in self._edits]).reshape(len(self._edits), 3)
+        return {"faults": list(self.faults), "model_edits": ModelEdits(t, gear, wind, self._air)}
 
     def _write(self, edit: ModelEdit) -> None:
         m = self._model

@@ -486,9 +486,9 @@ def test_saved_recording_draws_the_wind_at_the_vehicle(tmp_path):
 
     save_rrd(res, ro.vehicle, tmp_path / "full.rrd", wind_ned=wind)
     np.testing.assert_allclose(arrows(tmp_path / "full.rrd"), WIND_SCALE * wind * np.diag(frames.T_FLIP))
-    save_rrd(res, ro.vehicle, tmp_path / "steady.rrd")  # no record passed: the steady part from the specs
-    np.testing.assert_allclose(arrows(tmp_path / "steady.rrd"), np.tile(WIND_SCALE * np.array([-3.0, 0, 0]),
-                                                                        (len(res.t), 1)))
+    save_rrd(res, ro.vehicle, tmp_path / "recorded.rrd")  # none passed: the flight's own record, gusts included
+    np.testing.assert_allclose(arrows(tmp_path / "recorded.rrd"), WIND_SCALE * wind * np.diag(frames.T_FLIP))
+    assert np.std(wind[res.t > 0.25, 0]) > 0  # the gusts are in it, not only the steady -3 m/s
     calm = Rollout(Scenario(controller="lqr", duration=0.2, climb=0.0)).run()
     save_rrd(calm, ro.vehicle, tmp_path / "calm.rrd")
     assert len(arrows(tmp_path / "calm.rrd")) == 0

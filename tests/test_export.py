@@ -338,18 +338,23 @@ def test_run_and_replay_export_the_same_table_with_gusts(tmp_path, capsys, windy
     assert a["wind_x"][0] == -3.0 and np.std(a["wind_x"][a["t"] > 0.3]) > 0.1  # steady, then gusts on top
 
 
-def test_a_gust_flight_saved_without_its_wind_exports_no_wind_columns(tmp_path, capsys, windy_flight):
-    """Saved without ``wind_ned`` the recording holds only the steady wind's arrow, not the gusts:
-    replay --export leaves the wind columns out (rather than write the steady part as the flight's
-    wind) and says so."""
+def test_a_gust_flight_saved_by_the_library_carries_the_wind_it_recorded(tmp_path, capsys, windy_flight):
+    """The result keeps the wind the air component wrote at each step (gusts included), so a
+    recording saved without an explicit ``wind_ned`` still holds the flight's whole wind, and
+    replay --export gives it back."""
     from quadsim.viz.log import save_rrd
 
     rollout, result, _ = windy_flight
     rrd, out = tmp_path / "f.rrd", tmp_path / "replay.csv"
     save_rrd(result, rollout.vehicle, rrd)
     assert cli.main(["replay", str(rrd), "--export", str(out)]) == 0
-    assert "holds no per-step wind" in capsys.readouterr().out
-    assert list(export.read_table(out)) == BASE
+    assert "holds no per-step wind" not in capsys.readouterr().out
+    table = export.read_table(out)
+    assert list(table)[: len(BASE)] == BASE and {"wind_x", "wind_y", "wind_z"} <= set(table)
+    wind = result.wind_ned
+    np.testing.assert_allclose(np.column_stack([table["wind_x"], table["wind_y"], table["wind_z"]]), wind,
+                               rtol=1e-12, atol=1e-12)
+    assert np.std(wind[result.t > 0.3, 0]) > 0.1  # the gusts, not only the steady part
 
 
 def test_run_and_replay_export_the_same_table_with_a_steady_wind(tmp_path, capsys):

@@ -59,7 +59,8 @@ def fault_onset(result: RolloutResult) -> float | None:
     from quadsim.faults import parse_fault
 
     starts = [(e["time"], parse_fault(e["spec"]).hook) for e in result.fault_events if e["event"] == "start"]
-    parsed = [(f.start, f.hook) for f in result.scenario.parsed_faults()]
+    faults = result.faults if result.faults is not None else result.scenario.parsed_faults()
+    parsed = [(f.start, f.hook) for f in faults]
     for pairs in (starts, parsed):
         vehicle = [t for t, hook in pairs if hook != "environment"]
         if vehicle:

@@ -127,11 +127,7 @@ def main(args: argparse.Namespace) -> int:
         if streamer is not None:
             streamer.close()
     summary = summarise(result)
-    wind = None
-    if save is not None or export is not None:
-        from quadsim.plant.air import flight_wind
-
-        wind = flight_wind(rollout, result)  # gusts included: only the air component has them
+    wind = result.wind_ned  # as the flight recorded it, gusts included
     with outputs:  # an error or Ctrl-C before publish() leaves none of the files
         if save is not None:
             from quadsim.viz.log import save_rrd

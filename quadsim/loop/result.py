@@ -8,6 +8,7 @@ from ``climb_start`` over ``climb_time``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +40,11 @@ class RolloutResult:
             latency later), then its NED position [m] (noise and bias included); None with ideal
             sensing or when not recorded (:func:`quadsim.sensing.sensors.position_samples` reads them
             from the rollout).
+        faults: the flight's parsed faults (the schedule's), in spec order.
+        model_edits: the model as each fault event left it
+            (:class:`quadsim.faults.schedule.ModelEdits`: times, gears, the faults' wind).
+        air_wind: the air component's wind [m/s, NED] per step, when the flight had one (read
+            :attr:`wind_ned`, which also covers steady winds without it).
         motor_state: (N, 4) with a motor model, the motor state s_i [V] that set rotor i's thrust
             over [t_k, t_k+1) (s_i(t_k + h), thrust g_z,i s_i|s_i|), recorded by the motor
             component as it flew; the last row repeats the previous one; None without a motor.
@@ -74,6 +80,24 @@ class RolloutResult:
     rotor_direction: str | None = None  # as flown (the scenario's may be None: the file's)
     position_samples: np.ndarray | None = None
     motor_state: np.ndarray | None = None
+    faults: list | None = None
+    model_edits: Any = None
+    air_wind: np.ndarray | None = None
+
+    @property
+    def wind_ned(self) -> np.ndarray | None:
+        """(N, 3) the wind [m/s, NED] of each step as the flight recorded it: the air component's
+        (gusts and the model file's own air included) when the flight had one, else the wind
+        faults' steady wind from the schedule's edits (exact: the schedule changes the air only
+        at its events); None without a wind fault."""
+        n = len(self.t)
+        if self.air_wind is not None and len(self.air_wind) >= n:
+            return np.asarray(self.air_wind[:n], dtype=float)
+        edits = self.model_edits
+        if edits is None or not edits.air:
+            return None
+        wind = edits.wind_ned[edits.index_at(self.t)]
+        return np.where(np.isnan(wind), 0.0, wind)  # no wind fault blowing: still air (the faults' wind)
 
     @property
     def position_error(self) -> np.ndarray:

@@ -371,6 +371,11 @@ class AirWind(Component):
     def kernel(self) -> Kernel:
         return Kernel("quadsim.plant.air:wind_step", self._p)
 
+    def records(self) -> dict:
+        """``air_wind``: the wind [m/s, NED] this component wrote at each control step of the
+        flight (gusts included), for :attr:`quadsim.loop.result.RolloutResult.wind_ned`."""
+        return {"air_wind": self.wind_ned()}
+
     def wind_ned(self, rows: int | None = None) -> np.ndarray:
         """(rows, 3) the wind [m/s, NED] written at each control step of the last flight (all
         computed rows if rows is None)."""
@@ -500,16 +505,6 @@ components.BUILDERS.insert(0, _build_probe)
 
 
 def flight_wind(rollout, result=None) -> np.ndarray | None:
-    """(N, 3) the wind [m/s, NED] a rollout's last flight had at each recorded step: the air
-    component's record (gusts included), else the steady wind recomputed from the fault specs;
-    None if the flight had no wind fault."""
-    from quadsim.faults.environment import Gust, Wind
-
-    rows = None if result is None else len(result.t)
-    for c in rollout.components:
-        if isinstance(c, AirWind):
-            return c.wind_ned(rows)
-    faults = rollout.scenario.parsed_faults()
-    if not any(isinstance(f, (Wind, Gust)) for f in faults) or result is None:
-        return None
-    return steady_wind_ned(faults, result.t)
+    """(N, 3) the wind [m/s, NED] a rollout's last flight had at each recorded step, as the flight
+    recorded it (:attr:`quadsim.loop.result.RolloutResult.wind_ned`); None without a wind."""
+    return None if result is None else result.wind_ned

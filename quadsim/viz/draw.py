@@ -13,7 +13,6 @@ import mujoco
 import numpy as np
 import rerun as rr
 
-from quadsim.faults import ModelEdit
 from quadsim import frames
 from quadsim.vehicle.model import Vehicle, is_descendant
 
@@ -208,28 +207,17 @@ def _thrust_arrows(drawing: VehicleDrawing, u: np.ndarray, gains: np.ndarray, ac
 
 
 def _gains_over_time(result, drawing: VehicleDrawing) -> np.ndarray:
-    """(N, 4, 3) thrust per unit command [N/V^2], body FLU, at each step of the flight.
-
-    The fault plugins' edits are applied to the nominal gear at each distinct combination of
-    fault levels (a handful for abrupt faults; every step of a ramp).
-    """
+    """(N, 4, 3) thrust per unit command [N/V^2], body FLU, at each step of the flight: the rotors'
+    gears as the fault schedule left them at each event (the flight's record,
+    :attr:`quadsim.loop.result.RolloutResult.model_edits`), turned into each site's frame."""
     n = len(result.t)
-    faults = [f for f in result.scenario.parsed_faults() if f.hook in ("model", "environment")]
     nominal = np.einsum("iab,ib->ia", drawing.site_rot, drawing.nominal_gear[:, 0:3])
-    if not faults:
+    edits = getattr(result, "model_edits", None)
+    if edits is None or len(edits.t) <= 1:
         return np.broadcast_to(nominal, (n, *nominal.shape))
-    levels = np.column_stack([f.levels(result.t) for f in faults])  # (N, F)
-    # Runs of equal levels (one per abrupt fault event; every step of a ramp).
-    starts = np.flatnonzero(np.concatenate([[True], np.any(levels[1:] != levels[:-1], axis=1)]))
-    table = np.empty((len(starts), *nominal.shape))
-    for r, k in enumerate(starts):
-        edit = ModelEdit(drawing.nominal_gear.copy(), np.zeros(3))
-        for f, lv in zip(faults, levels[k]):
-            if lv > 0.0:
-                f.edit(edit, float(lv))
-        table[r] = np.einsum("iab,ib->ia", drawing.site_rot, edit.gear[:, 0:3])
-    run = np.cumsum(np.isin(np.arange(n), starts)) - 1
-    return table[run]
+    table = np.einsum("eiab,eib->eia", np.broadcast_to(drawing.site_rot, (len(edits.t), *drawing.site_rot.shape)),
+                      edits.gear[:, :, 0:3])
+    return table[edits.index_at(result.t)]
 
 
 #: [m per m/s] length of the wind arrow.

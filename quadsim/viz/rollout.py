@@ -163,33 +163,22 @@ def _send_frames(rec: rr.RecordingStream, drawing: VehicleDrawing, t: np.ndarray
 
 
 def _result_wind(result, wind_ned: np.ndarray | None) -> np.ndarray | None:
-    """(N, 3) the flight's wind [m/s, NED]: the given one, else the steady wind of its fault
-    specs; None when the flight had no wind."""
+    """(N, 3) the flight's wind [m/s, NED]: the given one, else the flight's record
+    (:attr:`RolloutResult.wind_ned`); None when the flight had no wind."""
     if wind_ned is None:
-        from quadsim.faults.environment import Gust, Wind
-        from quadsim.plant.air import steady_wind_ned
-
-        faults = result.scenario.parsed_faults()
-        if not any(isinstance(f, (Wind, Gust)) for f in faults):
+        wind_ned = getattr(result, "wind_ned", None)
+        if wind_ned is None:
             return None
-        wind_ned = steady_wind_ned(faults, result.t)
     wind_ned = np.asarray(wind_ned, dtype=float)[: len(result.t)]
     return wind_ned if np.any(wind_ned) else None
 
 
 def _flight_wind(result, wind_ned: np.ndarray | None) -> np.ndarray | None:
-    """(N, 3) the flight's whole wind [m/s, NED] when it is known exactly: the given one, or the
-    steady wind of the fault specs when the flight had wind but no gust (which is then what the
-    flight flew, bit for bit); None without wind, or with gusts not given (not rebuilt here)."""
+    """(N, 3) the flight's whole wind [m/s, NED]: the given one, else the flight's record (gusts
+    included); None without wind."""
     if wind_ned is not None:
         return np.asarray(wind_ned, dtype=float)[: len(result.t)]
-    from quadsim.faults.environment import Gust, Wind
-    from quadsim.plant.air import steady_wind_ned
-
-    faults = result.scenario.parsed_faults()
-    if not any(isinstance(f, Wind) for f in faults) or any(isinstance(f, Gust) for f in faults):
-        return None
-    return steady_wind_ned(faults, result.t)
+    return getattr(result, "wind_ned", None)
 
 
 def _log_samples_style(rec: rr.RecordingStream) -> None:
