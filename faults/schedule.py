@@ -20,6 +20,7 @@ import numpy as np
 from quadsim.faults.base import Fault, ModelEdit
 from quadsim.errors import SpecError
 from quadsim.frames import T_FLIP
+from quadsim.loop import usercode
 from quadsim.loop.hooks import Component
 from quadsim.vehicle.model import Vehicle
 
@@ -86,7 +87,7 @@ class FaultSchedule(Component):
         """Restore the pristine model and release every fault."""
         self._levels[:] = 0.0
         for f in self.faults:
-            f.set_level(0.0)
+            usercode.call(f, "set_level", 0.0, 0.0)
         self._write(ModelEdit(self._gear0.copy(), np.zeros(3)))
         self._next_change = self._first_change_time()
 
@@ -94,7 +95,7 @@ class FaultSchedule(Component):
         """Bring the model up to date for time t [s]; True if it changed."""
         if t < self._next_change:
             return False
-        levels = np.array([f.level(t) for f in self.faults])
+        levels = np.array([usercode.level(f, t) for f in self.faults])
         # Next time anything can change: a pending start or end, or every step while ramping.
         pending = [f.start for f in self.faults if f.start > t]
         pending += [f.end for f in self.faults if f.end is not None and f.end > t]
@@ -105,12 +106,13 @@ class FaultSchedule(Component):
             return False
         for f, lv, before in zip(self.faults, levels, self._levels):
             if f.hook not in EDIT_HOOKS and lv != before:
-                f.set_level(float(lv))
+                usercode.call(f, "set_level", t, float(lv))
         self._levels = levels
         edit = ModelEdit(self._gear0.copy(), np.zeros(3))
+        n_rotors = len(self._acts)
         for f, lv in zip(self.faults, levels):
             if lv > 0.0 and f.hook in EDIT_HOOKS:
-                f.edit(edit, lv)
+                usercode.apply_edit(f, edit, lv, t, n_rotors)  # a plugin's edit is checked here
         self._write(edit)
         return True
 
@@ -138,6 +140,6 @@ class FaultSchedule(Component):
         filters as components."""
         for f in self.faults:
             if f.hook == "command":
-                f.set_level(f.level(t))
-                f.filter(0, t, u)
+                usercode.call(f, "set_level", t, usercode.level(f, t))
+                usercode.call(f, "filter", t, 0, t, u)
         return u

@@ -36,7 +36,19 @@ from quadsim.errors import ConfigError, one_line
 ENTRY_POINT_GROUPS = ("quadsim.controllers", "quadsim.faults")
 
 _loaded_files: dict[str, str] = {}  # absolute path -> module name
+_entry_point_modules: list[str] = []  # the modules the entry points named, in load order
 _entry_points_loaded = False
+
+
+def loaded_files() -> dict[str, str]:
+    """The plugin files loaded in this process: absolute path -> module name (a copy). With
+    :func:`entry_point_modules`, what :mod:`quadsim.loop.usercode` counts as the user's code."""
+    return dict(_loaded_files)
+
+
+def entry_point_modules() -> tuple[str, ...]:
+    """The modules the loaded entry points named (``my_package.my_module``)."""
+    return tuple(_entry_point_modules)
 
 
 def _module_name(path: Path) -> str:
@@ -93,6 +105,7 @@ def load_entry_points() -> list[str]:
                 raise ConfigError(f"plugin {ep.name!r} (entry point {ep.value}, group {group}) failed to load: "
                                   f"{type(exc).__name__}: {one_line(exc)}") from None
             names.append(ep.name)
+            _entry_point_modules.append(ep.module)
     return names
 
 

@@ -28,7 +28,8 @@ def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> 
     Returns ``{"status": "ok"|"diverged"|"error", "error": message or None, "summary":
     summarise() dict or None}``, plus ``"recording"`` (the path written) or
     ``"recording_error"`` (one line) when a recording was asked for. A rollout that raises is
-    an ``error`` outcome, not an exception; a recording that cannot be written leaves the row
+    an ``error`` outcome, not an exception (a plugin's failure: its one line, naming the plugin,
+    the method and the time); a recording that cannot be written leaves the row
     as flown.
     """
     try:
@@ -40,7 +41,11 @@ def run_config(config: dict[str, Any], record: dict[str, str] | None = None) -> 
         result = rollout.run(on_step=on_step)
         summary = summarise(result)
     except Exception as exc:  # noqa: BLE001 - any failure of one rollout is recorded, not raised
-        return {"status": "error", "error": f"{type(exc).__name__}: {one_line(exc)}", "summary": None}
+        from quadsim.loop.usercode import UserCodeError
+
+        # A plugin's failure is its one line as it is (it names the plugin, method and time).
+        message = exc.line if isinstance(exc, UserCodeError) else f"{type(exc).__name__}: {one_line(exc)}"
+        return {"status": "error", "error": message, "summary": None}
     status = "diverged" if summary["diverged"] else "ok"
     outcome: dict[str, Any] = {"status": status, "error": None, "summary": summary}
     if record is not None and (record["when"] == "all" or not recovered(summary)):

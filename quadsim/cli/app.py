@@ -3,8 +3,9 @@
 Each subcommand lives in its own module exposing ``configure(parser)`` (add its arguments)
 and ``main(args) -> int`` (run it, return the exit status). A command that writes files claims
 and publishes them with ``args.outputs`` (:class:`quadsim.outputs.Outputs`). User errors raise
-:class:`~quadsim.errors.QuadsimError` and become one line on stderr with exit status 2; a
-diverged flight is a result (exit 0). Heavy imports (rerun, matplotlib, dask) happen inside
+:class:`~quadsim.errors.QuadsimError` and become one line on stderr with exit status 2 (a
+plugin's failure, :class:`quadsim.loop.usercode.UserCodeError`, adds the frames of the user's
+own files after the line); a diverged flight is a result (exit 0). Heavy imports (rerun, matplotlib, dask) happen inside
 the commands that need them.
 """
 
@@ -139,6 +140,11 @@ def _main(argv: list[str], program: bool) -> int:
         return int(importlib.import_module(args._module).main(args) or 0)
     except QuadsimError as exc:
         print(f"quadsim {args.command}: error: {one_line(exc)}", file=sys.stderr)
+        # A plugin's failure (quadsim.loop.usercode.UserCodeError): the frames of the user's own
+        # files follow the line, theirs to debug; quadsim's internals are not shown.
+        frames = getattr(exc, "frames", "")
+        if isinstance(frames, str) and frames:
+            sys.stderr.write(frames)
         return 2
     except OSError as exc:  # the machine refused (disk full, permissions): one line, not a traceback
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""

@@ -110,6 +110,7 @@ def check_fault_edits(faults, vehicle) -> None:
     end (each edit's size is largest at its full level)."""
     from quadsim.faults.base import ModelEdit
     from quadsim.faults.schedule import EDIT_HOOKS
+    from quadsim.loop import usercode
 
     faults = [f for f in faults if f.hook in EDIT_HOOKS]
     if not faults:
@@ -124,9 +125,9 @@ def check_fault_edits(faults, vehicle) -> None:
         edit = ModelEdit(gear0.copy(), np.zeros(3))
         with np.errstate(over="ignore", invalid="ignore"):
             for f in faults:
-                level = f.level(t)
+                level = usercode.level(f, t)
                 if level > 0.0:
-                    f.edit(edit, level)
+                    usercode.apply_edit(f, edit, level, t, len(vehicle.actuator_ids))  # a plugin's, checked
             sizes = {"gear": float(np.max(np.abs(edit.gear))), "mass": mass0 * abs(edit.mass_factor),
                      "inertia": inertia0 * abs(edit.mass_factor),
                      "centre of mass": float(np.max(np.abs(ipos0 + edit.com_shift_flu)))}

@@ -33,7 +33,11 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from quadsim.loop import usercode
 from quadsim.loop.hooks import HOOKS, Component, FlightContext
+
+_STATE = usercode.STATE_SHAPE
+_F64 = np.dtype(float)
 
 
 class Cycle:
@@ -77,13 +81,17 @@ class Cycle:
         """Bind every component to the flight and reset it (hook order)."""
         for c in self.components:
             c.bind(ctx)
-            c.reset(ctx)
+            usercode.call(c, "reset", 0.0, ctx)
 
     def events(self, t: float) -> None:
         """Every component whose next change is due at t [s] acts (hook order)."""
         for c in self.components:
-            if t >= c.next_change():
-                c.update(t)
+            try:
+                if t >= c.next_change():
+                    c.update(t)
+            except BaseException as exc:  # a plugin's: one line naming it (quadsim.loop.usercode)
+                usercode.raised(c, "next_change/update", t, exc)
+                raise
 
     def next_change(self) -> float:
         """The earliest time [s] at which some component's event is due (inf if none)."""
@@ -95,10 +103,24 @@ class Cycle:
         there is no sensing component)."""
         self.events(t)
         wind = self.model.opt.wind
+        # A plugin's exception or wrong return is one line naming it (quadsim.loop.usercode);
+        # built-in components pass the checks untouched.
         for c in self.environment:
-            c.environment(k, t, wind)
+            try:
+                out = c.environment(k, t, wind)
+            except BaseException as exc:
+                usercode.raised(c, "environment", t, exc)
+                raise
+            if out is not None and out is not wind:
+                usercode.in_place(c, "environment", t, out, "the air's velocity wind (3,) [m/s]")
         for c in self.sensing:
-            x = c.sense(k, t, x)
+            try:
+                x = c.sense(k, t, x)
+            except BaseException as exc:
+                usercode.raised(c, "sense", t, exc)
+                raise
+            if type(x) is not np.ndarray or x.shape != _STATE or x.dtype != _F64:
+                x = usercode.sensed(c, t, x)
         return x
 
     def act(self, k: int, t: float, u: np.ndarray, applied: np.ndarray | None = None) -> None:
@@ -107,7 +129,13 @@ class Cycle:
         :attr:`substeps` physics steps. ``applied`` (4,), if given, receives the command as
         MuJoCo applies it (clamped to the ctrlrange) before the actuator components."""
         for c in self.command:
-            c.filter(k, t, u)
+            try:
+                out = c.filter(k, t, u)
+            except BaseException as exc:  # a plugin's: one line naming it (quadsim.loop.usercode)
+                usercode.raised(c, "filter", t, exc)
+                raise
+            if out is not None and out is not u:
+                usercode.in_place(c, "filter", t, out, "the rotor commands u (4,) [V^2]")
         data, acts = self.data, self._acts
         data.ctrl[acts] = u
         if applied is not None:
@@ -117,7 +145,13 @@ class Cycle:
             self.qfrc[:] = 0.0  # actuator components add to the free joint's applied forces
             ctrl4 = data.ctrl[acts]
             for c in self.actuator:
-                c.actuate(k, t, ctrl4, self.qvel, self.qfrc)
+                try:
+                    out = c.actuate(k, t, ctrl4, self.qvel, self.qfrc)
+                except BaseException as exc:
+                    usercode.raised(c, "actuate", t, exc)
+                    raise
+                if out is not None and out is not ctrl4:
+                    usercode.in_place(c, "actuate", t, out, "the rotor controls ctrl (4,) and forces qfrc (6,)")
             data.ctrl[acts] = ctrl4
         mujoco.mj_step(self.model, data, self.substeps)
 

@@ -40,6 +40,7 @@ from quadsim import controllers
 from quadsim.controllers.base import CompiledStep
 from quadsim.faults import FaultSchedule
 from quadsim.vehicle.analytic import AnalyticModel
+from quadsim.loop import usercode
 from quadsim.loop.budget import check_fault_edits, check_flight
 from quadsim.loop.cycle import Cycle
 from quadsim.loop.components import scenario_components
@@ -52,6 +53,7 @@ from quadsim.plant.physics import Plant
 from quadsim.plugins import load_plugins
 from quadsim.loop.rates import design_warnings, hover_points, make_controller, plan_rates
 from quadsim.loop.result import RolloutResult, climb_reference, climb_reference_table  # noqa: F401
+from quadsim.loop.usercode import ControllerGuard
 from quadsim.limits import check_physics_steps
 from quadsim.scenario import Scenario
 from quadsim.vehicle.model import Vehicle, load_vehicle, read_params
@@ -145,13 +147,19 @@ class Rollout:
         self.schedule.reset()  # the pristine model first: the reset state's sensor data is read from it
         x = plant.reset().copy()
         self.cycle.reset(FlightContext(plant.model, plant.data, self.vehicle, self.dt, plant.dt, rng))
-        ctrl.reset(x)
+        # A plugin controller is called through its guard: what it raises or returns wrong is one
+        # line naming it (quadsim.loop.usercode); a built-in one is called as it is.
+        guard = ControllerGuard(ctrl, sc.controller, ctrl.n_models) if usercode.is_user_code(ctrl) else None
+        if guard is not None:
+            guard.reset(x)
+        else:
+            ctrl.reset(x)
         n = int(round(sc.duration / self.dt))
         t_arr = np.arange(n + 1) * self.dt
         refs = climb_reference_table(sc, x, t_arr)
         m = ctrl.n_models
         recorders = [c for c in self.components if c.hook == "recorder"]
-        observers = [o for o in ([on_step] if on_step else []) + [c.record for c in recorders]]
+        observers = [o for o in ([on_step] if on_step else []) + [_recorder(c) for c in recorders]]
         observer = None
         if len(observers) == 1:
             observer = observers[0]
@@ -160,8 +168,11 @@ class Rollout:
                 for o in observers:
                     o(*a)
         started = time.perf_counter()
-        fly = self._fly_compiled if use_compiled else self._fly_generic
-        last, code, xs, us, thrust, measured, active, costs, signals = fly(n, t_arr, refs, observer)
+        if use_compiled:
+            flown = self._fly_compiled(n, t_arr, refs, observer)
+        else:
+            flown = self._fly_generic(n, t_arr, refs, observer, guard)
+        last, code, xs, us, thrust, measured, active, costs, signals = flown
         wall = time.perf_counter() - started
         rows = last + 1
         if rows >= 2:
@@ -185,7 +196,7 @@ class Rollout:
         hover = self.hover_feasibility_now(us[rows - 1])
         records: dict = {}
         for c in self.components:
-            records.update(c.records())
+            records.update(usercode.call(c, "records", t_end))
         return RolloutResult(
             **records,
             scenario=sc, t=t_arr[:rows], x=xs[:rows], ref=refs[:rows], u=us[:rows], thrust=thrust[:rows],
@@ -212,12 +223,18 @@ class Rollout:
         event_k = int(np.searchsorted(t_arr, change, side="left")) if math.isfinite(change) else len(t_arr)
         return max(event_k, k + 1)
 
-    def _fly_generic(self, n, t_arr, refs, on_step):
+    def _fly_generic(self, n, t_arr, refs, on_step, guard: ControllerGuard | None = None):
         """The loop in Python, for any controller and components. Returns (last row, divergence
         code, states (N, 12), commands (N, 4), thrusts (N, 4), active model (N,) or None, costs
         (N, M) or None, signals name -> (N, k)), with N = n + 1 rows of which the first last + 1
-        were flown."""
+        were flown. ``guard``: the controller's :class:`~quadsim.loop.usercode.ControllerGuard`
+        (a plugin's), whose checked calls the loop makes instead of the controller's own."""
         plant, ctrl = self.plant, self.controller
+        if guard is None:
+            compute, signals_now = ctrl.compute, (lambda t: ctrl.signals())
+            active_now = (lambda t, m: ctrl.active_model)
+        else:
+            compute, signals_now, active_now = guard.compute, guard.signals, guard.active_model
         from quadsim.loop.stepgen import divergence_code as compiled_divergence
 
         divergence_code = compiled_divergence()
@@ -245,12 +262,12 @@ class Rollout:
                 break
             x_meas = cycle.observe(k, t, x)
             measured[k] = x_meas
-            u = np.array(ctrl.compute(t, x_meas, r), dtype=float)
+            u = np.array(compute(t, x_meas, r), dtype=float)
             cycle.act(k, t, u, applied=us[k])
             cycle.thrust(out=thrust[k])
             if m:
-                active[k] = ctrl.active_model
-            for name, value in ctrl.signals().items():
+                active[k] = active_now(t, m)
+            for name, value in signals_now(t).items():
                 arr = sig_arrays.get(name)
                 if arr is None:
                     arr = sig_arrays[name] = np.zeros((n + 1, np.size(value)))
@@ -345,6 +362,22 @@ class Rollout:
         params = read_params(v.model, v.body_id, v.actuator_ids, v.site_ids, v.rotor_direction)
         fixed = {i: float(last_command[i]) for i in self.schedule.stuck_commands}
         return hover_feasibility(params, fixed=fixed)
+
+
+def _recorder(component: Component) -> OnStep:
+    """A recorder component's ``record`` as the loop calls it: a plugin's exception is one line
+    naming it (:mod:`quadsim.loop.usercode`)."""
+    if not usercode.is_user_code(component):
+        return component.record
+
+    def record(k, t, x, r, u, controller):
+        try:
+            component.record(k, t, x, r, u, controller)
+        except BaseException as exc:
+            usercode.raised(component, "record", t, exc)
+            raise
+
+    return record
 
 
 def divergence_code(x: np.ndarray, r: np.ndarray, warnings_now: np.ndarray, warnings_at_reset: np.ndarray,
