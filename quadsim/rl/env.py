@@ -35,7 +35,9 @@ position [m], ZYX Euler angles [rad]) as measured; ``reference`` (4,) ``[X Y Z p
 [rad]): the initial hover pose held, or the paper's climb if ``climb`` is given; with
 ``sensors`` other than ``ideal``, ``true_state`` (12,), the plant's state in the same frame.
 Actions: rotor commands u (4,) [V^2] in rotor order 1-4, bounds from the ctrlrange
-(``[-u_max, u_max]`` bidirectional, ``[0, u_max]`` unidirectional).
+(``[-u_max, u_max]`` bidirectional, ``[0, u_max]`` unidirectional). An action that is not 4
+finite real numbers (another shape, strings, None, NaN, inf) is a ValueError naming what is
+expected, raised by ``env.step`` before the physics moves (:func:`checked_action`).
 Reward: ``-||p - r||`` [m], the true position error. An episode ends at ``time_limit`` (discount
 1) or when the flight is lost by the loop's own test on the true state
 (:func:`quadsim.loop.rollout.divergence_code`: non-finite state, MuJoCo instability warning, position
@@ -213,6 +215,31 @@ class PlantSteps:
         self.k += 1
 
 
+def checked_action(action: Any, ctrlrange: np.ndarray) -> np.ndarray:
+    """The agent's action as rotor commands (4,) float64 [V^2]; ValueError (naming the shape, the
+    units and the ctrlrange ``ctrlrange`` (4, 2)) unless it is 4 finite real numbers. Values
+    outside the ctrlrange are taken: MuJoCo clamps them, as it clamps a controller's."""
+    from quadsim.loop.usercode import shown
+
+    lo, hi = ctrlrange[:, 0], ctrlrange[:, 1]
+    bounds = (f"[{lo[0]:g}, {hi[0]:g}]" if np.all(lo == lo[0]) and np.all(hi == hi[0])
+              else ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(lo, hi)))
+    expected = (f"the rotor commands u: 4 finite real numbers [V^2], shape (4,), rotor order 1-4, in the "
+                f"ctrlrange {bounds} (MuJoCo clamps to it)")
+    try:
+        a = np.asarray(action)
+    except Exception:  # noqa: BLE001 - an agent's object may refuse to be an array any way it likes
+        a = None
+    if a is None or a.dtype.kind not in "iuf":
+        raise ValueError(f"action must be {expected}; got {shown(action)}")
+    if a.shape != (4,):
+        raise ValueError(f"action must be {expected}; got shape {a.shape}")
+    a = a.astype(float)
+    if not np.isfinite(a).all():
+        raise ValueError(f"action must be {expected}; got {a.tolist()}")
+    return a
+
+
 def _pairs(key: str, params: Mapping[str, Any] | Sequence[tuple[str, Any]]) -> tuple[tuple[str, Any], ...]:
     """A settings table as the Scenario's sorted (key, value) pairs; ConfigError unless it is a
     mapping or a sequence of (name, value) pairs."""
@@ -326,7 +353,9 @@ class FaultyHover(control.Task):
         self._episode += 1
 
     def before_step(self, action: np.ndarray, physics: QuadrotorPhysics) -> None:
-        self.plant_steps.hold(action)  # the cycle runs in physics.step, every physics step
+        rng = physics.model.actuator_ctrlrange[self._vehicle.actuator_ids]
+        # Checked before anything moves: a bad action is a ValueError naming what is expected.
+        self.plant_steps.hold(checked_action(action, rng))  # the cycle runs in physics.step
 
     def after_step(self, physics: QuadrotorPhysics) -> None:
         self.plant_steps.observe(physics)
