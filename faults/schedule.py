@@ -12,7 +12,7 @@ events; the loop runs them as components of their own hooks (:meth:`FaultSchedul
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import mujoco
@@ -21,6 +21,7 @@ import numpy as np
 from quadsim.faults.base import FAULT_HOOKS, Fault, ModelEdit
 from quadsim.errors import SpecError
 from quadsim.frames import T_FLIP
+from quadsim.loop import usercode
 from quadsim.loop.hooks import Component
 from quadsim.vehicle.model import Vehicle
 
@@ -28,14 +29,20 @@ from quadsim.vehicle.model import Vehicle
 EDIT_HOOKS = ("environment", "model")
 
 
-def compose(faults: Iterable[Fault], levels: Iterable[float], gear0: np.ndarray) -> ModelEdit:
+def compose(faults: Iterable[Fault], levels: Iterable[float], gear0: np.ndarray,
+            apply: Callable[[Fault, ModelEdit, float], None] | None = None) -> ModelEdit:
     """The one composition of fault edits: the edits of the model and environment faults at
     their levels in [0, 1] (in schedule order; a fault at level 0 adds nothing), applied to the
-    pristine gear ``gear0`` (4, 6). Used by the schedule in flight and by the checks before it."""
+    pristine gear ``gear0`` (4, 6). ``apply(fault, edit, level)`` makes each edit (default
+    ``fault.edit(edit, level)``; the schedule's checks a plugin's). Used by the schedule in
+    flight and by the checks before it."""
     edit = ModelEdit(np.array(gear0, dtype=float, copy=True), np.zeros(3))
     for f, lv in zip(faults, levels):
         if lv > 0.0 and f.hook in EDIT_HOOKS:
-            f.edit(edit, float(lv))
+            if apply is None:
+                f.edit(edit, lv)
+            else:
+                apply(f, edit, lv)
     return edit
 
 
@@ -122,7 +129,7 @@ class FaultSchedule(Component):
         """Restore the pristine model and release every fault."""
         self._levels[:] = 0.0
         for f in self.faults:
-            f.set_level(0.0)
+            usercode.call(f, "set_level", 0.0, 0.0)
         pristine = ModelEdit(self._gear0.copy(), np.zeros(3))
         self._write(pristine)
         self._edits = []
@@ -133,7 +140,7 @@ class FaultSchedule(Component):
         """Bring the model up to date for time t [s]; True if it changed."""
         if t < self._next_change:
             return False
-        levels = np.array([f.level(t) for f in self.faults])
+        levels = np.array([usercode.level(f, t) for f in self.faults])
         # Next time anything can change: a pending start or end, or every step while ramping.
         pending = [f.start for f in self.faults if f.start > t]
         pending += [f.end for f in self.faults if f.end is not None and f.end > t]
@@ -144,9 +151,11 @@ class FaultSchedule(Component):
             return False
         for f, lv, before in zip(self.faults, levels, self._levels):
             if f.hook not in EDIT_HOOKS and lv != before:
-                f.set_level(float(lv))
+                usercode.call(f, "set_level", t, float(lv))
         self._levels = levels
-        edit = compose(self.faults, levels, self._gear0)
+        n_rotors = len(self._acts)
+        edit = compose(self.faults, levels, self._gear0,  # a plugin's edit is checked as it enters
+                       apply=lambda f, e, lv: usercode.apply_edit(f, e, lv, t, n_rotors))
         self._write(edit)
         self._log(t, edit)
         return True
@@ -190,6 +199,6 @@ class FaultSchedule(Component):
         filters as components."""
         for f in self.faults:
             if f.hook == "command":
-                f.set_level(f.level(t))
-                f.filter(0, t, u)
+                usercode.call(f, "set_level", t, usercode.level(f, t))
+                usercode.call(f, "filter", t, 0, t, u)
         return u

@@ -108,8 +108,8 @@ def check_fault_edits(faults, vehicle) -> None:
 
     Every set of levels the flight can see is checked: the levels at each start, end and ramp
     end (each edit's size is largest at its full level)."""
-    from quadsim.faults.base import ModelEdit
-    from quadsim.faults.schedule import EDIT_HOOKS
+    from quadsim.faults.schedule import EDIT_HOOKS, compose
+    from quadsim.loop import usercode
 
     faults = [f for f in faults if f.hook in EDIT_HOOKS]
     if not faults:
@@ -120,13 +120,12 @@ def check_fault_edits(faults, vehicle) -> None:
     inertia0 = float(np.max(np.abs(model.body_inertia[vehicle.body_id])))
     ipos0 = model.body_ipos[vehicle.body_id]
     times = sorted({t for f in faults for t in (f.start, f.start + f.ramp, f.end) if t is not None})
+    n_rotors = len(vehicle.actuator_ids)
     for t in times:
-        edit = ModelEdit(gear0.copy(), np.zeros(3))
         with np.errstate(over="ignore", invalid="ignore"):
-            for f in faults:
-                level = f.level(t)
-                if level > 0.0:
-                    f.edit(edit, level)
+            levels = [usercode.level(f, t) for f in faults]
+            edit = compose(faults, levels, gear0,  # the schedule's own composition; a plugin's edit checked
+                           apply=lambda f, e, lv, t=t: usercode.apply_edit(f, e, lv, t, n_rotors))
             sizes = {"gear": float(np.max(np.abs(edit.gear))), "mass": mass0 * abs(edit.mass_factor),
                      "inertia": inertia0 * abs(edit.mass_factor),
                      "centre of mass": float(np.max(np.abs(ipos0 + edit.com_shift_flu)))}
