@@ -87,7 +87,7 @@ def test_l1_norm_of_gbar_matches_python_control_impulse_response(design):
 
 
 def test_unknown_controller_is_a_config_error(design):
-    with pytest.raises(quadsim.controllers.base.ConfigError, match="unknown controller 'pid'"):
+    with pytest.raises(controllers.base.ConfigError, match="unknown controller 'pid'"):
         controllers.make("pid", design)
 
 

@@ -125,6 +125,7 @@ class _ThreadExecutor:
 
     def __init__(self, workers, address):
         self.executor = cf.ThreadPoolExecutor(1)
+        self.restart = None  # a thread does not break as a worker process can: nothing to replace
 
     def __enter__(self):
         return self.executor, 2, "a fuzz thread"
@@ -163,7 +164,7 @@ VALID_TIMES = st.sampled_from(["0", "0.005", "1e-3", "5e-3-8e-3", "0.002-0.006",
 def valid_fault_specs(draw) -> str:
     """Well-formed specs (a kind's own keys, in-range values), so the checks past parsing run."""
     kind = draw(st.sampled_from(KINDS))
-    cls = quadsim.faults.base._REGISTRY[kind]
+    cls = faults.base._REGISTRY[kind]
     items = [f"{k}={draw(VALID_VALUES.get(k, st.just('1')))}" for k in cls.keys
              if cls.keys[k].default is None or draw(st.booleans())]
     return kind + (":" + ",".join(items) if items else "") + "@" + draw(VALID_TIMES)
@@ -172,7 +173,7 @@ def valid_fault_specs(draw) -> str:
 @st.composite
 def hostile_fault_specs(draw) -> str:
     kind = draw(st.sampled_from(KINDS + ["explode", "", "LOE", "loe "]))
-    cls = quadsim.faults.base._REGISTRY.get(kind.strip())
+    cls = faults.base._REGISTRY.get(kind.strip())
     names = list(cls.keys) if cls is not None else []
     keys = draw(st.lists(st.sampled_from(names + ["ramp", "rotor", "bogus", ""]), max_size=4))
     items = ",".join(f"{k}={draw(NUMBER_TEXT)}" for k in keys)
