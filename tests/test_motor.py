@@ -43,9 +43,9 @@ def u_eq(vehicle):
 
 
 def fly_motor(u_eq, rotor, u_step, n_steps, tau_up=TAU_UP, tau_down=TAU_DOWN):
-    """Motors at rest on hover; rotor ``rotor`` commanded ``u_step`` from t = 0. Returns the
+    """MotorLaw at rest on hover; rotor ``rotor`` commanded ``u_step`` from t = 0. Returns the
     actuator controls (n_steps, 4), each applied over [k h, (k + 1) h)."""
-    m = motor.Motors(tau_up, tau_down)
+    m = motor.MotorLaw(tau_up, tau_down)
     m.reset(u_eq)
     u = u_eq.copy()
     u[rotor] = u_step
@@ -158,13 +158,13 @@ def test_tau_zero_returns_the_command_bit_for_bit():
 
 
 def test_instant_motor_flies_todays_plant_bit_for_bit(vehicle, u_eq):
-    """A MuJoCo flight through Motors(0, 0) and one with ctrl = u are the same, bit for bit."""
+    """A MuJoCo flight through MotorLaw(0, 0) and one with ctrl = u are the same, bit for bit."""
     rng = np.random.default_rng(3)
     commands = u_eq + rng.uniform(-3.0, 3.0, (300, 4))
     ideal, lagless = Plant(load_vehicle()), Plant(load_vehicle())
     ideal.reset()
     lagless.reset()
-    m = motor.Motors(0.0, 0.0)
+    m = motor.MotorLaw(0.0, 0.0)
     m.reset(u_eq)
     for u in commands:
         ideal.step(u)
@@ -174,7 +174,7 @@ def test_instant_motor_flies_todays_plant_bit_for_bit(vehicle, u_eq):
 
 
 def test_a_lagged_motor_at_rest_on_hover_is_the_ideal_plant(u_eq):
-    m = motor.Motors(TAU_UP, TAU_DOWN)
+    m = motor.MotorLaw(TAU_UP, TAU_DOWN)
     assert m.reset(u_eq).tobytes() == u_eq.tobytes()
     for _ in range(50):
         assert m.step(u_eq, H).tobytes() == u_eq.tobytes()
@@ -195,13 +195,13 @@ def test_delay_line_delays_by_exactly_n_steps(n_delay):
 
 
 def test_simulate_is_the_plant_motor_on_a_sequence(u_eq):
-    """The analytic model's motor (simulate) gives the same controls as stepping Motors, with the
+    """The analytic model's motor (simulate) gives the same controls as stepping MotorLaw, with the
     delay applied first."""
     rng = np.random.default_rng(7)
     seq = u_eq + rng.uniform(-40.0, 40.0, (200, 4))
     seq[100:, 2] = -90.0  # a reversal on rotor 3
     ctrl, s = motor.simulate(seq, H, TAU_UP, TAU_DOWN, u0=u_eq, delay_steps=3)
-    m = motor.Motors(TAU_UP, TAU_DOWN, delay_steps=3)
+    m = motor.MotorLaw(TAU_UP, TAU_DOWN, delay_steps=3)
     m.reset(u_eq)
     stepped = np.array([m.step(u, H).copy() for u in seq])
     assert ctrl.tobytes() == stepped.tobytes()
@@ -248,7 +248,7 @@ def test_rotor_angular_momentum_is_conserved_in_mujoco(vehicle):
     plant.reset()
     plant.data.ctrl[:] = 0.0
     spin, axes = motor.rotor_spin_axes(v.model, v.body_id, v.actuator_ids, v.site_ids)
-    m = motor.Motors(TAU_UP, TAU_DOWN)
+    m = motor.MotorLaw(TAU_UP, TAU_DOWN)
     m.reset(np.array([52.5, 0.0, 0.0, 0.0]))
     u = np.array([-105.0, 0.0, 0.0, 0.0])
     dof = slice(v.qvel_adr + 3, v.qvel_adr + 6)
@@ -312,7 +312,7 @@ def test_callable_from_a_compiled_loop(u_eq):
     s_c = np.sqrt(u_eq)
     buf, head = np.tile(u_eq, (3, 1)), np.zeros(1, np.int64)
     ctrl_c, torque_c = loop(u, s_c, *taus, H, buf, head, spin, axes, omega, 50)
-    m = motor.Motors(TAU_UP, TAU_DOWN, delay_steps=3)
+    m = motor.MotorLaw(TAU_UP, TAU_DOWN, delay_steps=3)
     m.reset(u_eq)
     torque = np.empty(3)
     for _ in range(50):
@@ -350,7 +350,7 @@ def test_mujoco_thrust_is_kf_s_abs_s_through_a_fault(u_eq):
     schedule.reset()
     acts = v.actuator_ids
     k_f = v.params.thrust_coefficients  # read from the model's gears (FRD: along -z_FRD = up)
-    m = motor.Motors(TAU_UP, TAU_DOWN)
+    m = motor.MotorLaw(TAU_UP, TAU_DOWN)
     m.reset(u_eq)
     u = u_eq.copy()
     u[0], u[2] = -105.0, 80.0  # a reversal and a spin-up

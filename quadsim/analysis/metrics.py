@@ -58,7 +58,8 @@ def fault_onset(result: RolloutResult) -> float | None:
     times when no start event was reached."""
     from quadsim.faults import parse_fault
 
-    starts = [(e["time"], parse_fault(e["spec"]).hook) for e in result.fault_events if e["event"] == "start"]
+    starts = [(e["time"], e["hook"] if "hook" in e else parse_fault(e["spec"]).hook)
+              for e in result.fault_events if e["event"] == "start"]
     faults = result.faults if result.faults is not None else result.scenario.parsed_faults()
     parsed = [(f.start, f.hook) for f in faults]
     for pairs in (starts, parsed):

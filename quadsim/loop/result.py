@@ -51,7 +51,7 @@ class RolloutResult:
         active_model: (N,) active model index of a multiple-model controller, else None.
         costs: (N, M) switching costs J_i of Eq. (27), else None.
         signals: name -> (N, k) internal controller signals (estimates, prediction error).
-        fault_events: [{"time", "event": "start"|"end", "spec"}] in time order.
+        fault_events: [{"time", "event": "start"|"end", "spec", "hook"}] in time order.
         diverged: whether the flight was lost; diverged_at [s] and diverged_reason if so.
         hover: hover feasibility for the faults in force at the end of the flight.
         wall_time: wall-clock duration of the loop [s] (the only non-deterministic field).

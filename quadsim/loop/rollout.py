@@ -189,9 +189,9 @@ class Rollout:
         events = []
         for f in self.schedule.faults:
             if f.start <= t_end:
-                events.append({"time": f.start, "event": "start", "spec": f.spec()})
+                events.append({"time": f.start, "event": "start", "spec": f.spec(), "hook": f.hook})
             if f.end is not None and f.end <= t_end:
-                events.append({"time": f.end, "event": "end", "spec": f.spec()})
+                events.append({"time": f.end, "event": "end", "spec": f.spec(), "hook": f.hook})
         events.sort(key=lambda e: e["time"])
         hover = self.hover_feasibility_now(us[rows - 1])
         records: dict = {}

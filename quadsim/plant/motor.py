@@ -45,7 +45,7 @@ gains the torque (body FLU)::
 See :func:`rotor_inertia_torque` for what each term does during a reversal.
 
 Everything on the per-step path is numba-compiled (``@njit(cache=True, nogil=True)``) on plain
-float64 arrays, callable from a compiled loop; :class:`Motors` is the small Python object that
+float64 arrays, callable from a compiled loop; :class:`MotorLaw` is the small Python object that
 holds the parameters and the state and resets to hover.
 """
 
@@ -277,8 +277,10 @@ def _per_rotor(value: float | np.ndarray, n: int, name: str) -> np.ndarray:
     return arr
 
 
-class Motors:
-    """Parameters and state of a vehicle's rotor motors (and their transport delay).
+class MotorLaw:
+    """The motor law (and transport delay) stepped from Python: parameters and state of a
+    vehicle's rotor motors, for the analytic model and for checks. (In flight the law runs in
+    the loop's :class:`quadsim.plant.actuators.Motor` component, through the same kernels.)
 
     The arrays are what the compiled loop passes to :func:`delay_step` and :func:`motor_step`
     (``s``, ``tau_up``, ``tau_down``, ``delay_buf``, ``delay_head``); :meth:`step` does the same from
@@ -305,7 +307,7 @@ class Motors:
         self._delayed = np.zeros(n)
 
     @classmethod
-    def from_settings(cls, settings: PlantSettings, timestep: float, n: int = 4) -> Motors:
+    def from_settings(cls, settings: PlantSettings, timestep: float, n: int = 4) -> MotorLaw:
         """From :class:`quadsim.plant.settings.PlantSettings` and the physics step [s]."""
         return cls(settings.tau_up, settings.tau_down, n=n, delay_steps=settings.delay_steps(timestep))
 
@@ -357,7 +359,7 @@ def simulate(u: np.ndarray, h: float, tau_up: float | np.ndarray = 0.0, tau_down
     if u.ndim != 2:
         raise ConfigError(f"commands must be an (N, n) array, got shape {u.shape}")
     n = u.shape[1]
-    motors = Motors(tau_up, tau_down, n=n, delay_steps=delay_steps)
+    motors = MotorLaw(tau_up, tau_down, n=n, delay_steps=delay_steps)
     motors.reset(u[0] if u0 is None else u0)
     ctrl = np.empty_like(u)
     s = np.empty((u.shape[0] + 1, n))
