@@ -72,6 +72,7 @@ def held():  # -> Iterator[list[str]]
     if outer is not None:
         yield outer
         return
+    install()  # again: a library imported since (dm_control) may have set its own warning handler
     notes: list[str] = []
     _local.held = notes
     try:

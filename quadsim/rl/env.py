@@ -67,6 +67,8 @@ from dm_control.mujoco.wrapper import MjModel
 from dm_control.rl import control
 from dm_env import specs
 
+from quadsim import mujoco_log
+
 from quadsim.faults import FaultSchedule, parse_fault
 from quadsim import frames
 from quadsim.loop.components import scenario_components
@@ -78,6 +80,8 @@ from quadsim.plant.physics import vehicle_contacts, vehicle_geom_mask
 from quadsim.loop.result import climb_reference
 from quadsim.scenario import Scenario
 from quadsim.vehicle.model import Vehicle, load_vehicle
+
+mujoco_log.install()  # dm_control's import set its own MuJoCo warning handler: quadsim's again
 
 
 class QuadrotorPhysics(dm_mujoco.Physics):
