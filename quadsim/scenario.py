@@ -79,6 +79,11 @@ class Scenario:
         plant_params: overrides from a ``[plant]`` table (motor_tau, delay, ...), as sorted pairs.
         sensors: sensing preset, "ideal" (the true state) or another registered one.
         sensor_params: overrides from a ``[sensors]`` table, as sorted pairs.
+        reference: the reference kind the flight tracks (:mod:`quadsim.references`): "climb"
+            (default, the paper's: the climb keys above), "hover", "circle", "lissajous",
+            "waypoints" or a plugin's; from a ``[reference]`` table's ``kind`` or ``--reference``.
+        reference_params: the reference's keys (the rest of the ``[reference]`` table), as
+            sorted pairs, lists as tuples (hashable); checked against the kind before flying.
     """
 
     controller: str = _flag("l1", "controller name (lqr | l1 | mrac | mm-l1 | mm-mrac, or a plugin's)")
@@ -104,6 +109,8 @@ class Scenario:
     plant_params: tuple[tuple[str, Any], ...] = ()
     sensors: str = _flag("ideal", "sensing preset (ideal = the true state)", metavar="PRESET")
     sensor_params: tuple[tuple[str, Any], ...] = ()
+    reference: str = "climb"
+    reference_params: tuple[tuple[str, Any], ...] = ()
     extra: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -181,6 +188,28 @@ class Scenario:
 
             load_plugins(self.plugins)
         check_settings(self)
+        self._check_reference()
+
+    def _check_reference(self) -> None:
+        """The reference's kind and keys, checked by building it (one ConfigError line)."""
+        from quadsim import references
+        from quadsim.references.base import freeze
+
+        if not isinstance(self.reference, str):
+            raise ConfigError(f"reference must be a kind name, got {_short(self.reference)}")
+        params = self.reference_params
+        if isinstance(params, dict):
+            params = params.items()
+        try:
+            params = tuple(sorted((str(k), freeze(v)) for k, v in params))
+        except (TypeError, ValueError):
+            raise ConfigError(f"reference_params must be a table of keys, got {_short(self.reference_params)}") from None
+        object.__setattr__(self, "reference_params", params)
+        references.of_scenario(self)
+
+    def reference_is_default(self) -> bool:
+        """Whether the flight tracks the paper's climb (no ``[reference]``, or ``climb``)."""
+        return self.reference == "climb" and not self.reference_params
 
     def controller_options(self, mixing: np.ndarray | None = None) -> dict[str, Any]:
         """Keyword arguments for the controller's factory: the ``[controller]`` table, plus
@@ -215,6 +244,15 @@ class Scenario:
                 d.pop(key)
         if d["timestep"] is None:  # absent, as before the key existed (campaign keys stay the same)
             d.pop("timestep")
+        if self.reference_is_default():  # absent too: today's flights keep their keys
+            d.pop("reference")
+            d.pop("reference_params")
+        else:
+            from quadsim.references.base import thaw
+
+            d["reference_params"] = {k: thaw(v) for k, v in self.reference_params}
+            if not d["reference_params"]:
+                d.pop("reference_params")
         return d
 
     def with_overrides(self, **overrides: Any) -> Scenario:
@@ -284,6 +322,30 @@ def scenario_from_dict(data: dict[str, Any], source: str = "scenario", base_dir:
         if data["model"] not in BUILTIN_MODELS or beside.exists():
             data["model"] = str(beside)
     tables = data.pop("fault", [])
+    if isinstance(data.get("reference"), dict):  # [reference] table: kind and its keys
+        table = dict(data.pop("reference"))
+        kind = table.pop("kind", None)
+        if not isinstance(kind, str):
+            from quadsim import references
+
+            raise SpecError(f"{source}: [reference] needs kind = one of {', '.join(references.registered())}, "
+                            f"got {_short(kind)}")
+        data["reference"] = kind
+        data["reference_params"] = table
+    if isinstance(data.get("reference"), str) and isinstance(data.get("reference_params"), dict) \
+            and base_dir is not None:  # a file's paths are relative to the file
+        from quadsim import references
+
+        try:
+            path_keys = references.reference_class(data["reference"]).PATH_KEYS
+        except ConfigError as exc:
+            raise SpecError(f"{source}: {exc}") from None
+        params = dict(data["reference_params"])
+        for key in path_keys:
+            if isinstance(params.get(key), str):
+                no_nul(params[key], f"{source}: reference {key}", SpecError)
+                params[key] = str((Path(base_dir) / params[key]).resolve())
+        data["reference_params"] = params
     for key, name_key, params_key in (("controller", "name", "controller_params"), ("plant", "preset", "plant_params"),
                                       ("sensors", "preset", "sensor_params")):
         if isinstance(data.get(key), dict):  # [controller] / [plant] / [sensors] table

@@ -28,6 +28,9 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
         default = "" if f.default in (None, "") else f" (default {f.default})"
         parser.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=kind, choices=f.metadata["choices"],
                             metavar=f.metadata["metavar"], help=f.metadata["help"] + default)
+    parser.add_argument("--reference", metavar="KIND[:key=value,...]",
+                        help="what to track: climb (default, the paper's), hover, circle, lissajous, waypoints or a "
+                             "plugin's, e.g. circle:radius=2,speed=1 (replaces a file's [reference]; docs/references.md)")
     parser.add_argument("--motor-tau", type=float, metavar="S", dest="motor_tau",
                         help="motor time constant [s], spin-up and spin-down ([plant] motor_tau)")
     parser.add_argument("--delay", type=float, metavar="S",
@@ -61,6 +64,10 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         if isinstance(value, float) and not math.isfinite(value):
             raise ConfigError(f"--{f.name.replace('_', '-')} must be a finite number, got {value}")
         overrides[f.name] = value
+    if getattr(args, "reference", None) is not None:
+        from quadsim.references import parse_reference
+
+        overrides["reference"], overrides["reference_params"] = parse_reference(args.reference)
     # The flags go into the file's settings before they are checked: a flag may complete a file.
     base = load_scenario(args.scenario, overrides) if getattr(args, "scenario", None) else Scenario()
     if flag_plugins:

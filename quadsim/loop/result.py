@@ -15,6 +15,7 @@ import numpy as np
 from quadsim import frames
 from quadsim.analysis.feasibility import HoverFeasibility
 from quadsim.loop.rates import RatePlan
+from quadsim.references.base import Flat
 from quadsim.scenario import Scenario
 
 
@@ -26,7 +27,10 @@ class RolloutResult:
         scenario: the settings flown.
         t: (N,) times [s].
         x: (N, 12) paper-frame plant states (body FRD, NED, ZYX Euler).
-        ref: (N, 4) reference [X, Y, Z, psi] (NED [m], [rad]).
+        ref: (N, 4) reference [X, Y, Z, psi] (NED [m], [rad]) as the controller was given it.
+        reference_flat: the reference's flat outputs at the N times
+            (:class:`quadsim.references.Flat`: position..snap NED, yaw and its rate and
+            acceleration); ``ref`` is its :meth:`~quadsim.references.Flat.table`.
         u: (N, 4) rotor commands as applied to the plant [V^2] (after saturation and stuck
             faults); the last row repeats the previous one (no command after the final state).
         thrust: (N, 4) rotor thrusts [N] along each rotor's axis as MuJoCo applied them from t_k
@@ -83,6 +87,7 @@ class RolloutResult:
     faults: list | None = None
     model_edits: Any = None
     air_wind: np.ndarray | None = None
+    reference_flat: Flat | None = None
 
     @property
     def wind_ned(self) -> np.ndarray | None:
@@ -134,9 +139,10 @@ def climb_reference(scenario: Scenario, x0: np.ndarray):
 
 
 def climb_reference_table(scenario: Scenario, x0: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(N, 4) the reference of :func:`climb_reference` at the times t (N,), bit for bit."""
-    r0 = np.array([x0[frames.X], x0[frames.Y], x0[frames.Z], x0[frames.PSI]])
-    s = np.minimum(np.maximum((t - scenario.climb_start) / scenario.climb_time, 0.0), 1.0)
-    table = np.tile(r0, (len(t), 1))
-    table[:, 2] = _climb_z(r0[2], -scenario.climb, s)
-    return table
+    """(N, 4) the reference of :func:`climb_reference` at the times t (N,), bit for bit: the
+    ``climb`` reference kind's table (:class:`quadsim.references.climb.Climb`)."""
+    from quadsim.references.climb import Climb
+
+    ref = Climb(scenario.climb, scenario.climb_start, scenario.climb_time)
+    ref.begin(x0[frames.POSITION], x0[frames.PSI])
+    return ref.at(np.asarray(t, dtype=float)).table()

@@ -36,7 +36,7 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
-from quadsim import controllers
+from quadsim import controllers, frames, references
 from quadsim.controllers.base import CompiledStep
 from quadsim.faults import FaultSchedule
 from quadsim.vehicle.analytic import AnalyticModel
@@ -89,6 +89,8 @@ class Rollout:
         self.design = controllers.make_design(self.analytic, self.dt)
         options = {**scenario.controller_options(self.vehicle.params.mixing), **controller_options}
         self.controller = make_controller(scenario.controller, self.design, options)
+        #: The reference tracked (:mod:`quadsim.references`), checked before anything flies.
+        self.reference = references.of_scenario(scenario)
         self.design_warnings = design_warnings(self.controller, self.design,
                                                hover_points(self.plant.reset(), scenario.climb))
         # At least one step, and room for the results, before anything flies.
@@ -156,7 +158,9 @@ class Rollout:
             ctrl.reset(x)
         n = int(round(sc.duration / self.dt))
         t_arr = np.arange(n + 1) * self.dt
-        refs = climb_reference_table(sc, x, t_arr)
+        self.reference.begin(x[frames.POSITION], x[frames.PSI])
+        flat = self.reference.at(t_arr)
+        refs = flat.table()  # the controllers' r = [X Y Z psi] (the climb's: bit for bit as before)
         m = ctrl.n_models
         recorders = [c for c in self.components if c.hook == "recorder"]
         observers = [o for o in ([on_step] if on_step else []) + [_recorder(c) for c in recorders]]
@@ -199,7 +203,7 @@ class Rollout:
             records.update(usercode.call(c, "records", t_end))
         return RolloutResult(
             **records,
-            scenario=sc, t=t_arr[:rows], x=xs[:rows], ref=refs[:rows], u=us[:rows], thrust=thrust[:rows],
+            scenario=sc, t=t_arr[:rows], x=xs[:rows], ref=refs[:rows], reference_flat=flat.rows(rows), u=us[:rows], thrust=thrust[:rows],
             measured=measured[:rows],
             active_model=None if not m else active[:rows],
             costs=None if not m else costs[:rows],

@@ -8,7 +8,11 @@ One row per control step t_k, columns in this order (``docs/design.md``, "--expo
   [m/s]), ``phi theta psi`` (ZYX Euler angles [rad]), ``p q r`` (body FRD rates [rad/s]); mapped
   from the state vector ``[U V W P Q R X Y Z phi theta psi]`` by :mod:`quadsim.frames`' index
   constants, never by position;
-- the reference ``ref_x ref_y ref_z ref_psi`` (NED [m], [rad]);
+- the reference ``ref_x ref_y ref_z ref_psi`` (NED [m], [rad]); when the flight tracks another
+  reference than the default climb (``[reference]``, ``--reference``), then its derivatives
+  ``ref_vx ref_vy ref_vz`` [m/s], ``ref_ax ref_ay ref_az`` [m/s^2], ``ref_jx ref_jy ref_jz``
+  [m/s^3] (NED; :attr:`RolloutResult.reference_flat`). The climb's table is today's, column for
+  column, so every existing export stays byte for byte;
 - ``u1..u4``: the rotor commands [V^2] applied from t_k to t_k+1 (after the command hook: a
   transport delay and stuck rotors are in them, and MuJoCo's ctrlrange saturation), i.e. what the
   motors were given over the step;
@@ -44,6 +48,8 @@ STATE_COLUMNS: tuple[tuple[str, int], ...] = (
     ("p", frames.P), ("q", frames.Q), ("r", frames.R),
 )
 REF_COLUMNS = ("ref_x", "ref_y", "ref_z", "ref_psi")
+#: The reference's derivative columns (NED), after ref_psi, for a reference other than the climb.
+REF_DERIVATIVE_COLUMNS = tuple(f"ref_{d}{axis}" for d in "vaj" for axis in "xyz")
 SUFFIXES = (".csv", ".parquet")
 
 
@@ -95,6 +101,7 @@ def columns(result, wind_ned: np.ndarray | None = None) -> dict[str, np.ndarray]
     from quadsim.sensing.sensors import estimate_columns
 
     cols = table(result.t, result.x, result.ref, result.u, result.thrust, result.active_model)
+    cols = _with_reference_derivatives(cols, result)
     cols.update({k: np.ascontiguousarray(v) for k, v in estimate_columns(result, STATE_COLUMNS).items()})
     if wind_ned is not None:
         wind_ned = np.asarray(wind_ned, dtype=float)
@@ -103,6 +110,25 @@ def columns(result, wind_ned: np.ndarray | None = None) -> dict[str, np.ndarray]
         for j, axis in enumerate("xyz"):
             cols[f"wind_{axis}"] = np.ascontiguousarray(wind_ned[:, j])
     return cols
+
+
+def _with_reference_derivatives(cols: dict[str, np.ndarray], result) -> dict[str, np.ndarray]:
+    """The table with :data:`REF_DERIVATIVE_COLUMNS` after ``ref_psi`` when the flight's
+    reference is not the default climb and the result carries its flat outputs."""
+    flat = getattr(result, "reference_flat", None)
+    scenario = getattr(result, "scenario", None)
+    if flat is None or scenario is None or scenario.reference_is_default():
+        return cols
+    derivs = np.column_stack([flat.velocity, flat.acceleration, flat.jerk])
+    if derivs.shape != (len(result.t), 9):
+        raise ConfigError(f"result.reference_flat must have {len(result.t)} rows, got {derivs.shape[0]}")
+    out: dict[str, np.ndarray] = {}
+    for name, value in cols.items():
+        out[name] = value
+        if name == "ref_psi":
+            for j, extra in enumerate(REF_DERIVATIVE_COLUMNS):
+                out[extra] = np.ascontiguousarray(derivs[:, j])
+    return out
 
 
 def check_path(path: str | Path) -> Path:

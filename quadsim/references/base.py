@@ -1,0 +1,239 @@
+"""The reference plugin kind: what a flight tracks, as flat outputs of time.
+
+A reference gives, at times t [s], the position, velocity, acceleration, jerk and snap (NED:
+m, m/s, m/s^2, m/s^3, m/s^4) and the yaw psi with its rate and acceleration (rad, rad/s,
+rad/s^2): the flat outputs of a quadrotor (:class:`Flat`). A kind is a :class:`Reference`
+subclass registered with ``@references.register("name")``; its keys (a scenario's
+``[reference]`` table, ``--reference KIND:key=value,...``) are its ``__init__``'s keyword
+arguments, checked like a controller's options: an unknown key, a missing one or a value the
+class refuses is one :class:`~quadsim.errors.ConfigError` line naming the kind, before flying.
+
+Before each flight the loop calls :meth:`Reference.begin` with the vehicle's initial position
+and yaw, then :meth:`Reference.at` on every control time at once. The controllers get
+``r = [X, Y, Z, psi]`` of each step (:meth:`Flat.table`), as before references were a kind.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from quadsim.errors import ConfigError
+
+#: The default kind: the paper's climb (its settings are the scenario's climb keys).
+DEFAULT = "climb"
+
+#: Derivative names, in the order of :class:`Flat`'s vector fields (position first).
+ORDERS = ("position", "velocity", "acceleration", "jerk", "snap")
+
+
+@dataclass
+class Flat:
+    """Flat outputs at N times: position..snap (N, 3) NED [m, m/s, ..., m/s^4]; yaw, yaw_rate,
+    yaw_acceleration (N,) [rad, rad/s, rad/s^2]. At a scalar time (:meth:`Reference.at` of a
+    float) the vectors are (3,) and the yaw values floats."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+    snap: np.ndarray
+    yaw: np.ndarray
+    yaw_rate: np.ndarray
+    yaw_acceleration: np.ndarray
+
+    def table(self) -> np.ndarray:
+        """(N, 4) the controllers' reference rows [X, Y, Z, psi]."""
+        return np.column_stack([self.position, self.yaw])
+
+    def rows(self, n: int) -> Flat:
+        """The first n rows (a flight lost early keeps the rows it flew)."""
+        return Flat(*(getattr(self, f)[:n] for f in _FIELDS))
+
+    @staticmethod
+    def hold(position: np.ndarray, yaw: float, n: int) -> Flat:
+        """A point held still: the position (3,) and yaw repeated n times, derivatives zero."""
+        zeros = np.zeros((n, 3))
+        return Flat(np.tile(np.asarray(position, dtype=float), (n, 1)), zeros, zeros.copy(), zeros.copy(),
+                    zeros.copy(), np.full(n, float(yaw)), np.zeros(n), np.zeros(n))
+
+
+_FIELDS = ("position", "velocity", "acceleration", "jerk", "snap", "yaw", "yaw_rate", "yaw_acceleration")
+
+
+class Reference:
+    """Base class of a reference kind. Subclasses take their keys as keyword arguments of
+    ``__init__`` (check them there: raise ValueError or ConfigError with what is wrong) and
+    implement :meth:`flat`; :meth:`begin` may be overridden to place the path where the vehicle
+    starts (call ``super().begin`` to keep ``start_position`` and ``start_yaw``)."""
+
+    kind = "?"
+    #: Keys that name files: a scenario file's are taken relative to the file.
+    PATH_KEYS: tuple[str, ...] = ()
+
+    start_position = np.zeros(3)
+    start_yaw = 0.0
+
+    def begin(self, position: np.ndarray, yaw: float) -> None:
+        """Before a flight: the vehicle's initial NED position (3,) [m] and yaw [rad]."""
+        self.start_position = np.array(position, dtype=float)
+        self.start_yaw = float(yaw)
+
+    def flat(self, t: np.ndarray) -> Flat:
+        """The flat outputs at the times t (N,) [s], every field with N rows."""
+        raise NotImplementedError
+
+    def at(self, t: float | np.ndarray) -> Flat:
+        """The flat outputs at t: a float, or an array of times (N,); checked (shapes, finite),
+        so a plugin's mistake is one line naming the kind."""
+        scalar = np.ndim(t) == 0
+        times = np.atleast_1d(np.asarray(t, dtype=float)).ravel()
+        try:
+            out = self.flat(times)
+        except (ConfigError, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # a plugin's bug: one line naming it
+            raise ConfigError(f"reference {self.kind!r}: flat() raised {type(exc).__name__}: "
+                              f"{' '.join(str(exc).split())}") from None
+        if not isinstance(out, Flat):
+            raise ConfigError(f"reference {self.kind!r}: flat() must return a references.Flat, got "
+                              f"{type(out).__name__}")
+        n = len(times)
+        for name in _FIELDS:
+            value = np.asarray(getattr(out, name), dtype=float)
+            want = (n, 3) if name in ORDERS else (n,)
+            if value.shape != want:
+                raise ConfigError(f"reference {self.kind!r}: flat().{name} must be {want} for {n} times, "
+                                  f"got {value.shape}")
+            if not np.all(np.isfinite(value)):
+                k = int(np.flatnonzero(~np.all(np.isfinite(value.reshape(n, -1)), axis=1))[0])
+                raise ConfigError(f"reference {self.kind!r}: flat().{name} is not finite at t = {times[k]:g} s")
+            setattr(out, name, value[0] if scalar else value)
+        if scalar:
+            for name in ("yaw", "yaw_rate", "yaw_acceleration"):
+                setattr(out, name, float(getattr(out, name)))
+        return out
+
+
+_REGISTRY: dict[str, type[Reference]] = {}
+
+
+def register(name: str) -> Callable[[type[Reference]], type[Reference]]:
+    """Class decorator adding a reference kind under ``name``; a duplicate name, one that is not
+    a word of letters, digits, ``-``, ``_`` and ``.``, or a class that is not a
+    :class:`Reference` raises ValueError."""
+
+    def add(cls: type[Reference]) -> type[Reference]:
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+            raise ValueError(f"reference name {name!r} must be a non-empty word of letters, digits, '-', '_' "
+                             "and '.' (it is typed as --reference NAME)")
+        if not (isinstance(cls, type) and issubclass(cls, Reference)):
+            raise ValueError(f"reference {name!r} must be a subclass of quadsim.references.Reference")
+        if name in _REGISTRY:
+            raise ValueError(f"reference {name!r} is already registered")
+        cls.kind = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return add
+
+
+def registered() -> tuple[str, ...]:
+    """Names of the registered reference kinds, in registration order."""
+    return tuple(_REGISTRY)
+
+
+def reference_class(kind: str) -> type[Reference]:
+    if kind not in _REGISTRY:
+        raise ConfigError(f"unknown reference {kind!r}; choose one of {', '.join(_REGISTRY)}")
+    return _REGISTRY[kind]
+
+
+def keys_of(kind: str) -> dict[str, Any]:
+    """The keys a kind takes, with their defaults (inspect.Parameter.empty if required)."""
+    cls = reference_class(kind)
+    params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+    return {("**" if p.kind is p.VAR_KEYWORD else p.name): p.default for p in params
+            if p.kind is not p.VAR_POSITIONAL}
+
+
+def make(kind: str, keys: dict[str, Any] | tuple = ()) -> Reference:
+    """Build the reference ``kind`` from its keys (a dict or (key, value) pairs): ConfigError
+    for an unknown kind or key, a missing key, or a value the kind refuses."""
+    keys = dict(keys)
+    accepted = keys_of(kind)
+    if "**" not in accepted:
+        for key in keys:
+            if key not in accepted:
+                raise ConfigError(f"reference {kind!r} takes no key {key!r} (keys: {', '.join(accepted) or 'none'})")
+    missing = [k for k, v in accepted.items() if v is inspect.Parameter.empty and k not in keys and k != "**"]
+    if missing:
+        raise ConfigError(f"reference {kind!r} needs the key {missing[0]!r}")
+    try:
+        return _REGISTRY[kind](**{k: thaw(v) for k, v in keys.items()})
+    except ConfigError as exc:
+        text = str(exc)
+        raise ConfigError(text if text.startswith(f"reference {kind!r}") else f"reference {kind!r}: {text}") from None
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigError(f"reference {kind!r}: {' '.join(str(exc).split())}") from None
+
+
+def of_scenario(scenario) -> Reference:
+    """The reference a scenario flies: its ``reference`` kind with its ``reference_params``; the
+    default ``climb`` takes the scenario's ``climb``, ``climb_start`` and ``climb_time``."""
+    kind, params = scenario.reference, dict(scenario.reference_params)
+    if kind == DEFAULT:
+        if params:
+            raise ConfigError(f"reference 'climb' takes no keys (its settings are the scenario's climb, "
+                              f"climb_start and climb_time), got {next(iter(params))!r}")
+        params = {"climb": scenario.climb, "climb_start": scenario.climb_start, "climb_time": scenario.climb_time}
+    return make(kind, params)
+
+
+def freeze(value: Any) -> Any:
+    """A key's value made hashable (lists as tuples, tables as sorted pairs), for Scenario."""
+    if isinstance(value, dict):
+        return tuple(sorted((k, freeze(v)) for k, v in value.items()))
+    if isinstance(value, (list, tuple)):
+        return tuple(freeze(v) for v in value)
+    return value
+
+
+def thaw(value: Any) -> Any:
+    """:func:`freeze` undone for lists (tuples as lists), for the kinds and for to_dict."""
+    if isinstance(value, tuple):
+        return [thaw(v) for v in value]
+    return value
+
+
+# ------------------------------------------------------------------------------ checking helpers
+
+def number(value: Any, what: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    """A finite number (ValueError naming ``what`` otherwise)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{what} must be a number, got {value!r}")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise ValueError(f"{what} {value!r} is too large") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{what} must be finite, got {value!r}")
+    if positive and x <= 0:
+        raise ValueError(f"{what} must be > 0, got {value!r}")
+    if nonnegative and x < 0:
+        raise ValueError(f"{what} must be >= 0, got {value!r}")
+    return x
+
+
+def vector(value: Any, what: str, sizes: tuple[int, ...] = (3,)) -> np.ndarray:
+    """A list of finite numbers of one of the given lengths (ValueError otherwise)."""
+    if not isinstance(value, (list, tuple)) or len(value) not in sizes:
+        want = " or ".join(str(s) for s in sizes)
+        raise ValueError(f"{what} must be a list of {want} numbers, got {value!r}")
+    return np.array([number(v, f"{what}[{i}]") for i, v in enumerate(value)])
