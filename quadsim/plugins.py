@@ -9,8 +9,8 @@ decorators when it is imported.
   same file named twice is loaded once. Campaign workers (local or on a Dask cluster) load the
   scenario's plugin files themselves before flying; on a cluster the path must exist on the
   workers' machines.
-* An **installed package**: entry points in the groups ``quadsim.controllers`` and
-  ``quadsim.faults`` (``[project.entry-points."quadsim.controllers"]`` in its pyproject.toml,
+* An **installed package**: entry points in the groups ``quadsim.controllers``,
+  ``quadsim.faults`` and ``quadsim.references`` (``[project.entry-points."quadsim.controllers"]`` in its pyproject.toml,
   ``mine = "my_package.my_module"``); every such entry point is imported at the first
   :func:`load_entry_points` (each command calls it) and registers what it defines.
 
@@ -33,7 +33,7 @@ from pathlib import Path
 from quadsim.errors import ConfigError, one_line
 
 #: Entry-point groups an installed package may register in.
-ENTRY_POINT_GROUPS = ("quadsim.controllers", "quadsim.faults")
+ENTRY_POINT_GROUPS = ("quadsim.controllers", "quadsim.faults", "quadsim.references")
 
 _loaded_files: dict[str, str] = {}  # absolute path -> module name
 _entry_point_modules: list[str] = []  # the modules the entry points named, in load order
