@@ -148,10 +148,13 @@ def test_a_scenario_file_reference_table_round_trips(tmp_path):
 
 
 def test_a_users_reference_from_a_plugin_file_flies_and_is_exported(tmp_path, capsys):
-    out = tmp_path / "sway.csv"
+    out, rrd, again = tmp_path / "sway.csv", tmp_path / "sway.rrd", tmp_path / "again.csv"
     assert main(["run", "--plugin", str(PLUGINS / "sway_reference.py"), "--reference", "sway:amplitude=0.3,period=2",
-                 "--controller", "lqr", "--duration", "1", "--export", str(out), "--json"]) == 0
+                 "--controller", "lqr", "--duration", "1", "--export", str(out), "--save", str(rrd), "--json"]) == 0
+    # replay rebuilds the reference from the saved scenario (its plugin too): the same table
+    assert main(["replay", str(rrd), "--export", str(again)]) == 0
     capsys.readouterr()
+    assert again.read_bytes() == out.read_bytes()
     cols = read_table(out)
     w = math.pi
     assert np.allclose(cols["ref_y"], 0.3 * (1 - np.cos(w * cols["t"])), atol=1e-12)

@@ -101,7 +101,7 @@ def columns(result, wind_ned: np.ndarray | None = None) -> dict[str, np.ndarray]
     from quadsim.sensing.sensors import estimate_columns
 
     cols = table(result.t, result.x, result.ref, result.u, result.thrust, result.active_model)
-    cols = _with_reference_derivatives(cols, result)
+    cols = with_reference_derivatives(cols, getattr(result, "scenario", None), getattr(result, "reference_flat", None))
     cols.update({k: np.ascontiguousarray(v) for k, v in estimate_columns(result, STATE_COLUMNS).items()})
     if wind_ned is not None:
         wind_ned = np.asarray(wind_ned, dtype=float)
@@ -112,16 +112,15 @@ def columns(result, wind_ned: np.ndarray | None = None) -> dict[str, np.ndarray]
     return cols
 
 
-def _with_reference_derivatives(cols: dict[str, np.ndarray], result) -> dict[str, np.ndarray]:
-    """The table with :data:`REF_DERIVATIVE_COLUMNS` after ``ref_psi`` when the flight's
-    reference is not the default climb and the result carries its flat outputs."""
-    flat = getattr(result, "reference_flat", None)
-    scenario = getattr(result, "scenario", None)
+def with_reference_derivatives(cols: dict[str, np.ndarray], scenario, flat) -> dict[str, np.ndarray]:
+    """The table ``cols`` with :data:`REF_DERIVATIVE_COLUMNS` after ``ref_psi`` when the
+    scenario's reference is not the default climb and its flat outputs ``flat``
+    (:class:`quadsim.references.Flat`, one row per table row) are given; else ``cols``."""
     if flat is None or scenario is None or scenario.reference_is_default():
         return cols
     derivs = np.column_stack([flat.velocity, flat.acceleration, flat.jerk])
-    if derivs.shape != (len(result.t), 9):
-        raise ConfigError(f"result.reference_flat must have {len(result.t)} rows, got {derivs.shape[0]}")
+    if derivs.shape != (len(cols["t"]), 9):
+        raise ConfigError(f"the reference's flat outputs must have {len(cols['t'])} rows, got {derivs.shape[0]}")
     out: dict[str, np.ndarray] = {}
     for name, value in cols.items():
         out[name] = value

@@ -332,6 +332,7 @@ def recording_table(info: dict[str, Any]) -> dict[str, np.ndarray]:
         am = info["active_model"]
         active = active_model_at(am["t"], am["index"], t)
     cols = table(t, x, ref, rotors[:, 0:4], rotors[:, 4:8], active)
+    cols = _reference_derivatives(path, meta, cols, x, ref, t)
     est = series.get("/plots/estimate")
     if est is not None and est["names"]:  # the flight flew on an estimate (a sensing preset)
         t_est, values = named("/plots/estimate", est["names"])
@@ -344,6 +345,33 @@ def recording_table(info: dict[str, Any]) -> dict[str, np.ndarray]:
             raise RecordingError(f"{path}: its wind does not hold one row per control step")
         cols.update({f"wind_{axis}": np.ascontiguousarray(wind[:, j]) for j, axis in enumerate("xyz")})
     return cols
+
+
+def _reference_derivatives(path, meta: dict[str, Any], cols: dict[str, np.ndarray], x: np.ndarray,
+                           ref: np.ndarray, t: np.ndarray) -> dict[str, np.ndarray]:
+    """``cols`` with the reference's derivative columns, as ``run --export`` writes them, when the
+    recording's flight tracked a reference other than the climb: the reference is rebuilt from
+    the saved scenario and the recorded start, and must give the recorded ref columns bit for
+    bit (else RecordingError), so its derivatives are the flight's."""
+    from quadsim import frames, references
+    from quadsim.errors import QuadsimError
+    from quadsim.report.export import with_reference_derivatives
+    from quadsim.scenario import scenario_from_dict
+
+    saved = meta.get("scenario") or {}
+    if not isinstance(saved, dict) or saved.get("reference", references.DEFAULT) == references.DEFAULT:
+        return cols
+    try:
+        scenario = scenario_from_dict(saved, source=f"{path}: the saved scenario")
+        reference = references.of_scenario(scenario)
+        reference.begin(x[0, frames.POSITION], x[0, frames.PSI])
+        flat = reference.at(t)
+    except QuadsimError as exc:
+        raise RecordingError(f"{path}: cannot rebuild its reference for the derivative columns: {exc}") from None
+    if not np.array_equal(flat.table(), ref):
+        raise RecordingError(f"{path}: its reference {scenario.reference!r} rebuilt from the saved scenario does not "
+                             "give the recorded ref columns (a plugin's reference changed?); fly it again with --export")
+    return with_reference_derivatives(cols, scenario, flat)
 
 
 def missing_wind(info: dict[str, Any]) -> bool:
