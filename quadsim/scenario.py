@@ -81,7 +81,7 @@ class Scenario:
         sensor_params: overrides from a ``[sensors]`` table, as sorted pairs.
         reference: the reference kind the flight tracks (:mod:`quadsim.references`): "climb"
             (default, the paper's: the climb keys above), "hover", "circle", "lissajous",
-            "waypoints" or a plugin's; from a ``[reference]`` table's ``kind`` or ``--reference``.
+            "waypoints", "csv" or a plugin's; from a ``[reference]`` table's ``kind`` or ``--reference``.
         reference_params: the reference's keys (the rest of the ``[reference]`` table), as
             sorted pairs, lists as tuples (hashable); checked against the kind before flying.
     """

@@ -199,3 +199,43 @@ def test_a_plugin_reference_that_returns_the_wrong_shape_is_one_line():
 
     with pytest.raises(ConfigError, match=r"flat\(\)\.velocity must be \(4, 3\)"):
         Bad().at(np.arange(4.0))
+
+
+def _samples(path: Path, t: np.ndarray, extra: str = "") -> Path:
+    rows = ["t,x,y,z,psi" + extra] + [f"{v!r},{math.sin(v)!r},{0.5 * v!r},-2.0,{0.1 * v!r}" for v in map(float, t)]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_a_csv_reference_interpolates_its_samples_with_smooth_derivatives(tmp_path):
+    t = np.linspace(0.0, 6.0, 61)
+    ref = _built("csv", {"file": str(_samples(tmp_path / "r.csv", t))})
+    at = ref.at(t)
+    assert np.max(np.abs(at.position[:, 0] - np.sin(t))) < 1e-12  # through every sample
+    assert np.max(np.abs(at.yaw - 0.1 * t)) < 1e-12
+    mid = np.linspace(1.0, 5.0, 97)[1:-1] + 0.013
+    assert np.max(np.abs(ref.at(mid).position[:, 0] - np.sin(mid))) < 2e-5  # the ends are clamped at rest
+    assert np.max(np.abs(ref.at(mid).velocity[:, 0] - np.cos(mid))) < 1e-3
+    h = 1e-4
+    up, down, here = ref.at(mid + h), ref.at(mid - h), ref.at(mid)
+    for lower, higher in zip(references.base.ORDERS, references.base.ORDERS[1:]):
+        fd = (getattr(up, lower) - getattr(down, lower)) / (2 * h)
+        assert np.max(np.abs(fd - getattr(here, higher))) < 1e-5 * (1 + np.max(np.abs(getattr(here, higher))))
+    assert np.all(ref.at(np.array([0.0, 6.0, 7.0])).velocity == 0.0)  # at rest at both ends and after
+    # a scenario file's path is relative to the file
+    (tmp_path / "s.toml").write_text('[reference]\nkind = "csv"\nfile = "r.csv"\n')
+    sc = load_scenario(tmp_path / "s.toml")
+    assert sc.reference_params == (("file", str((tmp_path / "r.csv").resolve())),)
+
+
+@pytest.mark.parametrize("body, needle", [
+    ("t,x,y\n" + "".join(f"{i},0,0\n" for i in range(8)), "no column 'z'"),
+    ("t,x,y,z\n" + "".join(f"{i},{'nan' if i == 3 else 0},0,-2\n" for i in range(8)), "row 5: x must be finite"),
+    ("t,x,y,z\n0,0,0,-2\n1,0,0,-2\n", "needs 6 to"),
+    ("t,x,y,z\n" + "".join(f"{min(i, 4)},0,0,-2\n" for i in range(8)), "strictly increasing"),
+])
+def test_bad_csv_references_are_one_line_exit_2(tmp_path, capsys, body, needle):
+    (tmp_path / "r.csv").write_text(body)
+    assert main(["run", "--reference", f"csv:file={tmp_path / 'r.csv'}", "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1, err

@@ -29,7 +29,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=kind, choices=f.metadata["choices"],
                             metavar=f.metadata["metavar"], help=f.metadata["help"] + default)
     parser.add_argument("--reference", metavar="KIND[:key=value,...]",
-                        help="what to track: climb (default, the paper's), hover, circle, lissajous, waypoints or a "
+                        help="what to track: climb (default, the paper's), hover, circle, lissajous, waypoints, csv or a "
                              "plugin's, e.g. circle:radius=2,speed=1 (replaces a file's [reference]; docs/references.md)")
     parser.add_argument("--motor-tau", type=float, metavar="S", dest="motor_tau",
                         help="motor time constant [s], spin-up and spin-down ([plant] motor_tau)")
