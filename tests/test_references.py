@@ -239,3 +239,16 @@ def test_bad_csv_references_are_one_line_exit_2(tmp_path, capsys, body, needle):
     assert main(["run", "--reference", f"csv:file={tmp_path / 'r.csv'}", "--duration", "0.1"]) == 2
     err = capsys.readouterr().err
     assert needle in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_campaign_spec_takes_a_fixed_reference_table_and_keeps_its_keys_without_one(tmp_path):
+    from quadsim.campaign.spec import load_campaign
+
+    plain = tmp_path / "plain.toml"
+    plain.write_text('controllers = ["lqr"]\nduration = 0.5\n')
+    moving = tmp_path / "moving.toml"
+    moving.write_text('controllers = ["lqr"]\nduration = 0.5\n[reference]\nkind = "circle"\nradius = 2.0\n')
+    (base,), (circle,) = load_campaign(plain).configurations, load_campaign(moving).configurations
+    assert "reference" not in base.config["scenario"]
+    assert circle.config["scenario"]["reference"] == "circle"
+    assert circle.config["scenario"]["reference_params"] == {"radius": 2.0} and circle.key != base.key

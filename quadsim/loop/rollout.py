@@ -203,7 +203,8 @@ class Rollout:
             records.update(usercode.call(c, "records", t_end))
         return RolloutResult(
             **records,
-            scenario=sc, t=t_arr[:rows], x=xs[:rows], ref=refs[:rows], reference_flat=flat.rows(rows), u=us[:rows], thrust=thrust[:rows],
+            scenario=sc, t=t_arr[:rows], x=xs[:rows], ref=refs[:rows],
+            reference_flat=flat.rows(rows), u=us[:rows], thrust=thrust[:rows],
             measured=measured[:rows],
             active_model=None if not m else active[:rows],
             costs=None if not m else costs[:rows],
