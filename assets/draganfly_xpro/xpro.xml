@@ -88,6 +88,9 @@
          the arms. quadsim sets their fluidshape="ellipsoid" at load time, only when the air
          model is on; this element itself changes nothing in the physics. -->
     <text name="air_ellipsoid_geoms" data="hub arm_front arm_right arm_rear arm_left"/>
+    <!-- quadsim vehicle's plausibility check of k_tau/k_f (usual 0.005-0.05 m) would warn:
+         the paper's value is kept as published, so the file accepts it with the reason. -->
+    <text name="accept_k_tau_ratio" data="the paper's d = k_tau/k_f = 0.4727 m (Souanef et al. 2023, Section 5), kept as published; a real propeller of this size has about 0.03 m (README, Motor and rotor)"/>
   </custom>
 
   <keyframe>

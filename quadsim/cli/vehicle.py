@@ -57,6 +57,13 @@ def format_report(d: dict) -> str:
                  f"({100 * d['hover_margin_fraction']:.1f} % of the command range)")
     a = d["authority"]
     lines.append("authority  at hover [N m]: " + ", ".join(f"{k} {v[0]:.4g}..{v[1]:.4g}" for k, v in a.items()))
+    acc = d["angular_acceleration"]
+    lines.append("accel      at hover [rad/s^2]: " + ", ".join(f"{k} {v:.4g}" for k, v in acc.items()))
+    lines.append("checks     quantity: value (usual; source) status")
+    for c in d["checks"]:
+        value = "-" if c["value"] is None else f"{c['value']:.4g}"
+        extra = f" ({c['note']})" if c["note"] else ""
+        lines.append(f"  {c['quantity']}: {value} (usual {c['usual']}; {c['source']}) {c['status']}{extra}")
     lines.append(f"physics    timestep {ph['timestep']:g} s ({1 / ph['timestep']:g} Hz), integrator {ph['integrator']}, "
                  f"density {ph['density']:g}, viscosity {ph['viscosity']:g}")
     lines.append(f"warnings   {len(d['warnings'])}")

@@ -105,7 +105,9 @@ def check_vehicle(vehicle: Vehicle) -> list[str]:
     kinds, counts, gears and limits are checked while loading.) Warned: condition number of the
     normalised mixing above :data:`CONDITION_WARNING`, hover margin below
     :data:`HOVER_MARGIN_WARNING` of the command range, a CoM away from the rotors' centre, air
-    density, viscosity or wind set in the file, a two-way range asked for on one-way motors.
+    density, viscosity or wind set in the file, a two-way range asked for on one-way motors, and
+    the plausibility checks of :mod:`quadsim.vehicle.plausibility` (k_tau/k_f, thrust-to-weight,
+    yaw authority, rotor discs overlapping, start height) outside their usual ranges.
     """
     model, p = vehicle.model, vehicle.params
     acts = list(vehicle.actuator_ids)
@@ -182,6 +184,9 @@ def check_vehicle(vehicle: Vehicle) -> list[str]:
         f_lo, f_hi = vehicle.file_ctrl_range[0]
         warnings.append(f"rotor_direction bidirectional on a file with one-way limits: commands widened from "
                         f"[{f_lo:g}, {f_hi:g}] to [{lo[0]:g}, {hi[0]:g}] (reversible motors the file does not have)")
+    from quadsim.vehicle.plausibility import plausibility
+
+    warnings += [c.message for c in plausibility(vehicle) if c.status == "warning"]
     return warnings
 
 
@@ -198,6 +203,8 @@ def describe(vehicle: Vehicle) -> dict:
     FRD), one column per rotor; ``k_tau`` is signed about +z_FRD (down), and ``spin`` is the
     rotor's spin direction seen from above, opposite its reaction torque (+k_tau: "ccw").
     """
+    from quadsim.vehicle.plausibility import angular_acceleration, plausibility
+
     p, model = vehicle.params, vehicle.model
     rank, cond = mixing_rank(p)
     u, margin, frac = hover_margin(p)
@@ -234,6 +241,8 @@ def describe(vehicle: Vehicle) -> dict:
         "hover_margin": margin,
         "hover_margin_fraction": frac,
         "authority": authority(p),
+        "angular_acceleration": angular_acceleration(vehicle),
+        "checks": [c.to_dict() for c in plausibility(vehicle)],
         "physics": {
             "timestep": float(model.opt.timestep),
             "integrator": _integrator_name(model),
