@@ -73,12 +73,18 @@ def _joint_actuator(spec):
 #: name -> (model builder, words the one-line refusal must contain)
 REFUSED = {
     "rank-3 yaw sign": (lambda tmp: FIXTURES / "rank3_yaw_sign.xml",
-                        ["mixing matrix has rank 3", "roll and yaw cannot be set independently"]),
+                        ["mixing matrix has rank 3", "roll and yaw cannot be set independently",
+                         "rotor 1 ('thrust1') at x +0.14, y +0.18 m and rotor 3 ('thrust3') at x -0.14, y -0.18 m "
+                         "must spin the same way", "gear[5] as written, rotors 1-4: +,+,-,-",
+                         "flip 'thrust1': gear[5] 0.0201 -> -0.0201; 'thrust4': gear[5] -0.0201 -> 0.0201 "
+                         "(or instead flip 'thrust2', 'thrust3')"]),
     "zero gear": (lambda tmp: FIXTURES / "zero_gear.xml", ["rotor 3 ('thrust3') has a zero gear"]),
     "body wrench": (lambda tmp: FIXTURES / "body_wrench.xml",
-                    ["body wrench, not four rotors", "rotor 2 ('x_moment')", "site 'imu'"]),
+                    ["body wrench, not four rotors", "actuator 'x_moment' is a pure moment", "site 'imu'"]),
     "same spin": (lambda tmp: variant(tmp, "same_spin", _gears([1, 1, 1, 1])),
-                  ["yaw authority is zero: rotors 1-4 spin the same way"]),
+                  ["yaw authority is zero: rotors 1-4 spin the same way",
+                   "flip 'thrust1': gear[5] 0.0201 -> -0.0201; 'thrust3': gear[5] 0.0201 -> -0.0201 "
+                   "(or instead flip 'thrust2', 'thrust4')"]),
     "no yaw gears": (lambda tmp: variant(tmp, "no_yaw", _gears([0, 0, 0, 0])),
                      ["yaw authority is zero: no rotor has a reaction torque"]),
     "five rotors": (lambda tmp: variant(tmp, "five", _extra_rotor), ["5 site actuators; a quadrotor needs 4"]),
@@ -177,9 +183,13 @@ DENSITY = "air density 1.225 kg/m^3 and viscosity 1.8e-05 Pa s set in the file"
 def test_odd_but_flyable_model_warned(tmp_path, case):
     build, direction, words = WARNED[case]
     v = load_vehicle(build(tmp_path), direction)
-    assert len(v.warnings) == 2, v.warnings  # this one and the file's air density
-    assert any(DENSITY in w for w in v.warnings)
-    (warning,) = [w for w in v.warnings if DENSITY not in w]
+    warnings = list(v.warnings)
+    if case == "hover margin":  # hover at 94 % of the range is also a thrust-to-weight of 1.07
+        (tw,) = [w for w in warnings if w.startswith("thrust-to-weight 1.07")]
+        warnings.remove(tw)
+    assert len(warnings) == 2, warnings  # this one and the file's air density
+    assert any(DENSITY in w for w in warnings)
+    (warning,) = [w for w in warnings if DENSITY not in w]
     assert words in warning and "\n" not in warning
     if case == "ill-conditioned":
         assert mixing_rank(v.params)[1] > CONDITION_WARNING
@@ -232,3 +242,156 @@ def test_x_layout_read_from_the_file():
     # the left pair (1, 2) at W/2 each and the right pair at the lower limit 0: L = 0.18 W.
     roll = d["authority"]["roll"]
     assert roll[1] == pytest.approx(0.18 * 1.3 * 9.81) and roll[0] == pytest.approx(-roll[1])
+
+
+# ----------------------------------------------- plausibility checks and refusals (issue 22)
+
+CF2 = Path(__file__).resolve().parents[1] / "assets" / "crazyflie2" / "cf2.xml"
+XPRO = Path(__file__).resolve().parents[1] / "assets" / "draganfly_xpro" / "xpro.xml"
+
+
+def asset_variant(tmp_path: Path, asset: Path, name: str, edit) -> Path:
+    """A built-in asset with one MjSpec edit, saved as MJCF."""
+    spec = mujoco.MjSpec.from_file(str(asset))
+    edit(spec)
+    path = tmp_path / f"{name}.xml"
+    path.write_text(spec.to_xml())
+    return path
+
+
+def _cf2_yaw_gear(scale):
+    def edit(spec):
+        for i in range(1, 5):
+            gear = list(spec.actuator(f"rotor{i}").gear)
+            spec.actuator(f"rotor{i}").gear = gear[:5] + [gear[5] * scale]
+    return edit
+
+
+def _cf2_thrust_to_weight(tw):
+    def edit(spec):  # u_max = tw m g / (4 k_f)
+        for i in range(1, 5):
+            spec.actuator(f"rotor{i}").ctrlrange = [0, tw * 0.027 * 9.81 / (4 * 3.16e-4)]
+    return edit
+
+
+def _cf2_start(height):
+    def edit(spec):  # the landing box's bottom is 18 mm below the body origin
+        spec.key("hover").qpos = [0, 0, height + 0.018, 1, 0, 0, 0]
+    return edit
+
+
+def _cf2_overlap(spec):
+    for i in range(1, 5):
+        spec.geom(f"prop{i}").size = [0.045, 0.0005, 0]  # axes 56 mm apart: discs of 90 mm overlap
+
+
+def _only(warnings, word):
+    return [w for w in warnings if word in w]
+
+
+def test_built_in_assets_raise_no_plausibility_warning():
+    for path in (None, "crazyflie2"):
+        v = load_vehicle(path)
+        assert v.warnings == ()
+        checks = {c["key"]: c for c in describe(v)["checks"]}
+        assert all(c["status"] in ("ok", "accepted") for c in checks.values()), checks
+        assert checks["rotor_overlap"]["value"] > 0  # radii from the prop/disc geoms
+    # The X-pro's paper k_tau/k_f (0.47 m) is outside the usual range, and the file says why.
+    k = {c["key"]: c for c in describe(load_vehicle())["checks"]}["k_tau_ratio"]
+    assert k["status"] == "accepted" and k["value"] == pytest.approx(0.052 / 0.11)
+    assert "Souanef et al. 2023" in k["note"]
+
+
+@pytest.mark.parametrize("case", ["yaw gear 1000x too small", "thrust-to-weight 1.05", "start 13 mm",
+                                  "discs overlap"])
+def test_implausible_variants_of_the_crazyflie_are_warned_with_value_range_and_source(tmp_path, case):
+    edit, words = {
+        "yaw gear 1000x too small": (_cf2_yaw_gear(1e-3), ["k_tau/k_f = 2.51e-05 m on all four rotors",
+                                                          "usual 0.005-0.05 m", "Foerster 2015", "too small"]),
+        "thrust-to-weight 1.05": (_cf2_thrust_to_weight(1.05), ["thrust-to-weight 1.05", "usual 1.67-5",
+                                                                "ArduPilot", "MOT_THST_HOVER"]),
+        "start 13 mm": (_cf2_start(0.013), ["start height 13 mm", "'landing_box'", "usual >= 5 cm"]),
+        "discs overlap": (_cf2_overlap, ["rotor discs overlap: rotor 1 ('rotor1') and rotor 2 ('rotor2')",
+                                         "radii 0.045 m"]),
+    }[case]
+    asset = CF2.with_name("scene.xml") if case == "start 13 mm" else CF2  # the floor is the scene's
+    v = load_vehicle(asset_variant(tmp_path, asset, case.replace(" ", "_"), edit))
+    hits = [w for w in v.warnings if all(word in w for word in words)]
+    assert len(hits) == 1 and "\n" not in hits[0], v.warnings
+    if case == "yaw gear 1000x too small":  # the yaw authority check sees it too
+        (yaw,) = _only(v.warnings, "yaw authority at hover")
+        assert "below the usual >= 0.005" in yaw
+
+
+def test_plausibility_warnings_are_printed_before_a_flight(tmp_path, capsys):
+    path = asset_variant(tmp_path, CF2, "weak", _cf2_yaw_gear(1e-3))
+    assert cli.main(["run", "--model", str(path), "--controller", "lqr", "--duration", "0.2", "--json"]) == 0
+    err = capsys.readouterr().err
+    assert "quadsim run: warning: k_tau/k_f = 2.51e-05 m" in err
+
+
+def test_the_refusal_of_a_plus_layout_yaw_sign_error_names_front_and_back(tmp_path):
+    """Rotors 1 (front) and 2 (right) share a gear sign, 3 and 4 the other: rank 3. The plus
+    layout needs front and back (1, 3) on one sign: the refusal says so and which gears to flip."""
+    def edit(spec):
+        for i, s in enumerate([1, 1, -1, -1]):
+            spec.actuator(f"rotor{i + 1}").gear = [0, 0, 0.11, 0, 0, 0.052 * s]
+    path = asset_variant(tmp_path, XPRO, "plus_bug", edit)
+    with pytest.raises(ModelError) as err:
+        load_vehicle(path)
+    msg = str(err.value)
+    assert "mixing matrix has rank 3" in msg and "\n" not in msg
+    assert "rotor 1 ('rotor1') at x +0.5, y +0 m and rotor 3 ('rotor3') at x -0.5, y +0 m must spin the same way" in msg
+    assert "flip 'rotor1': gear[5] 0.052 -> -0.052; 'rotor4': gear[5] -0.052 -> 0.052" in msg
+    # The fix it names flies: flip those two gears.
+    spec = mujoco.MjSpec.from_file(str(path))
+    for name in ("rotor1", "rotor4"):
+        gear = list(spec.actuator(name).gear)
+        spec.actuator(name).gear = gear[:5] + [-gear[5]]
+    fixed = tmp_path / "fixed.xml"
+    fixed.write_text(spec.to_xml())
+    assert mixing_rank(load_vehicle(fixed).params)[0] == 4
+
+
+def _unnamed(spec):
+    for a in spec.actuators:
+        a.name = ""
+
+
+def test_unnamed_actuators_are_read_by_index_and_named_by_it(tmp_path):
+    v = load_vehicle(asset_variant(tmp_path, CF2, "unnamed", _unnamed), "unidirectional")
+    named = load_vehicle(asset_variant(tmp_path, CF2, "named", lambda spec: None), "unidirectional")
+    np.testing.assert_array_equal(v.params.mixing, named.params.mixing)
+    np.testing.assert_array_equal(v.model.actuator_ctrlrange, named.model.actuator_ctrlrange)
+    assert v.warnings == ()
+
+    def unnamed_bug(spec):
+        _cf2_yaw_gear(1e-3)(spec)
+        _unnamed(spec)
+    warned = load_vehicle(asset_variant(tmp_path, CF2, "unnamed_bug", unnamed_bug))
+    (k,) = _only(warned.warnings, "k_tau/k_f =")
+    assert "all four rotors" in k
+
+    def unnamed_rank3(spec):
+        _unnamed(spec)
+        for i, s in enumerate([1, -1, -1, 1]):  # cf2: 1 FR, 2 RR, 3 RL, 4 FL; right pair one sign
+            spec.actuators[i].gear = [0, 0, 3.16e-4, 0, 0, 7.94e-6 * s]
+    with pytest.raises(ModelError) as err:
+        load_vehicle(asset_variant(tmp_path, CF2, "unnamed_rank3", unnamed_rank3))
+    assert "rotor 1 (actuator #0) at x +0.0281, y -0.0281 m and rotor 3 (actuator #2)" in str(err.value)
+
+
+def test_a_com_fault_flies_on_a_body_mujoco_would_compile_simple(tmp_path, capsys):
+    """Without simple="false" MuJoCo compiles the Crazyflie's body "simple" (CoM at the origin,
+    diagonal inertia) and mj_setConst after a com fault dies ("sameframe no longer holds");
+    loading turns the flag off through the spec."""
+    def simple(spec):
+        spec.body("cf2").simple = 1
+    path = asset_variant(tmp_path, CF2, "simple", simple)
+    assert mujoco.MjModel.from_xml_path(str(path)).body_simple[1] == 1
+    v = load_vehicle(path)
+    assert v.model.body_simple[v.body_id] == 0
+    assert cli.main(["run", "--model", str(path), "--controller", "lqr", "--fault", "com:dx=0.01@0.5",
+                     "--duration", "1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["diverged"] is False and report["faults"] == ["com:dx=0.01@0.5"]

@@ -9,7 +9,9 @@ the model, as JSON-ready data. The mixing matrix is Eq. (6) times k_f in body FR
 from __future__ import annotations
 
 import functools
+import itertools
 import math
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -17,7 +19,7 @@ import numpy as np
 from quadsim.errors import ModelError, QuadsimError, one_line
 from quadsim.vehicle.params import VehicleParams
 from quadsim.vehicle.base import (AXES, COM_OFFSET_WARNING, CONDITION_WARNING, HOVER_MARGIN_WARNING, MIN_ARM,
-                             MIN_SEPARATION, N_ROTORS, RANK_TOL, Vehicle, _name, _rotor)
+                             MIN_SEPARATION, N_ROTORS, RANK_TOL, Vehicle, _actuator, _name, _rotor)
 
 
 def normalised_mixing(params: VehicleParams) -> np.ndarray:
@@ -41,11 +43,74 @@ def _spin_list(params: VehicleParams) -> str:
     return ",".join({1.0: "+", -1.0: "-"}.get(float(v), "0") for v in params.spin_signs)
 
 
-def lost_axis(params: VehicleParams, rotor_names: list[str] | None = None) -> str | None:
-    """None if the mixing matrix has full rank, else one line naming the axis that is lost."""
+def spin_fix(params: VehicleParams) -> tuple[np.ndarray, list[int], list[int]] | None:
+    """The reaction-torque signs (about +z_FRD) that give the mixing matrix full rank with the
+    best condition, keeping each rotor's |k_tau|: (signs (4,), rotors to flip (0-based), the other
+    choice's rotors to flip), the fewer flips first; None if no choice of signs gives rank 4 (or a
+    rotor has no reaction torque)."""
+    k = np.abs(params.torque_coefficients)
+    if not np.all(k > 0):
+        return None
+    current = params.spin_signs
+    lever = params.mixing[3] - params.torque_coefficients
+    best = None
+    for rest in itertools.product((1.0, -1.0), repeat=N_ROTORS - 1):
+        signs = np.array((1.0, *rest))  # a pattern and its negative pair the rotors alike
+        trial = replace(params, wrench=np.vstack([params.wrench[0:5], lever + signs * k]))
+        rank, cond = mixing_rank(trial)
+        if rank == N_ROTORS and (best is None or cond < best[0] - 1e-9):
+            best = (cond, signs)
+    if best is None:
+        return None
+    signs = best[1]
+    flips = [i for i in range(N_ROTORS) if signs[i] != current[i]]
+    other = [i for i in range(N_ROTORS) if -signs[i] != current[i]]
+    if len(other) < len(flips):
+        signs, flips, other = -signs, other, flips
+    return signs, flips, other
+
+
+def _gear_flip(model: mujoco.MjModel, a: int) -> str:
+    """What to negate in actuator ``a``'s gear, in the file's own terms."""
+    gear = model.actuator_gear[a]
+    if not np.any(gear[3:5]):
+        return f"gear[5] {gear[5]:g} -> {-gear[5]:g}"
+    return f"the torque part gear[3:6] {np.round(gear[3:6], 6).tolist()} (negate all three)"
+
+
+def _spin_advice(vehicle: Vehicle) -> str:
+    """Which rotors must spin the same way and which gear signs to flip, in the file's actuator
+    names and its own body frame (FLU, as the file writes positions); "" if no sign fix helps."""
+    p, model = vehicle.params, vehicle.model
+    fix = spin_fix(p)
+    if fix is None:
+        return ""
+    signs, flips, other = fix
+    acts = list(vehicle.actuator_ids)
+
+    def where(i):  # the file's body frame: x forward, y left (FLU)
+        x, y = p.rotor_positions[i, 0] + 0.0, 0.0 - p.rotor_positions[i, 1]
+        return f"{_rotor(model, acts, i)} at x {x:+.3g}, y {y:+.3g} m"
+
+    one = [i for i in range(N_ROTORS) if signs[i] > 0]
+    two = [i for i in range(N_ROTORS) if signs[i] < 0]
+    groups = " and ".join(f"{' and '.join(where(i) for i in g)} must spin the same way" for g in (one, two))
+    written = ",".join("+" if s > 0 else "-" if s < 0 else "0"
+                       for s in np.sign([model.actuator_gear[a, 5] for a in acts]))
+    flip = "; ".join(f"{_actuator(model, acts[i])}: {_gear_flip(model, acts[i])}" for i in flips)
+    alt = ", ".join(_actuator(model, acts[i]) for i in other)
+    return (f": {groups}, the two pairs opposite (yaw gear signs gear[5] as written, rotors 1-4: {written}); "
+            f"flip {flip} (or instead flip {alt}) (body frame of the file: x forward, y left)")
+
+
+def lost_axis(params: VehicleParams, vehicle: Vehicle | None = None) -> str | None:
+    """None if the mixing matrix has full rank, else one line naming the axis that is lost, and,
+    given the vehicle and when the lost axis is a yaw-sign error, which rotors must spin the
+    same way and which actuator's gear sign to flip (:func:`_spin_advice`)."""
     rank, _ = mixing_rank(params)
     if rank == N_ROTORS:
         return None
+    advice = _spin_advice(vehicle) if vehicle is not None else ""
     mix_n = normalised_mixing(params)
     zero_rows = [AXES[j] for j in range(N_ROTORS) if not np.any(mix_n[j])]
     rotors = f"rotors 1-{N_ROTORS}"
@@ -59,9 +124,11 @@ def lost_axis(params: VehicleParams, rotor_names: list[str] | None = None) -> st
     involved = [AXES[j] for j in range(N_ROTORS) if np.max(np.abs(null[j])) > 1e-6]
     signs = params.spin_signs
     if set(involved) == {"thrust", "yaw"} and np.all(signs == signs[0]) and signs[0] != 0:
-        return f"yaw authority is zero: {rotors} spin the same way (mixing matrix rank {rank})"
+        return f"yaw authority is zero: {rotors} spin the same way (mixing matrix rank {rank}){advice}"
+    if advice:
+        return f"mixing matrix has rank {rank}: {' and '.join(involved)} cannot be set independently{advice}"
     return (f"mixing matrix has rank {rank}: {' and '.join(involved)} cannot be set independently "
-            f"(reaction-torque signs of rotors 1-4: {_spin_list(params)}; a yaw-sign error?)")
+            f"(reaction-torque signs of rotors 1-4 about +z down: {_spin_list(params)})")
 
 
 def hover_margin(params: VehicleParams) -> tuple[np.ndarray, float, float]:
@@ -136,7 +203,7 @@ def check_vehicle(vehicle: Vehicle) -> list[str]:
         if p.thrust_coefficients[i] <= 0:
             raise ModelError(f"{name(i)} gives no upward thrust (k_f = {p.thrust_coefficients[i]:.3g} "
                              "along -z of the body): its site's z axis must point up")
-    lost = lost_axis(p)
+    lost = lost_axis(p, vehicle)
     if lost is not None:
         raise ModelError(lost)
     from quadsim.analysis.feasibility import hover_feasibility

@@ -34,7 +34,7 @@ from quadsim.errors import ConfigError, ModelError, no_nul, one_line
 from quadsim.frames import T_FLIP
 from quadsim.vehicle.base import (  # noqa: F401 (re-exported)
     AXES, COM_OFFSET_WARNING, CONDITION_WARNING, HOVER_MARGIN_WARNING, MIN_ARM, MIN_SEPARATION, N_ROTORS, RANK_TOL,
-    RotorDirection, Vehicle, _name, _rotor, is_descendant)
+    RotorDirection, Vehicle, _actuator, _name, _rotor, is_descendant)
 from quadsim.vehicle.checks import (  # noqa: F401 (re-exported)
     authority, check_vehicle, describe, hover_margin, lost_axis, mixing_rank, normalised_mixing)
 from quadsim.vehicle.params import ROTOR_DIRECTIONS, VehicleParams  # noqa: F401 (re-exported)
@@ -120,7 +120,7 @@ def _check_actuators(model: mujoco.MjModel) -> list[int]:
     if others:
         a = others[0]
         kind = mujoco.mjtTrn(int(model.actuator_trntype[a])).name.removeprefix("mjTRN_").lower()
-        raise ModelError(f"actuator {_name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)!r} acts on a {kind}, "
+        raise ModelError(f"actuator {_actuator(model, a)} acts on a {kind}, "
                          "not a rotor site; each rotor must be one site actuator with a thrust axis")
     if len(acts) != N_ROTORS:
         raise ModelError(f"{len(acts)} site actuators; a quadrotor needs {N_ROTORS}")
@@ -134,7 +134,7 @@ def _check_actuators(model: mujoco.MjModel) -> list[int]:
     no_force = [i for i in range(N_ROTORS) if not np.any(gears[i, 0:3])]
     if no_force and len(set(sites)) < N_ROTORS:
         site = _name(model, mujoco.mjtObj.mjOBJ_SITE, sites[no_force[0]])
-        raise ModelError(f"the actuators are a body wrench, not four rotors: {_rotor(model, acts, no_force[0])} "
+        raise ModelError(f"the actuators are a body wrench, not four rotors: actuator {_actuator(model, acts[no_force[0]])} "
                          f"is a pure moment on site {site!r}, shared with another actuator; "
                          "quadsim needs one site actuator per rotor, each with a thrust axis")
     if no_force:
@@ -205,8 +205,7 @@ def _load_vehicle(
     body_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body_id)
     for i, a in enumerate(acts):
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
-        if name is None:
-            raise ModelError(f"model {path}: rotor actuators must be named")
+        act_spec = spec.actuator(name) if name else spec.actuators[a]  # unnamed: read by index
         lo, hi = (float(v) for v in file_range[i])
         if rotor_direction is None:
             new = [lo, hi]  # as written
@@ -214,11 +213,15 @@ def _load_vehicle(
             new = [-max(abs(lo), hi), max(abs(lo), hi)]
         else:
             new = [0.0, hi]
-        spec.actuator(name).ctrlrange = new
+        act_spec.ctrlrange = new
+    body_spec = spec.body(body_name) if body_name else spec.bodies[body_id]
     if payload:
-        if body_name is None:
-            raise ModelError(f"model {path}: the free body must be named to add a payload")
-        spec.body(body_name).mass = spec.body(body_name).mass + payload
+        body_spec.mass = body_spec.mass + payload
+    if model.body_simple[body_id]:
+        # A body MuJoCo compiles "simple" (CoM at its origin, diagonal inertia) cannot have its CoM
+        # moved at run time (mj_setConst: "sameframe no longer holds"): a com fault needs it off.
+        # Files that say simple="false" (both built-in assets) compile as before.
+        body_spec.simple = 0
     model = spec.compile()
 
     site_ids = np.array([model.actuator_trnid[a, 0] for a in acts], dtype=int)
