@@ -307,7 +307,7 @@ def test_compare_flies_the_files_options_and_lists_what_the_analytic_model_leave
     r = compare(load_vehicle(X_QUAD), seed=0, duration=2.0)
     assert (r["timestep"], r["integrator"], r["physics_options"]) == (0.01, "euler", "file")
     causes = " | ".join(r["left_out"])
-    for words in ("fluid drag: the file sets density 1.225", "CoM offset", "contacts", "euler integrator at 0.01 s"):
+    for words in ("fluid drag: the file sets density 1.225", "contacts", "euler integrator at 0.01 s"):
         assert words in causes, causes
     assert r["max_position_difference"] > 1e-3
 
@@ -321,6 +321,26 @@ def test_compare_flies_the_files_options_and_lists_what_the_analytic_model_leave
     ideal = compare(load_vehicle(path), seed=0, duration=2.0)
     assert [c.split(":")[0] for c in ideal["left_out"]] == ["contacts"]
     assert ideal["max_position_difference"] < 1e-5 and ideal["max_attitude_difference"] < 1e-5
+
+
+def test_compare_models_the_com_offset_and_reports_it_apart_from_model_error(tmp_path):
+    """The clean X fixture with its CoM 2 cm below and 1 cm ahead of the body origin: compared at
+    the CoM the plant matches the analytic model as the X-pro does; what comparing the origin
+    would have added (|R c - c|, millimetres here) is reported under com_offset, not counted."""
+    import mujoco
+
+    spec = mujoco.MjSpec.from_file(str(X_QUAD))
+    spec.option.density = spec.option.viscosity = 0.0
+    spec.option.timestep = 0.001
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    spec.body("quad").ipos = [0.01, 0.0, -0.02]
+    path = tmp_path / "x_quad_com.xml"
+    path.write_text(spec.to_xml())
+    r = compare(load_vehicle(path), seed=0, duration=2.0)
+    assert r["com_offset"]["com"] == pytest.approx([0.01, 0.0, 0.02]) and r["com_offset"]["modelled"] is True
+    assert r["com_offset"]["max_origin_difference"] > 1e-3
+    assert r["max_position_difference"] < 1e-5 and r["max_velocity_difference"] < 1e-5
+    assert not any("CoM" in c for c in r["left_out"])
 
 
 def test_compare_timestep_and_integrator_flags_override_the_file(capsys):

@@ -78,6 +78,7 @@ from quadsim.analysis.open_loop import (  # noqa: F401
     _compared_vehicle,
     _fly_analytic,
     _fly_plant,
+    origin_offset,
     _hover_state,
     _rotation,
     integrate_analytic,
@@ -189,6 +190,7 @@ def fly_both(vehicle: Vehicle, seed: int, duration: float, timestep: float | Non
         "t": np.arange(n + 1) * dt,
         "u": u,
         "x_plant": flown["x"],
+        "x_origin": flown["x_origin"],
         "x_analytic": x_analytic,
         "unstable": flown["unstable"],
         "dt": dt,
@@ -314,6 +316,14 @@ def compare(
             "command_deviation_max": float(np.abs(u - trim).max()),
         },
         "contacts": "disabled",
+        "com_offset": {
+            "com": vehicle.params.com.tolist(),
+            "modelled": True,
+            "max_origin_difference": origin_offset(flown["x_origin"], vehicle.params.com),
+            "method": "the plant's states are moved from the body origin to the CoM (p + R c, v + omega x c) "
+                      "before every residual: the analytic state is the CoM's. max_origin_difference [m] is "
+                      "what comparing the body origin would add (|R c - c|), not model error",
+        },
         "left_out": left_out(vehicle, used, flown["dt"]),
         "plant_unstable": bool(flown["unstable"] or with_motor["unstable"]),
         "motor": {**settings.as_dict(), "preset": plant, "delay_steps": settings.delay_steps(flown["dt"]),

@@ -61,6 +61,31 @@ def _attitude_difference(xa: np.ndarray, xb: np.ndarray) -> float:
     return math.atan2(s, c)
 
 
+def origin_to_com(x: np.ndarray, com: np.ndarray) -> np.ndarray:
+    """Paper states (N, 12) of the body origin moved to the centre of mass ``com`` (3,) [m, body
+    FRD from the origin]: position p + R c (NED), body velocity v + omega x c; attitude and rates
+    are the body's. The analytic model's state is the CoM's (its mass, inertia and arms are about
+    the CoM), so ``compare`` compares the plant there; a zero offset returns ``x`` itself."""
+    com = np.asarray(com, dtype=float)
+    if not np.any(com):
+        return x
+    out = x.copy()
+    for k in range(len(x)):
+        out[k, frames.POSITION] += _rotation(x[k]) @ com
+        out[k, frames.VELOCITY] += np.cross(x[k, frames.RATES], com)
+    return out
+
+
+def origin_offset(x: np.ndarray, com: np.ndarray) -> float:
+    """Largest distance [m] between where the body origin is and where it would be if the CoM
+    offset only translated (|R c - c| over the states x (N, 12)): what comparing the plant's
+    body origin with the analytic CoM would count as model error."""
+    com = np.asarray(com, dtype=float)
+    if not np.any(com):
+        return 0.0
+    return float(max(np.linalg.norm(_rotation(xk) @ com - com) for xk in x))
+
+
 def _fly_plant(vehicle: Vehicle, u: np.ndarray, scenario, timestep: float | None, integrator: str | None,
                seed: int = 0) -> dict[str, Any]:
     """Fly the command sequence u (N, 4) [V^2] open loop through the MuJoCo plant (a copy of the
@@ -68,8 +93,10 @@ def _fly_plant(vehicle: Vehicle, u: np.ndarray, scenario, timestep: float | None
     (:func:`quadsim.loop.components.scenario_components`: the delay at the command hook, the motor at
     the actuator hook, ...), run at every physics step in hook order as the flight loop runs them.
 
-    Returns ``x`` (N+1, 12) paper states from the hover state, ``u0`` (4,) the command in force at
-    reset (the motors and the delay line start on it), ``unstable`` and ``dt``.
+    Returns ``x`` (N+1, 12) paper states of the centre of mass (:func:`origin_to_com`; the body
+    origin's when the CoM is there) from the hover state, ``x_origin`` the same of the body
+    origin, ``u0`` (4,) the command in force at reset (the motors and the delay line start on it),
+    ``unstable`` and ``dt``.
     """
     from quadsim.loop.components import scenario_components
     from quadsim.loop.cycle import Cycle
@@ -91,7 +118,8 @@ def _fly_plant(vehicle: Vehicle, u: np.ndarray, scenario, timestep: float | None
         cmd[:] = u[k]
         cycle.act(k, t, cmd)
         plant.state(out=x[k + 1])
-    return {"x": x, "u0": u0, "unstable": plant.unstable(), "dt": dt}
+    return {"x": origin_to_com(x, vehicle.params.com), "x_origin": x, "u0": u0, "unstable": plant.unstable(),
+            "dt": dt}
 
 
 def _fly_analytic(analytic: AnalyticModel, x0: np.ndarray, ctrl: np.ndarray, dt: float,
@@ -177,9 +205,6 @@ def left_out(vehicle: Vehicle, integrator: str, timestep: float) -> list[str]:
                    f"{model.opt.viscosity:g} Pa s (MuJoCo's fluid forces act on the plant only)")
     if np.any(model.opt.wind):
         out.append(f"wind {model.opt.wind.tolist()} m/s set in the file")
-    if np.linalg.norm(p.com) > 1e-9:
-        out.append(f"CoM offset: the CoM is {np.round(p.com, 4).tolist()} m (FRD) from the body origin; the analytic "
-                   "state is the CoM's, the plant's is the origin's (they differ once the vehicle turns)")
     from quadsim.vehicle.model import is_descendant
 
     colliding = [g for g in range(model.ngeom) if (model.geom_contype[g] or model.geom_conaffinity[g])
