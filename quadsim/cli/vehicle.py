@@ -4,7 +4,9 @@ warns about.
 Prints mass, inertia, CoM, each rotor's position, spin direction, k_f, k_tau and command limits
 (and whether they are one-way), the mixing matrix (Eq. 6 times k_f) with its rank and condition
 number, the hover command and its margin to the limits, the roll/pitch/yaw authority at hover,
-and the physics timestep and integrator. A model that cannot be flown exits 2 with one line
+the angular acceleration per axis, the plausibility checks (k_tau/k_f, thrust-to-weight, yaw
+authority, rotor overlap, start height: value, usual range, source, status) and the physics
+timestep and integrator. A model that cannot be flown exits 2 with one line
 naming the rotor or axis (the same check ``run``, ``compare`` and ``design-check`` make);
 warnings go to stderr, one line each. The Python API is :func:`quadsim.vehicle.model.describe`.
 """

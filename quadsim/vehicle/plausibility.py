@@ -39,7 +39,7 @@ THRUST_TO_WEIGHT_SOURCE = ("1 / hover throttle, which ArduPilot gives as usually
 #: Yaw over the smaller of roll and pitch angular acceleration at hover: lowest usual value.
 YAW_AUTHORITY_MIN = 0.005
 YAW_AUTHORITY_SOURCE = ("(k_tau/k_f)/arm x I_xx/I_zz with the usual k_tau/k_f, arms of 0.04-0.5 m and "
-                        "I_xx/I_zz of 0.5-1 (Crazyflie 0.4, X-pro 0.5)")
+                        "I_xx/I_zz of 0.5-1 (Crazyflie 0.58)")
 #: Lowest colliding geom above the floor at the start pose [m].
 MIN_START_HEIGHT = 0.05
 START_HEIGHT_SOURCE = ("quadsim's margin: the first steps of a flight (a fault at t = 0, the climb's "
