@@ -289,7 +289,12 @@ def _only(warnings, word):
     return [w for w in warnings if word in w]
 
 
-def test_built_in_assets_raise_no_plausibility_warning():
+def test_built_in_assets_raise_no_plausibility_warning(capsys):
+    assert cli.main(["vehicle", "crazyflie2"]) == 0
+    out = capsys.readouterr()
+    assert out.err == ""
+    assert "k_tau/k_f [m]: 0.02513 (usual 0.005-0.05 m; propeller Q/T" in out.out and " ok" in out.out
+    assert "accel      at hover [rad/s^2]: roll 531.1, pitch 531.1, yaw 306.7" in out.out
     for path in (None, "crazyflie2"):
         v = load_vehicle(path)
         assert v.warnings == ()
@@ -395,3 +400,17 @@ def test_a_com_fault_flies_on_a_body_mujoco_would_compile_simple(tmp_path, capsy
                      "--duration", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["diverged"] is False and report["faults"] == ["com:dx=0.01@0.5"]
+
+
+def test_an_accepted_check_needs_a_known_key_and_is_not_warned(tmp_path):
+    def accept(spec):
+        _cf2_yaw_gear(1e-3)(spec)
+        spec.add_text(name="accept_k_tau_ratio", data="a test vehicle with a tiny yaw gear")
+        spec.add_text(name="accept_k_tau", data="misspelt")
+    v = load_vehicle(asset_variant(tmp_path, CF2, "accepted", accept))
+    assert not _only(v.warnings, "k_tau/k_f =")
+    (typo,) = _only(v.warnings, "'accept_k_tau' accepts no plausibility check")
+    assert "accept_k_tau_ratio" in typo
+    k = {c["key"]: c for c in describe(v)["checks"]}["k_tau_ratio"]
+    assert k["status"] == "accepted" and "a test vehicle with a tiny yaw gear" in k["note"]
+    assert _only(v.warnings, "yaw authority at hover")  # the other check still warns

@@ -227,6 +227,13 @@ def check_vehicle(vehicle: Vehicle) -> list[str]:
         if numeric not in PLANT_KEYS:
             warnings.append(f"<custom> numeric {numeric!r} is not a quadsim plant setting (known: "
                             f"{', '.join(PLANT_KEYS)}): it is ignored")
+    from quadsim.vehicle.plausibility import CHECK_KEYS
+
+    for i in range(model.ntext):
+        text = _name(model, mujoco.mjtObj.mjOBJ_TEXT, i)
+        if text.startswith("accept_") and text.removeprefix("accept_") not in CHECK_KEYS:
+            warnings.append(f"<custom> text {text!r} accepts no plausibility check (known: "
+                            f"{', '.join('accept_' + k for k in CHECK_KEYS)}): it is ignored")
     _, cond = mixing_rank(p)
     if cond > CONDITION_WARNING:
         warnings.append(f"mixing matrix is ill-conditioned: condition number {cond:.3g} "

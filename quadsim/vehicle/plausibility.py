@@ -133,8 +133,11 @@ def angular_acceleration(vehicle: Vehicle) -> dict[str, float]:
 def _yaw_authority(vehicle: Vehicle) -> Check:
     acc = angular_acceleration(vehicle)
     tilt = min(acc["roll"], acc["pitch"])
-    ratio = float(acc["yaw"] / tilt) if tilt > 0 else 0.0
     usual = f">= {YAW_AUTHORITY_MIN:g}"
+    if not tilt > 0:  # hover at a limit: the hover-margin warning says so
+        return Check("yaw_authority", "yaw / roll-pitch angular acceleration at hover", None, usual,
+                     YAW_AUTHORITY_SOURCE, "skipped", note="no roll or pitch authority at hover to compare with")
+    ratio = float(acc["yaw"] / tilt)
     msg = (f"yaw authority at hover {acc['yaw']:.3g} rad/s^2 is {ratio:.2g} of roll/pitch's {tilt:.3g} rad/s^2, "
            f"below the usual {usual} ({YAW_AUTHORITY_SOURCE}): the reaction-torque gears too small?")
     return _verdict(vehicle.model, "yaw_authority", "yaw / roll-pitch angular acceleration at hover", ratio,
@@ -157,7 +160,8 @@ def prop_radii(vehicle: Vehicle) -> np.ndarray | None:
     props = []
     for g in range(model.ngeom):
         name = (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "").lower()
-        if int(model.geom_type[g]) in kinds and any(w in name for w in PROP_WORDS) \
+        axis = rot.T @ data.geom_xmat[g].reshape(3, 3)[:, 2]  # a disc's axis is the body's z
+        if int(model.geom_type[g]) in kinds and any(w in name for w in PROP_WORDS) and abs(axis[2]) > 0.99 \
                 and is_descendant(model, int(model.geom_bodyid[g]), body):
             props.append((rot.T @ (data.geom_xpos[g] - origin), float(model.geom_size[g, 0])))
     if not props:
