@@ -414,3 +414,21 @@ def test_an_accepted_check_needs_a_known_key_and_is_not_warned(tmp_path):
     k = {c["key"]: c for c in describe(v)["checks"]}["k_tau_ratio"]
     assert k["status"] == "accepted" and "a test vehicle with a tiny yaw gear" in k["note"]
     assert _only(v.warnings, "yaw authority at hover")  # the other check still warns
+
+
+def test_every_fault_kind_flies_on_a_body_mujoco_would_compile_simple(tmp_path):
+    from quadsim.faults import kinds
+    from quadsim.loop.rollout import Rollout
+    from quadsim.scenario import Scenario
+
+    def simple(spec):
+        spec.body("cf2").simple = 1
+    path = str(asset_variant(tmp_path, CF2, "simple_all", simple))
+    specs = {"loe": "loe:rotor=1,factor=0.5@0.1", "invert": "invert:rotor=1,factor=0.5@0.1",
+             "invert-torque": "invert-torque:rotor=1@0.1", "kf": "kf:rotor=1,factor=0.8@0.1",
+             "stuck": "stuck:rotor=3@0.1", "com": "com:dx=0.01,dy=0.005@0.1", "mass": "mass:factor=1.2@0.1",
+             "wind": "wind:vx=1@0.1", "gust": "gust:intensity=1@0.1"}
+    assert set(specs) == set(kinds())
+    for kind, fault in specs.items():
+        result = Rollout(Scenario(controller="lqr", faults=(fault,), duration=0.3, model=path)).run()
+        assert np.all(np.isfinite(result.x)), kind
