@@ -18,6 +18,7 @@ import numpy as np
 
 from quadsim.errors import ModelError, QuadsimError, one_line
 from quadsim.vehicle.params import VehicleParams
+from quadsim.vehicle.plausibility import CHECK_KEYS, angular_acceleration, authority, plausibility
 from quadsim.vehicle.base import (AXES, COM_OFFSET_WARNING, CONDITION_WARNING, HOVER_MARGIN_WARNING, MIN_ARM,
                              MIN_SEPARATION, N_ROTORS, RANK_TOL, Vehicle, _actuator, _name, _rotor)
 
@@ -141,27 +142,6 @@ def hover_margin(params: VehicleParams) -> tuple[np.ndarray, float, float]:
     return u, margin, float(margin / np.min(hi - lo))
 
 
-def authority(params: VehicleParams) -> dict[str, list[float]]:
-    """Largest negative and positive moment [N m] about each body FRD axis that the rotors can
-    make while carrying the weight with the other two moments at zero, within the command limits
-    (a linear program per axis and direction; [0, 0] if the hover itself is infeasible)."""
-    from scipy.optimize import linprog
-
-    mix = params.mixing
-    bounds = list(map(tuple, params.ctrl_range))
-    out: dict[str, list[float]] = {}
-    for j, axis in ((1, "roll"), (2, "pitch"), (3, "yaw")):
-        others = [k for k in (1, 2, 3) if k != j]
-        a_eq = mix[[0, *others]]
-        b_eq = np.array([params.weight, 0.0, 0.0])
-        ends = []
-        for sign in (-1.0, 1.0):
-            res = linprog(-sign * mix[j], A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
-            ends.append(float(mix[j] @ res.x) if res.status == 0 else 0.0)
-        out[axis] = ends
-    return out
-
-
 def check_vehicle(vehicle: Vehicle) -> list[str]:
     """Check a loaded vehicle: raise ModelError (one line) for what cannot be flown, return the
     one-line warnings for what is odd but flyable.
@@ -227,8 +207,6 @@ def check_vehicle(vehicle: Vehicle) -> list[str]:
         if numeric not in PLANT_KEYS:
             warnings.append(f"<custom> numeric {numeric!r} is not a quadsim plant setting (known: "
                             f"{', '.join(PLANT_KEYS)}): it is ignored")
-    from quadsim.vehicle.plausibility import CHECK_KEYS
-
     for i in range(model.ntext):
         text = _name(model, mujoco.mjtObj.mjOBJ_TEXT, i)
         if text.startswith("accept_") and text.removeprefix("accept_") not in CHECK_KEYS:
@@ -258,8 +236,6 @@ def check_vehicle(vehicle: Vehicle) -> list[str]:
         f_lo, f_hi = vehicle.file_ctrl_range[0]
         warnings.append(f"rotor_direction bidirectional on a file with one-way limits: commands widened from "
                         f"[{f_lo:g}, {f_hi:g}] to [{lo[0]:g}, {hi[0]:g}] (reversible motors the file does not have)")
-    from quadsim.vehicle.plausibility import plausibility
-
     warnings += [c.message for c in plausibility(vehicle) if c.status == "warning"]
     return warnings
 
@@ -277,8 +253,6 @@ def describe(vehicle: Vehicle) -> dict:
     FRD), one column per rotor; ``k_tau`` is signed about +z_FRD (down), and ``spin`` is the
     rotor's spin direction seen from above, opposite its reaction torque (+k_tau: "ccw").
     """
-    from quadsim.vehicle.plausibility import angular_acceleration, plausibility
-
     p, model = vehicle.params, vehicle.model
     rank, cond = mixing_rank(p)
     u, margin, frac = hover_margin(p)

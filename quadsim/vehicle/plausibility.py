@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 
 from quadsim.vehicle.base import N_ROTORS, Vehicle, _name, _rotor, is_descendant
+from quadsim.vehicle.params import VehicleParams
 
 #: k_tau/k_f [m]: the usual range and its source.
 K_TAU_RATIO_RANGE = (0.005, 0.05)
@@ -118,12 +119,31 @@ def _thrust_to_weight(vehicle: Vehicle) -> Check:
                     bad, msg)
 
 
+def authority(params: VehicleParams) -> dict[str, list[float]]:
+    """Largest negative and positive moment [N m] about each body FRD axis that the rotors can
+    make while carrying the weight with the other two moments at zero, within the command limits
+    (a linear program per axis and direction; [0, 0] if the hover itself is infeasible)."""
+    from scipy.optimize import linprog
+
+    mix = params.mixing
+    bounds = list(map(tuple, params.ctrl_range))
+    out: dict[str, list[float]] = {}
+    for j, axis in ((1, "roll"), (2, "pitch"), (3, "yaw")):
+        others = [k for k in (1, 2, 3) if k != j]
+        a_eq = mix[[0, *others]]
+        b_eq = np.array([params.weight, 0.0, 0.0])
+        ends = []
+        for sign in (-1.0, 1.0):
+            res = linprog(-sign * mix[j], A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+            ends.append(float(mix[j] @ res.x) if res.status == 0 else 0.0)
+        out[axis] = ends
+    return out
+
+
 def angular_acceleration(vehicle: Vehicle) -> dict[str, float]:
     """Smallest of the two directions' angular acceleration [rad/s^2] about each body axis that
-    the rotors can give while carrying the weight (:func:`quadsim.vehicle.checks.authority` over
-    the inertia's diagonal, body FRD)."""
-    from quadsim.vehicle.checks import authority
-
+    the rotors can give while carrying the weight (:func:`authority` over the inertia's
+    diagonal, body FRD)."""
     p = vehicle.params
     a = authority(p)
     return {axis: float(min(abs(a[axis][0]), abs(a[axis][1])) / p.inertia[j, j])
