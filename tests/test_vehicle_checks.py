@@ -432,3 +432,13 @@ def test_every_fault_kind_flies_on_a_body_mujoco_would_compile_simple(tmp_path):
     for kind, fault in specs.items():
         result = Rollout(Scenario(controller="lqr", faults=(fault,), duration=0.3, model=path)).run()
         assert np.all(np.isfinite(result.x)), kind
+
+
+def test_an_unnamed_body_moment_is_an_actuator_by_index_not_a_rotor(tmp_path):
+    spec = mujoco.MjSpec.from_file(str(FIXTURES / "body_wrench.xml"))
+    for a in spec.actuators:
+        a.name = ""
+    path = tmp_path / "unnamed_wrench.xml"
+    path.write_text(spec.to_xml())
+    with pytest.raises(ModelError, match=r"body wrench, not four rotors: actuator #1 is a pure moment on site 'imu'"):
+        load_vehicle(path)

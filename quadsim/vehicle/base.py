@@ -73,17 +73,23 @@ def _name(model: mujoco.MjModel, obj: mujoco.mjtObj, i: int) -> str:
     return mujoco.mj_id2name(model, obj, i) or f"#{i}"
 
 
-def _actuator(model: mujoco.MjModel, a: int) -> str:
+def _label(model: mujoco.MjModel, a: int) -> str:
     """``'rotor2'``, or ``actuator #1`` for an unnamed one (its MuJoCo id, 0-based: its place
     among the file's actuators)."""
     name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a))
     return repr(name) if name else f"actuator #{int(a)}"
 
 
+def _actuator(model: mujoco.MjModel, a: int) -> str:
+    """``actuator 'x_moment'``, or ``actuator #1`` for an unnamed one."""
+    label = _label(model, a)
+    return label if label.startswith("actuator #") else f"actuator {label}"
+
+
 def _rotor(model: mujoco.MjModel, acts: list[int], i: int) -> str:
     """``rotor 2 ('rotor2')``: a rotor by its number (1-4) and its actuator's name (or
     ``rotor 2 (actuator #1)`` when the actuator is unnamed)."""
-    return f"rotor {i + 1} ({_actuator(model, acts[i])})"
+    return f"rotor {i + 1} ({_label(model, acts[i])})"
 
 
 def is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:

@@ -20,7 +20,7 @@ from quadsim.errors import ModelError, QuadsimError, one_line
 from quadsim.vehicle.params import VehicleParams
 from quadsim.vehicle.plausibility import CHECK_KEYS, angular_acceleration, authority, plausibility
 from quadsim.vehicle.base import (AXES, COM_OFFSET_WARNING, CONDITION_WARNING, HOVER_MARGIN_WARNING, MIN_ARM,
-                             MIN_SEPARATION, N_ROTORS, RANK_TOL, Vehicle, _actuator, _name, _rotor)
+                             MIN_SEPARATION, N_ROTORS, RANK_TOL, Vehicle, _label, _name, _rotor)
 
 
 def normalised_mixing(params: VehicleParams) -> np.ndarray:
@@ -98,8 +98,8 @@ def _spin_advice(vehicle: Vehicle) -> str:
     groups = " and ".join(f"{' and '.join(where(i) for i in g)} must spin the same way" for g in (one, two))
     written = ",".join("+" if s > 0 else "-" if s < 0 else "0"
                        for s in np.sign([model.actuator_gear[a, 5] for a in acts]))
-    flip = "; ".join(f"{_actuator(model, acts[i])}: {_gear_flip(model, acts[i])}" for i in flips)
-    alt = ", ".join(_actuator(model, acts[i]) for i in other)
+    flip = "; ".join(f"{_label(model, acts[i])}: {_gear_flip(model, acts[i])}" for i in flips)
+    alt = ", ".join(_label(model, acts[i]) for i in other)
     return (f": {groups}, the two pairs opposite (yaw gear signs gear[5] as written, rotors 1-4: {written}); "
             f"flip {flip} (or instead flip {alt}) (body frame of the file: x forward, y left)")
 

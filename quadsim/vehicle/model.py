@@ -120,7 +120,7 @@ def _check_actuators(model: mujoco.MjModel) -> list[int]:
     if others:
         a = others[0]
         kind = mujoco.mjtTrn(int(model.actuator_trntype[a])).name.removeprefix("mjTRN_").lower()
-        raise ModelError(f"actuator {_actuator(model, a)} acts on a {kind}, "
+        raise ModelError(f"{_actuator(model, a)} acts on a {kind}, "
                          "not a rotor site; each rotor must be one site actuator with a thrust axis")
     if len(acts) != N_ROTORS:
         raise ModelError(f"{len(acts)} site actuators; a quadrotor needs {N_ROTORS}")
@@ -134,7 +134,7 @@ def _check_actuators(model: mujoco.MjModel) -> list[int]:
     no_force = [i for i in range(N_ROTORS) if not np.any(gears[i, 0:3])]
     if no_force and len(set(sites)) < N_ROTORS:
         site = _name(model, mujoco.mjtObj.mjOBJ_SITE, sites[no_force[0]])
-        raise ModelError(f"the actuators are a body wrench, not four rotors: actuator {_actuator(model, acts[no_force[0]])} "
+        raise ModelError(f"the actuators are a body wrench, not four rotors: {_actuator(model, acts[no_force[0]])} "
                          f"is a pure moment on site {site!r}, shared with another actuator; "
                          "quadsim needs one site actuator per rotor, each with a thrust axis")
     if no_force:
