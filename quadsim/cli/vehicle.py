@@ -4,7 +4,9 @@ warns about.
 Prints mass, inertia, CoM, each rotor's position, spin direction, k_f, k_tau and command limits
 (and whether they are one-way), the mixing matrix (Eq. 6 times k_f) with its rank and condition
 number, the hover command and its margin to the limits, the roll/pitch/yaw authority at hover,
-and the physics timestep and integrator. A model that cannot be flown exits 2 with one line
+the angular acceleration per axis, the plausibility checks (k_tau/k_f, thrust-to-weight, yaw
+authority, rotor overlap, start height: value, usual range, source, status) and the physics
+timestep and integrator. A model that cannot be flown exits 2 with one line
 naming the rotor or axis (the same check ``run``, ``compare`` and ``design-check`` make);
 warnings go to stderr, one line each. The Python API is :func:`quadsim.vehicle.model.describe`.
 """
@@ -57,6 +59,13 @@ def format_report(d: dict) -> str:
                  f"({100 * d['hover_margin_fraction']:.1f} % of the command range)")
     a = d["authority"]
     lines.append("authority  at hover [N m]: " + ", ".join(f"{k} {v[0]:.4g}..{v[1]:.4g}" for k, v in a.items()))
+    acc = d["angular_acceleration"]
+    lines.append("accel      at hover [rad/s^2]: " + ", ".join(f"{k} {v:.4g}" for k, v in acc.items()))
+    lines.append("checks     quantity: value (usual; source) status")
+    for c in d["checks"]:
+        value = "-" if c["value"] is None else f"{c['value']:.4g}"
+        extra = f" ({c['note']})" if c["note"] else ""
+        lines.append(f"  {c['quantity']}: {value} (usual {c['usual']}; {c['source']}) {c['status']}{extra}")
     lines.append(f"physics    timestep {ph['timestep']:g} s ({1 / ph['timestep']:g} Hz), integrator {ph['integrator']}, "
                  f"density {ph['density']:g}, viscosity {ph['viscosity']:g}")
     lines.append(f"warnings   {len(d['warnings'])}")
