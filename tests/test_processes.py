@@ -267,7 +267,8 @@ def test_sigterm_on_paper_ends_it_with_one_line_and_no_process_left(tmp_path):
         kill_session(proc)
     lines = log.read_text().splitlines()
     assert lines[-1] == "quadsim paper: interrupted by SIGTERM", lines
-    assert all(line.startswith("  ") for line in lines[:-1]), lines  # progress lines of runs flown, if any
+    # the lines of runs flown and the stage's progress lines, if any
+    assert all(line.startswith(("  ", "paper runs: ")) for line in lines[:-1]), lines
     assert sorted(p.name for p in tmp_path.iterdir()) == ["stderr.txt"]
 
 

@@ -97,7 +97,6 @@ from quadsim.campaign.executors import (
     BLAS_THREAD_VARIABLES,
     IN_FLIGHT_PER_WORKER,
     CampaignReport,
-    Progress,
     check_workers,
     default_workers,
     local_pool,
@@ -126,7 +125,7 @@ from quadsim.campaign.worker import RECORD_CHOICES, run_config
 __all__ = [
     "AIR_DENSITY", "BASE_COLUMNS", "BLAS_THREAD_VARIABLES", "IN_FLIGHT_PER_WORKER", "METRIC_COLUMNS",
     "NO_FAULT", "RECORD_CHOICES", "RECOVERY_TOLERANCE", "SETTING_KEYS", "TOP_KEYS", "CampaignReport",
-    "CampaignSpec", "Configuration", "Progress", "ResultsDB", "check_workers", "config_key", "default_workers",
+    "CampaignSpec", "Configuration", "ResultsDB", "check_workers", "config_key", "default_workers",
     "format_summary", "load_campaign", "local_pool", "metrics_of", "plot_heatmap", "recovered",
     "run_campaign", "run_config", "stop_pool", "summary_table",
 ]

@@ -1,15 +1,14 @@
-"""Running a campaign: the local process pool, a Dask cluster, the loop that feeds them and
-writes each result as it arrives, and the progress line."""
+"""Running a campaign: the local process pool, a Dask cluster, and the loop that feeds them and
+writes each result as it arrives (reporting each through a callback: the command line draws the
+progress, :mod:`quadsim.cli.progress`)."""
 
 from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
 import contextlib
-import math
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -43,48 +42,15 @@ class CampaignReport:
     interrupted: bool = False
 
 
-class Progress:
-    """A one-line progress bar with rate and ETA on a terminal; silent otherwise."""
-
-    def __init__(self, total: int, stream: Any = None, enabled: bool | None = None, width: int = 28):
-        self.total = total
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = self.stream.isatty() if enabled is None else enabled
-        self.width = width
-        self.started = time.monotonic()
-        self._last = 0.0
-
-    def update(self, report: CampaignReport, force: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        if not force and now - self._last < 0.1:
-            return
-        self._last = now
-        done, total = report.ran + report.not_run, max(self.total, 1)
-        elapsed = now - self.started
-        rate = report.ran / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - done) / rate if rate > 0 else math.inf
-        filled = int(self.width * done / total)
-        bar = "#" * filled + "-" * (self.width - filled)
-        eta_text = "--:--" if not math.isfinite(eta) else f"{int(eta) // 60:02d}:{int(eta) % 60:02d}"
-        self.stream.write(f"\r[{bar}] {done}/{self.total} {100 * done / total:3.0f}% {rate:5.2f}/s "
-                          f"ETA {eta_text}  diverged {report.diverged} errors {report.error}")
-        self.stream.flush()
-
-    def close(self, report: CampaignReport) -> None:
-        if self.enabled:
-            self.update(report, force=True)
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_flight: int,
-                 progress: Progress | None = None, record: dict[str, str] | None = None,
+                 on_progress: Callable[[CampaignReport], None] | None = None,
+                 record: dict[str, str] | None = None,
                  restart: Callable[[], cf.Executor] | None = None) -> CampaignReport:
     """Run every configuration of ``spec`` not yet in ``db`` on ``executor``; each result is
     written as it arrives. At most ``in_flight`` rollouts are submitted at a time. ``record``
     is passed to :func:`run_config` (rerun recordings of the rollouts flown now).
+    ``on_progress(report)`` is called as each row is written (``report.ran`` rows of the
+    ``report.total - report.skipped`` to fly; for a progress display).
 
     ``restart`` (a local pool's): stops the broken pool and returns a new one. A worker process
     that dies (a plugin's ``os._exit``, a crash in compiled code, the kernel's out-of-memory
@@ -123,8 +89,8 @@ def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_fl
         if "recording_error" in outcome:
             report.recording_failures.append(outcome["recording_error"])
         setattr(report, outcome["status"], getattr(report, outcome["status"]) + 1)
-        if progress is not None:
-            progress.update(report)
+        if on_progress is not None:
+            on_progress(report)
 
     def record_outcome(fut: cf.Future) -> None:
         nonlocal broken, broken_by
@@ -167,15 +133,11 @@ def run_campaign(spec: CampaignSpec, db: ResultsDB, executor: cf.Executor, in_fl
         for fut in [f for f in pending if f.done() and not f.cancelled()]:
             record_outcome(fut)
         report.interrupted = True
-        if progress is not None:
-            progress.close(report)
         raise
     if broken:
         report.not_run += len(suspects) + len(queue)
         report.failures.insert(0, broken_by)
     report.elapsed = time.perf_counter() - started
-    if progress is not None:
-        progress.close(report)
     return report
 
 

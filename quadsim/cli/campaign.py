@@ -7,10 +7,11 @@ import sys
 from pathlib import Path
 
 from quadsim.campaign.db import ResultsDB, check_database
-from quadsim.campaign.executors import Progress, _Executor, check_workers, run_campaign
+from quadsim.campaign.executors import _Executor, check_workers, run_campaign
 from quadsim.campaign.spec import load_campaign
 from quadsim.campaign.summary import format_summary, plot_heatmap, summary_table
 from quadsim.campaign.worker import RECORD_CHOICES
+from quadsim.cli.progress import ProgressDisplay
 from quadsim.errors import ConfigError
 from quadsim.interrupts import exit_status
 from quadsim.interrupts import message as interrupt_message
@@ -34,6 +35,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "key); DIR is created if missing")
     parser.add_argument("--save-rrd-for", choices=RECORD_CHOICES, default=None,
                         help="which rollouts --save-rrd records (default all)")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress on stderr (by default a bar on a terminal, otherwise a line every "
+                             "10%% of the rows or 30 s)")
     parser.add_argument("--allow-other-tables", action="store_true",
                         help="accept an --out database that holds other applications' tables (the "
                              "campaign adds its table 'rollouts' beside them)")
@@ -149,8 +153,18 @@ def main(args: argparse.Namespace) -> int:
                 if record_dir is not None:
                     record_dir.mkdir(exist_ok=True)
                 done = db.keys()
-                progress = Progress(sum(1 for c in spec.configurations if c.key not in done))
-                report = run_campaign(spec, db, executor, in_flight, progress, record, restart=pool.restart)
+                display = ProgressDisplay(quiet=args.quiet)
+                stage = display.start("campaign", sum(1 for c in spec.configurations if c.key not in done))
+
+                def row_done(r) -> None:
+                    stage.update(r.ran, f"diverged {r.diverged}, errors {r.error}")
+
+                try:
+                    report = run_campaign(spec, db, executor, in_flight, row_done, record, restart=pool.restart)
+                except BaseException:
+                    display.close(stopped=True)
+                    raise
+                display.close()
         except KeyboardInterrupt as exc:
             keys = {c.key for c in spec.configurations}
             saved = len(db.keys() & keys) if db is not None else 0

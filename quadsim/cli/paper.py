@@ -7,12 +7,20 @@ import argparse
 import os
 import sys
 
+from quadsim.cli.progress import ProgressDisplay
+
+#: The names of reproduce()'s stages on the progress display.
+STAGES = {"runs": "paper runs", "sweep": "paper sweep", "envelope": "paper envelope"}
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="paper_out", help="output directory (default paper_out/)")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes (default 2)")
     parser.add_argument("--save-rrd", action="store_true", help="also save a rerun recording of every run")
     parser.add_argument("--model", help="MJCF file of the vehicle (default the Draganfly X-pro)")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress on stderr (by default a bar per stage on a terminal, otherwise a "
+                             "line every 10%% of a stage or 30 s, and a line per paper run)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -21,12 +29,27 @@ def main(args: argparse.Namespace) -> int:
     def warn(text: str) -> None:
         print(f"quadsim paper: warning: {text}", file=sys.stderr)
 
-    def landed(key: str, summary: dict) -> None:
-        print(f"  {key:26s} {'DIVERGED' if summary['diverged'] else 'ok':8s} "
-              f"max err after fault {_m(summary['max_position_error_after_fault'])} m", file=sys.stderr)
+    display = ProgressDisplay(quiet=args.quiet)
 
-    outcome = reproduce(args.out, workers=args.workers, save_rrd=args.save_rrd, model=getattr(args, "model", None),
-                        on_run=landed, on_warning=warn)
+    def landed(key: str, summary: dict) -> None:
+        if display.stage is not None:
+            display.stage.write(f"  {key:26s} {'DIVERGED' if summary['diverged'] else 'ok':8s} "
+                                f"max err after fault {_m(summary['max_position_error_after_fault'])} m")
+
+    def progress(stage: str, done: int, total: int) -> None:
+        name = STAGES.get(stage, stage)
+        if display.stage is None or display.stage.name != name:
+            display.start(name, total, unit="flight")
+        display.stage.update(done)
+
+    try:
+        outcome = reproduce(args.out, workers=args.workers, save_rrd=args.save_rrd,
+                            model=getattr(args, "model", None), on_run=landed, on_warning=warn,
+                            on_progress=progress)
+    except BaseException:
+        display.close(stopped=True)
+        raise
+    display.close()
     n_ok = sum(c["reproduced"] for c in outcome.claims)
     out = os.path.join(args.out, "REPORT.md")
     print(f"{n_ok}/{len(outcome.claims)} claims reproduced; report in {out} ({outcome.elapsed:.0f} s; "

@@ -61,6 +61,7 @@ lines). Their names are importable from here too.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -166,7 +167,8 @@ def _meets(s: dict) -> bool:
 def fly(pool, model: str | None = None, variants: list[tuple[str, dict[str, Any]]] | None = None,
         designs: tuple[Design, ...] = BEYOND_DESIGNS, duration: float = DURATION, onset: float = ONSET,
         claims: bool = True, sensing_air: tuple[envelope_air.Variant, ...] | None = None,
-        seeds: tuple[int, ...] = envelope_air.SEEDS) -> EnvelopeResults:
+        seeds: tuple[int, ...] = envelope_air.SEEDS,
+        on_progress: Callable[[int, int], None] | None = None) -> EnvelopeResults:
     """Fly the envelope (``variants``, default :data:`PLANT_VARIANTS`; flights of ``duration`` [s]
     with faults at ``onset`` [s]), with ``claims`` the paper's runs at the realistic preset, the
     ``designs`` beyond the paper, and the measured-state and air rows of
@@ -174,7 +176,8 @@ def fly(pool, model: str | None = None, variants: list[tuple[str, dict[str, Any]
     for each of ``seeds``; with ``claims`` also the paper's runs on each), on ``pool`` (a
     concurrent.futures executor, e.g. quadsim paper's). ``model`` None is the X-pro (anything
     else: skipped, with the reason). Identical scenarios are flown once; the longest flights are
-    submitted first so the workers finish together."""
+    submitted first so the workers finish together. ``on_progress(done, total)`` is called as
+    each flight lands (first with ``done`` 0; flights in submission order), for a progress display."""
     if model is not None:
         return EnvelopeResults(skipped="the envelope is flown for the Draganfly X-pro only (the realistic preset "
                                        "is its motor); it was not flown for --model")
@@ -196,7 +199,13 @@ def fly(pool, model: str | None = None, variants: list[tuple[str, dict[str, Any]
     for r in every:
         unique.setdefault(r.scenario, r)
     order = sorted(unique.values(), key=lambda r: -r.scenario.duration)
-    flown = pool.map(fly_one, order, chunksize=2)
+    flown = []
+    if on_progress is not None:
+        on_progress(0, len(order))
+    for item in pool.map(fly_one, order, chunksize=2):
+        flown.append(item)
+        if on_progress is not None:
+            on_progress(len(flown), len(order))
     by_scenario = {run.scenario: s for run, (_, s) in zip(order, flown, strict=True)}
     summaries = {r.key: by_scenario[r.scenario] for r in every}
     real = {r.key.removeprefix("realistic/"): summaries[r.key] for r in realistic}

@@ -280,14 +280,17 @@ class PaperOutcome:
 
 def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | None = None,
               on_run: Callable[[str, dict], None] | None = None,
-              on_warning: Callable[[str], None] | None = None) -> PaperOutcome:
+              on_warning: Callable[[str], None] | None = None,
+              on_progress: Callable[[str, int, int], None] | None = None) -> PaperOutcome:
     """Fly Section 5's runs, the sweep and the envelope on ``workers`` processes and write the
     figures, ``summary.json`` and ``REPORT.md`` into ``out`` (all of them or, on an error, none).
 
     ``out`` is checked before any flight (:func:`check_out_dir`: never a user's file, and
     writable); what it leaves alone is reported through ``on_warning(text)``. ``on_run(key,
-    summary)`` is called as each of the paper's runs lands (for progress). ``model``: an MJCF
-    file or a built-in vehicle's name (default the X-pro)."""
+    summary)`` is called as each of the paper's runs lands, and ``on_progress(stage, done,
+    total)`` as each flight of a stage lands (``stage``: "runs", the paper's runs; "sweep", the
+    sweep's flights not among them; "envelope"; first with ``done`` 0), for a progress display.
+    ``model``: an MJCF file or a built-in vehicle's name (default the X-pro)."""
     from quadsim.campaign import check_workers
 
     check_workers(workers)
@@ -308,22 +311,33 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
     summaries = {}
     from quadsim.campaign import local_pool, stop_pool
 
+    def progress(stage: str, done: int, total: int) -> None:
+        if on_progress is not None:
+            on_progress(stage, done, total)
+
     with local_pool(workers) as pool, _stopped_on_interrupt(pool, stop_pool):
-        for key, summary, result in pool.map(_fly, runs):
+        progress("runs", 0, len(runs))
+        for i, (key, summary, result) in enumerate(pool.map(_fly, runs), 1):
             summaries[key] = summary
             results[key] = result
             if on_run is not None:
                 on_run(key, summary)
+            progress("runs", i, len(runs))
         # A sweep flight identical to a paper run (the 30 s loss and inversion of the fault
         # kinds) is not flown again.
         flown = {run.scenario: summaries[run.key] for run in runs}
         extra = sweep_runs(model)
-        new = dict(pool.map(_summary_only, [r for r in extra if r.scenario not in flown], chunksize=4))
+        todo = [r for r in extra if r.scenario not in flown]
+        new = {}
+        progress("sweep", 0, len(todo))
+        for i, (key, summary) in enumerate(pool.map(_summary_only, todo, chunksize=4), 1):
+            new[key] = summary
+            progress("sweep", i, len(todo))
         sweep = {r.key: flown[r.scenario] if r.scenario in flown else new[r.key] for r in extra}
         paper_done = time.perf_counter()
         from quadsim.report import envelope  # robustness to motor lag and delay, and beyond the paper
 
-        env = envelope.fly(pool, model)
+        env = envelope.fly(pool, model, on_progress=lambda done, total: progress("envelope", done, total))
     elapsed = paper_done - started
     # Write everything into a temporary directory, then move it in place: no half-written output.
     out.parent.mkdir(parents=True, exist_ok=True)

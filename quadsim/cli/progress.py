@@ -1,0 +1,149 @@
+"""How long commands show their progress on stderr (``campaign``, ``paper``): the display is the
+command line's; library code only calls back (:func:`quadsim.campaign.run_campaign`'s
+``on_progress``, :func:`quadsim.report.paper.reproduce`'s ``on_progress``).
+
+- On a terminal: a tqdm bar per stage (items done / total, rate, elapsed and ETA), redrawn at most
+  10 times a second, left on screen when the stage ends.
+- Not on a terminal (a log file, CI, a pipe): a plain line now and then, at every
+  :data:`LINE_FRACTION` of the stage or every :data:`LINE_SECONDS` seconds, whichever comes first,
+  and one when the stage ends, e.g. ``campaign: 40/128 rows (31%), 2.5/s, ETA 35 s``. A log gets
+  a few dozen lines, not a bar's carriage returns.
+- ``--quiet``: nothing.
+
+tqdm (a well-kept library, already installed with the stack) draws the bar; the plain lines are
+ours because tqdm's own non-terminal output is the bar's text with carriage returns.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from typing import Any, TextIO
+
+#: Not on a terminal: a line every this fraction of a stage's items...
+LINE_FRACTION = 0.1
+#: ... or every this many seconds, whichever comes first.
+LINE_SECONDS = 30.0
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"
+
+
+class Stage:
+    """The progress of one stage of ``total`` items (rows, flights), shown on ``stream``.
+
+    ``mode``: "bar" (tqdm), "lines" (plain periodic lines) or "off". ``clock`` is the time source
+    of the lines' rate and period (monotonic seconds)."""
+
+    def __init__(self, name: str, total: int, unit: str, stream: TextIO, mode: str,
+                 clock: Callable[[], float] = time.monotonic):
+        self.name, self.total, self.unit, self.stream, self.mode = name, int(total), unit, stream, mode
+        self.done = 0
+        self._clock = clock
+        self._started = clock()
+        self._last_line_time = self._started
+        self._last_line_done = 0
+        self._closed = False
+        self._bar: Any = None
+        self._postfix: str | None = None
+        if mode == "bar":
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=self.total, desc=name, unit=unit, file=stream, dynamic_ncols=True,
+                             mininterval=0.1, leave=True)
+
+    def update(self, done: int, postfix: str | None = None) -> None:
+        """``done`` items of the stage are finished (a count, not an increment)."""
+        done = min(int(done), self.total) if self.total else int(done)
+        if postfix is not None:
+            self._postfix = postfix
+        if self.mode == "bar":
+            if postfix is not None:
+                self._bar.set_postfix_str(postfix, refresh=False)
+            self._bar.update(done - self.done)
+            self.done = done
+            return
+        self.done = done
+        if self.mode != "lines":
+            return
+        now = self._clock()
+        step = max(1, math.ceil(LINE_FRACTION * self.total))
+        if done - self._last_line_done >= step or now - self._last_line_time >= LINE_SECONDS:
+            self._line(now, postfix)
+
+    def _line(self, now: float, postfix: str | None, final: str | None = None) -> None:
+        elapsed = now - self._started
+        rate = self.done / elapsed if elapsed > 0 else math.inf
+        pct = f" ({100 * self.done / self.total:.0f}%)" if self.total else ""
+        if final:
+            timing = f"{final} {_duration(elapsed)}"
+        else:
+            left = (self.total - self.done) / rate if rate > 0 and math.isfinite(rate) else math.inf
+            timing = f"ETA {_duration(left)}"
+        shown_rate = f"{rate:.2f}/s" if math.isfinite(rate) else "-/s"
+        postfix = postfix if postfix is not None else self._postfix
+        extra = f", {postfix}" if postfix else ""
+        print(f"{self.name}: {self.done}/{self.total} {self.unit}s{pct}, {shown_rate}, {timing}{extra}",
+              file=self.stream, flush=True)
+        self._last_line_time, self._last_line_done = now, self.done
+
+    def write(self, text: str) -> None:
+        """A line of its own (e.g. a run's result) that does not break the bar."""
+        if self.mode == "off":
+            return
+        if self.mode == "bar":
+            self._bar.write(text, file=self.stream)
+        else:
+            print(text, file=self.stream, flush=True)
+
+    def close(self, postfix: str | None = None, stopped: bool = False) -> None:
+        """The stage ended (``stopped``: it was stopped by an error or an interrupt): the bar's
+        last state, or the final line (``... done in 12 s`` or ``... stopped after 12 s``)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self.mode == "bar":
+            if postfix is not None:
+                self._bar.set_postfix_str(postfix, refresh=False)
+            self._bar.close()
+        elif self.mode == "lines":
+            self._line(self._clock(), postfix, final="stopped after" if stopped else "done in")
+
+
+class ProgressDisplay:
+    """The stages of one command's progress on ``stream`` (default stderr): tqdm bars on a
+    terminal, plain periodic lines otherwise, nothing when ``quiet``."""
+
+    def __init__(self, quiet: bool = False, stream: TextIO | None = None,
+                 clock: Callable[[], float] = time.monotonic):
+        self.stream = stream if stream is not None else sys.stderr
+        if quiet:
+            self.mode = "off"
+        else:
+            isatty = getattr(self.stream, "isatty", None)
+            self.mode = "bar" if isatty is not None and isatty() else "lines"
+        self._clock = clock
+        self.stage: Stage | None = None
+
+    def start(self, name: str, total: int, unit: str = "row") -> Stage:
+        """A new stage (the previous one, if still open, is closed)."""
+        if self.stage is not None:
+            self.stage.close()
+        self.stage = Stage(name, total, unit, self.stream, self.mode, self._clock)
+        return self.stage
+
+    def close(self, stopped: bool = False) -> None:
+        """Close the open stage (``stopped``: by an error or an interrupt)."""
+        if self.stage is not None:
+            self.stage.close(stopped=stopped)
+            self.stage = None

@@ -1,0 +1,101 @@
+"""Progress of long commands (issue 25 item 4): plain periodic lines when stderr is not a
+terminal, a final line, nothing with --quiet, and the results unchanged by either."""
+
+from __future__ import annotations
+
+import io
+import re
+
+from quadsim.cli import app as cli
+from quadsim.cli.progress import LINE_SECONDS, ProgressDisplay
+
+from tests.test_campaign import rows_by_key
+
+TINY = """
+duration = 0.2
+controllers = ["lqr"]
+faults = ["loe:rotor={rotor},factor=0.5@0.1"]
+
+[axes]
+rotor = [1, 2, 3, 4]
+"""
+
+
+class Clock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_lines_every_tenth_of_the_stage_and_a_final_line():
+    out, clock = io.StringIO(), Clock()
+    display = ProgressDisplay(stream=out, clock=clock)  # StringIO is not a terminal
+    assert display.mode == "lines"
+    stage = display.start("campaign", 40)
+    for done in range(1, 41):
+        clock.t += 0.5
+        stage.update(done, f"diverged 0, errors {done // 20}")
+    display.close()
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 11, lines  # at 4, 8, ..., 40 rows, then the final line
+    assert lines[0] == "campaign: 4/40 rows (10%), 2.00/s, ETA 18 s, diverged 0, errors 0"
+    assert lines[-1] == "campaign: 40/40 rows (100%), 2.00/s, done in 20 s, diverged 0, errors 2"
+
+
+def test_a_line_every_30_seconds_when_the_rows_are_slow():
+    out, clock = io.StringIO(), Clock()
+    stage = ProgressDisplay(stream=out, clock=clock).start("paper envelope", 1000, unit="flight")
+    clock.t += LINE_SECONDS - 1
+    stage.update(1)
+    assert out.getvalue() == ""
+    clock.t += 1
+    stage.update(2)
+    assert out.getvalue() == "paper envelope: 2/1000 flights (0%), 0.07/s, ETA 4 h 09 min\n"
+    stage.close(stopped=True)
+    assert out.getvalue().splitlines()[-1] == "paper envelope: 2/1000 flights (0%), 0.07/s, stopped after 30 s"
+
+
+def test_quiet_display_writes_nothing():
+    out = io.StringIO()
+    display = ProgressDisplay(quiet=True, stream=out)
+    stage = display.start("campaign", 3)
+    for done in (1, 2, 3):
+        stage.update(done)
+    stage.write("  a run")
+    display.close()
+    assert out.getvalue() == ""
+
+
+def test_a_terminal_gets_a_tqdm_bar():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    out = Tty()
+    display = ProgressDisplay(stream=out)
+    assert display.mode == "bar"
+    stage = display.start("campaign", 4)
+    for done in range(1, 5):
+        stage.update(done)
+    display.close()
+    text = out.getvalue()
+    assert "\r" in text and "4/4" in text and "100%" in text  # tqdm's bar: count, percentage, rate
+
+
+def test_campaign_progress_lines_quiet_and_the_same_database(tmp_path, capsys):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    shown, quiet = tmp_path / "shown.sqlite", tmp_path / "quiet.sqlite"
+    assert cli.main(["campaign", str(spec), "--out", str(shown), "--workers", "1"]) == 0
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    # pytest's captured stderr is not a terminal: a line per row (each is 25 % of 4), then the final one
+    assert [re.sub(r", [\d.]+/s, .*?(, diverged)", r"\1", s) for s in lines] == [
+        f"campaign: {k}/4 rows ({25 * k}%), diverged 0, errors 0" for k in (1, 2, 3, 4)] + [
+        "campaign: 4/4 rows (100%), diverged 0, errors 0"], err
+    assert " done in " in lines[-1] and "ETA" in lines[-2]
+    assert cli.main(["campaign", str(spec), "--out", str(quiet), "--workers", "1", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    assert rows_by_key(shown) == rows_by_key(quiet) and len(rows_by_key(shown)) == 4
