@@ -13,5 +13,9 @@ heal_unreadable_entries()  # a damaged numba cache entry is rebuilt, not fatal (
 
 _mujoco_log.watch()  # MuJoCo's log never opens MUJOCO_LOG.TXT (installed when mujoco is imported)
 
+from quadsim.rl import gym_ids as _gym_ids  # noqa: E402
+
+_gym_ids.watch()  # quadsim/Hover-v0, quadsim/FaultRecovery-v0: registered when gymnasium is imported
+
 __all__ = ["ConfigError", "ModelError", "QuadsimError", "SpecError"]
 __version__ = "0.1.0"

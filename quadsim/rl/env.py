@@ -295,13 +295,17 @@ class FaultyHover(control.Task):
         random: seed or ``numpy.random.RandomState`` (dm_control convention).
         plant, plant_params, sensors, sensor_params, seed: the Scenario keys of the plant
             components (see :func:`make_env`); ConfigError for a bad preset, key or value.
+        components: the plant components (:attr:`built`) of an earlier task of the same plant and
+            sensing settings, reused instead of built again (the built-in builders read neither
+            the faults nor the seed; building the estimator solves Riccati equations, tens of
+            ms). Each episode resets them, as it resets this task's own.
     """
 
     def __init__(self, faults: Sequence[str], vehicle: Vehicle, climb: float = 0.0,
                  initial_offset: float = 0.1, random: int | np.random.RandomState | None = None, *,
                  plant: str | None = None, plant_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
                  sensors: str = "ideal", sensor_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
-                 seed: int = 0):
+                 seed: int = 0, components: Sequence[Component] | None = None):
         initial_offset = _number("initial_offset", initial_offset)
         if not math.isfinite(initial_offset) or initial_offset < 0:
             raise ConfigError(f"initial_offset must be a finite distance >= 0 m, got {initial_offset}")
@@ -322,7 +326,9 @@ class FaultyHover(control.Task):
         # The loop's builder, with the control period the physics step (the loop at the physics
         # rate): the same components, with the same checks, as `quadsim run` builds.
         h = float(vehicle.model.opt.timestep)
-        built = scenario_components(self.scenario, vehicle, h, h)
+        built = scenario_components(self.scenario, vehicle, h, h) if components is None else list(components)
+        #: The plant components the scenario's settings asked for (without the faults).
+        self.built: list[Component] = built
         #: The flight's step cycle (the built components, the schedule and its faults), run at
         #: every physics step.
         self.plant_steps = PlantSteps([*built, self.schedule, *self.schedule.components()], vehicle, h)

@@ -1,0 +1,253 @@
+"""The vehicle as Gymnasium environments, over the same step cycle as ``quadsim run``.
+
+::
+
+    import gymnasium
+    import quadsim  # registers quadsim/Hover-v0 and quadsim/FaultRecovery-v0
+
+    env = gymnasium.make("quadsim/FaultRecovery-v0")
+    obs, info = env.reset(seed=1)               # info["faults"]: this episode's fault specs
+    terminated = truncated = False
+    while not (terminated or truncated):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+
+    envs = gymnasium.make_vec("quadsim/Hover-v0", num_envs=8, vectorization_mode="vector_entry_point")
+
+:class:`QuadsimEnv` is a thin Gymnasium face on the dm_control environment's task and physics
+(:mod:`quadsim.rl.env`: :class:`~quadsim.rl.env.FaultyHover`, :class:`~quadsim.rl.env.QuadrotorPhysics`,
+:class:`~quadsim.rl.env.PlantSteps`), so every physics step is the loop's
+:class:`quadsim.loop.cycle.Cycle` with the agent's action in the controller slot, held over the
+agent period: the same faults, plant components and sensors as ``quadsim run`` and
+:func:`quadsim.rl.env.make_env` (whose arguments it takes, and checks the same way).
+
+**Spaces.** Observation: Box (16,) float64, ``[state (12,), reference (4,)]``: ``state`` is the
+paper-frame state ``x = [U V W P Q R X Y Z phi theta psi]`` as measured (body FRD velocity [m/s]
+and rates [rad/s], NED position [m], ZYX Euler angles [rad]; the estimate with ``sensors`` other
+than ``ideal``, whose true state is ``info["true_state"]``), ``reference`` is ``[X Y Z psi]``
+(NED [m], [rad]). Action: Box (4,) float64, the rotor commands u [V^2] in rotor order 1-4 within
+the actuators' ctrlrange (``[-u_max, u_max]`` bidirectional, ``[0, u_max]`` unidirectional);
+MuJoCo clamps a value outside it; an action that is not 4 finite numbers is a ValueError before
+the physics moves. One step is :attr:`QuadsimEnv.physics_steps_per_step` physics steps
+(``control_timestep`` / 0.001 s).
+
+**Reward, ends.** Reward ``-||p - r||`` [m], the true position error after the step.
+``terminated`` when the loop's divergence test fails on the true state
+(:func:`quadsim.loop.rollout.divergence_code`: non-finite state, a MuJoCo instability warning,
+position error > 10 m, tilt > 90 deg, the vehicle touching something); ``truncated`` at
+``time_limit``.
+
+**Randomness, per episode, from ``reset(seed=...)``** (Gymnasium's ``np_random``; the same seed
+gives the same episode): with ``onset=(lo, hi)``, a fault onset t0 drawn uniformly from
+``[lo, hi]`` and rounded to the physics step (0.001 s); every fault is shifted by the same
+amount so that the earliest starts at t0 (relative timing and durations kept; the episode's
+specs are ``info["faults"]``); then the initial position offset, uniform in
+``[-initial_offset, initial_offset]`` per NED axis; then the plant components' seed (sensor
+noise, gusts; ``info["seed"]``: the episode's sensing is that of ``quadsim run --seed SEED``).
+
+Registered ids (:func:`register`, run by ``import quadsim`` when gymnasium is installed):
+``quadsim/Hover-v0`` (:func:`make_hover`: hold the hover pose, no fault) and
+``quadsim/FaultRecovery-v0`` (:func:`make_fault_recovery`: :data:`FAULT_RECOVERY_FAULTS` with
+the onset drawn from :data:`FAULT_RECOVERY_ONSET`), each with a ``vector_entry_point``
+(:class:`QuadsimVectorEnv`: N environments stepped one after the other in this process, with
+Gymnasium's next-step autoreset). Keyword arguments of ``gymnasium.make`` go to
+:class:`QuadsimEnv`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+from dm_control.rl.control import PhysicsError, compute_n_steps
+from gymnasium import spaces
+from gymnasium.vector import SyncVectorEnv
+
+from quadsim.errors import ConfigError
+from quadsim.faults import parse_fault
+from quadsim.rl.env import FaultyHover, _faults, _number, make_env
+
+#: FaultRecovery-v0's fault: rotor 1 loses half its effectiveness and reverses (the paper's case (b)).
+FAULT_RECOVERY_FAULTS = ("invert:rotor=1,factor=0.5@2",)
+#: FaultRecovery-v0's onset distribution: uniform on [1, 4] s (of a 10 s episode).
+FAULT_RECOVERY_ONSET = (1.0, 4.0)
+_SEED_BOUND = 2**31 - 1
+
+
+def shifted_faults(specs: Sequence[str], onset: float) -> tuple[str, ...]:
+    """The fault specs moved in time by one amount so that the earliest starts at ``onset`` [s]
+    (relative timing and each fault's end kept)."""
+    if not specs:
+        return ()
+    faults = [parse_fault(s) for s in specs]
+    shift = onset - min(f.start for f in faults)
+    out = []
+    for spec, f in zip(specs, faults, strict=True):
+        head = spec.strip().rsplit("@", 1)[0]
+        when = _time(f.start + shift) + ("" if f.end is None else f"-{_time(f.end + shift)}")
+        out.append(f"{head}@{when}")
+    return tuple(out)
+
+
+def _time(t: float) -> str:
+    return format(round(t, 9), ".12g")
+
+
+def _onset(onset: Any, time_limit: float) -> tuple[float, float] | None:
+    if onset is None:
+        return None
+    if isinstance(onset, str) or not isinstance(onset, Sequence) or len(onset) != 2:
+        raise ConfigError(f"onset must be a pair (lo, hi) of seconds or None, got {onset!r}")
+    lo, hi = (_number("onset", v) for v in onset)
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= time_limit):
+        raise ConfigError(f"onset must be (lo, hi) with 0 <= lo <= hi <= time_limit = {time_limit:g} s, "
+                          f"got {tuple(onset)!r}")
+    return lo, hi
+
+
+class QuadsimEnv(gymnasium.Env):
+    """One vehicle as a ``gymnasium.Env`` (module docstring: spaces, reward, ends, randomness).
+
+    Args:
+        faults: fault specs, e.g. ``["invert:rotor=1,factor=0.5@2"]`` (SpecError if malformed).
+        onset: ``(lo, hi)`` [s]: draw each episode's fault onset uniformly from it (the faults'
+            own start times otherwise).
+        rotor_direction, time_limit, control_timestep, climb, initial_offset, model, plant,
+        plant_params, sensors, sensor_params: as :func:`quadsim.rl.env.make_env`.
+        render_mode: None only (use ``quadsim replay`` on a saved flight to watch one).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, faults: Sequence[str] = (), onset: Sequence[float] | None = None,
+                 rotor_direction: str = "bidirectional", time_limit: float = 10.0,
+                 control_timestep: float = 0.01, climb: float = 0.0, initial_offset: float = 0.1,
+                 model: str | None = None, *, plant: str | None = None,
+                 plant_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (), sensors: str = "ideal",
+                 sensor_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
+                 render_mode: str | None = None):
+        if render_mode is not None:
+            raise ConfigError(f"render_mode must be None (quadsim's environments do not render), got {render_mode!r}")
+        faults = _faults(faults)
+        # make_env checks every argument as the dm_control environment does, and builds the
+        # physics (the vehicle's MjModel) and the first task on it.
+        dm = make_env(faults, rotor_direction, time_limit, control_timestep, climb, initial_offset, model, random=0,
+                      plant=plant, plant_params=plant_params, sensors=sensors, sensor_params=sensor_params)
+        self._physics = dm.physics
+        self._task: FaultyHover = dm.task
+        self._settings = dict(climb=climb, initial_offset=initial_offset, plant=plant, plant_params=plant_params,
+                              sensors=sensors, sensor_params=sensor_params)
+        self.faults = tuple(faults)
+        self.onset = _onset(onset, float(time_limit))
+        if self.onset is not None and not self.faults:
+            raise ConfigError("onset randomises the faults' start; give faults too")
+        self.time_limit = float(time_limit)
+        self.control_timestep = float(control_timestep)
+        #: Physics steps (of the loop's cycle) per environment step.
+        self.physics_steps_per_step = int(compute_n_steps(self.control_timestep, self._physics.timestep()))
+        self._step_limit = self.time_limit / self.control_timestep
+        acts = self._physics.vehicle.actuator_ids
+        rng = self._physics.model.actuator_ctrlrange[acts]
+        self.action_space = spaces.Box(rng[:, 0].copy(), rng[:, 1].copy(), shape=(4,), dtype=np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(16,), dtype=np.float64)
+        key = self._physics.hover_keyframe()
+        #: (4,) the rotor commands of the model's hover keyframe [V^2] (the trim each episode
+        #: starts from; zeros without the keyframe): a baseline for a scripted policy.
+        self.hover_command = (self._physics.model.key_ctrl[key][acts].copy() if key is not None
+                              else np.zeros(4))
+        self._steps = 0
+        self._episode_faults = self.faults
+        self._episode_seed = 0
+        self._needs_reset = True
+
+    # -- the episode -------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        faults = self.faults
+        if self.onset is not None:
+            lo, hi = self.onset
+            h = self._physics.timestep()
+            faults = shifted_faults(self.faults, round(float(rng.uniform(lo, hi)) / h) * h)
+        offset_seed, plant_seed = (int(s) for s in rng.integers(0, _SEED_BOUND, size=2))
+        # The old schedule restores the pristine model before the new one records it as pristine.
+        self._task.schedule.reset()
+        # A task for this episode's faults and seeds, on the plant components built once (as the
+        # dm_control environment keeps one task, and its components, for all its episodes).
+        self._task = FaultyHover(faults, self._physics.vehicle, random=offset_seed, seed=plant_seed,
+                                 components=self._task.built, **self._settings)
+        with self._physics.reset_context():  # as dm_control's Environment.reset
+            self._task.initialize_episode(self._physics)
+        self._episode_faults, self._episode_seed = faults, plant_seed
+        self._steps = 0
+        self._needs_reset = False
+        return self._observation(), self._info()
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step(), and after an episode ends")
+        physics, task = self._physics, self._task
+        task.before_step(action, physics)  # ValueError for a bad action, before anything moves
+        unstable = False
+        try:
+            physics.step(self.physics_steps_per_step)
+        except PhysicsError:  # a MuJoCo warning (dm_control raises it): the episode is lost
+            unstable = True
+        task.after_step(physics)
+        self._steps += 1
+        reward = float(task.get_reward(physics))
+        terminated = unstable or task.get_termination(physics) is not None
+        truncated = not terminated and self._steps >= self._step_limit
+        self._needs_reset = terminated or truncated
+        return self._observation(), reward, bool(terminated), bool(truncated), self._info()
+
+    def _observation(self) -> np.ndarray:
+        obs = self._task.get_observation(self._physics)
+        return np.concatenate([obs["state"], obs["reference"]]).astype(np.float64)
+
+    def _info(self) -> dict[str, Any]:
+        info = {"time": float(self._physics.data.time), "position_error": self._task.position_error(self._physics),
+                "faults": self._episode_faults, "seed": self._episode_seed}
+        if self._task._true_state:  # noqa: SLF001 - the task says whether the state is estimated
+            info["true_state"] = self._physics.paper_state().copy()
+        return info
+
+    def close(self) -> None:
+        self._task.schedule.reset()  # the vehicle's model as it was loaded
+
+
+class QuadsimVectorEnv(SyncVectorEnv):
+    """N :class:`QuadsimEnv` stepped one after the other in this process (Gymnasium's
+    ``SyncVectorEnv``: batched observations (N, 16), actions (N, 4), next-step autoreset).
+
+    :attr:`physics_steps_per_step` is the physics steps each vehicle makes per ``step``; a
+    batched path (all vehicles in one MuJoCo call) is to replace the loop over envs."""
+
+    def __init__(self, num_envs: int, make: Any, **kwargs: Any):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ConfigError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
+        super().__init__([lambda: make(**kwargs) for _ in range(int(num_envs))])
+        self.physics_steps_per_step = self.envs[0].unwrapped.physics_steps_per_step
+
+
+def make_hover(**kwargs: Any) -> QuadsimEnv:
+    """``quadsim/Hover-v0``: hold the hover pose, no fault (unless ``faults`` are given)."""
+    return QuadsimEnv(**kwargs)
+
+
+def make_fault_recovery(**kwargs: Any) -> QuadsimEnv:
+    """``quadsim/FaultRecovery-v0``: :data:`FAULT_RECOVERY_FAULTS` with the onset drawn per
+    episode from :data:`FAULT_RECOVERY_ONSET` (both can be given instead)."""
+    kwargs.setdefault("faults", FAULT_RECOVERY_FAULTS)
+    kwargs.setdefault("onset", FAULT_RECOVERY_ONSET)
+    return QuadsimEnv(**kwargs)
+
+
+def make_hover_vec(num_envs: int = 1, **kwargs: Any) -> QuadsimVectorEnv:
+    return QuadsimVectorEnv(num_envs, make_hover, **kwargs)
+
+
+def make_fault_recovery_vec(num_envs: int = 1, **kwargs: Any) -> QuadsimVectorEnv:
+    return QuadsimVectorEnv(num_envs, make_fault_recovery, **kwargs)
