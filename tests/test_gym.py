@@ -140,3 +140,14 @@ def test_bad_arguments_are_one_line_errors():
 def test_shifted_faults_keep_relative_timing_and_ends():
     assert shifted_faults(["loe:rotor=1,factor=0.5@2-3", "stuck:rotor=2@2.5"], 1.25) == (
         "loe:rotor=1,factor=0.5@1.25-2.25", "stuck:rotor=2@1.75")
+
+
+def test_the_example_flies_a_random_and_a_scripted_policy():
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "gym_random_policy.py"
+    out = subprocess.run([sys.executable, str(example)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert [line.split(":")[0].strip() for line in lines] == ["random", "altitude hold", "vector env"]
+    assert "invert:rotor=1,factor=0.5@1." in lines[0] and lines[2].endswith("all truncated: True")
