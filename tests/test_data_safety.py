@@ -100,7 +100,7 @@ def stub_paper(monkeypatch):
     monkeypatch.setattr(paper, "evaluate_sweep", lambda sweep: [])
     monkeypatch.setattr(paper, "vehicle_claims", lambda summaries, facts: [])
     monkeypatch.setattr(paper, "render_report", lambda *a: "new report\n")
-    monkeypatch.setattr(envelope, "fly", lambda pool, model: Env())
+    monkeypatch.setattr(envelope, "fly", lambda pool, model, on_progress=None: Env())
     monkeypatch.setattr(envelope, "write_figure", lambda env, out: {})
     monkeypatch.setattr(envelope, "summary_keys", lambda env: {})
     monkeypatch.setattr(envelope, "render_section", lambda *a: "")

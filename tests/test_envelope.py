@@ -85,8 +85,18 @@ def short_envelope():
     air_rows = tuple(replace(v, overrides=(*v.overrides, ("climb", 0.0))) for v in envelope_air.VARIANTS
                      if v.label in ("mocap", "wind + turbulence"))
     with local_pool(2) as pool:
-        return envelope.fly(pool, variants=variants, duration=4.0, onset=1.5, claims=False, designs=(),
-                            sensing_air=air_rows, seeds=(0,))
+        res = envelope.fly(pool, variants=variants, duration=4.0, onset=1.5, claims=False, designs=(),
+                           sensing_air=air_rows, seeds=(0,), on_progress=lambda *p: PROGRESS.append(p))
+    return res
+
+
+#: The short envelope's progress calls (done, total).
+PROGRESS: list[tuple[int, int]] = []
+
+
+def test_progress_is_reported_once_per_flight(short_envelope):
+    n = short_envelope.flights
+    assert PROGRESS == [(k, n) for k in range(n + 1)]
 
 
 def test_every_entry_has_exactly_the_contract_keys_and_the_grid_is_complete(short_envelope):

@@ -99,3 +99,59 @@ def test_campaign_progress_lines_quiet_and_the_same_database(tmp_path, capsys):
     assert cli.main(["campaign", str(spec), "--out", str(quiet), "--workers", "1", "--quiet"]) == 0
     assert capsys.readouterr().err == ""
     assert rows_by_key(shown) == rows_by_key(quiet) and len(rows_by_key(shown)) == 4
+
+
+def test_paper_shows_its_stages_and_quiet_prints_nothing(tmp_path, monkeypatch, capsys):
+    """``quadsim paper`` with its flights stubbed: three runs, two sweep flights and four envelope
+    flights land; stderr has a line per run and the stages' lines, and nothing with --quiet."""
+    import contextlib
+    from types import SimpleNamespace
+
+    from quadsim import campaign
+    from quadsim.report import envelope, paper
+
+    class Pool:
+        def map(self, fn, items, chunksize=1):
+            return map(fn, items)
+
+    @contextlib.contextmanager
+    def local_pool(workers):
+        yield Pool()
+
+    def fly_envelope(pool, model, on_progress=None):
+        for done in range(5):
+            on_progress(done, 4)
+        return SimpleNamespace(flights=4, wall_time=0.0)
+
+    runs = [SimpleNamespace(key=f"run{i}", scenario=i) for i in range(3)]
+    monkeypatch.setattr(campaign, "local_pool", local_pool)
+    monkeypatch.setattr(paper, "_vehicle_facts", lambda model: {})
+    monkeypatch.setattr(paper, "paper_runs", lambda model=None: runs)
+    monkeypatch.setattr(paper, "_fly", lambda run: (run.key, {"diverged": False,
+                                                              "max_position_error_after_fault": 0.1}, None))
+    monkeypatch.setattr(paper, "sweep_runs", lambda model: [SimpleNamespace(key=f"s{i}", scenario=10 + i)
+                                                            for i in range(2)])
+    monkeypatch.setattr(paper, "_summary_only", lambda run: (run.key, {}))
+    monkeypatch.setattr(paper, "write_figures", lambda results, out: {})
+    monkeypatch.setattr(paper, "write_sweep_figure", lambda sweep, out: {})
+    for name in ("evaluate_claims", "evaluate_sweep"):
+        monkeypatch.setattr(paper, name, lambda *a: [])
+    monkeypatch.setattr(paper, "vehicle_claims", lambda summaries, facts: [])
+    monkeypatch.setattr(paper, "render_report", lambda *a: "report\n")
+    monkeypatch.setattr(envelope, "fly", fly_envelope)
+    monkeypatch.setattr(envelope, "write_figure", lambda env, out: {})
+    monkeypatch.setattr(envelope, "summary_keys", lambda env: {})
+    monkeypatch.setattr(envelope, "render_section", lambda *a: "")
+
+    assert cli.main(["paper", "--out", str(tmp_path / "shown"), "--workers", "1"]) == 0
+    lines = [re.sub(r", [\d.]+/s, .*", "", s) for s in capsys.readouterr().err.splitlines()]
+    run_lines = [s.split()[0] for s in lines if s.startswith("  ")]
+    assert run_lines == ["run0", "run1", "run2"]
+    stages = [s for s in lines if not s.startswith("  ")]
+    assert stages == [f"paper runs: {k}/3 flights ({round(100 * k / 3)}%)" for k in (1, 2, 3)] + [
+        "paper runs: 3/3 flights (100%)", "paper sweep: 1/2 flights (50%)", "paper sweep: 2/2 flights (100%)",
+        "paper sweep: 2/2 flights (100%)"] + [f"paper envelope: {k}/4 flights ({25 * k}%)" for k in (1, 2, 3, 4)] + [
+        "paper envelope: 4/4 flights (100%)"], lines
+    assert cli.main(["paper", "--out", str(tmp_path / "quiet"), "--workers", "1", "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and "claims reproduced" in captured.out
