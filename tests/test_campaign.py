@@ -587,8 +587,11 @@ def test_a_second_campaign_on_the_same_database_flies_nothing_and_ctrl_c_keeps_w
                 os.killpg(proc.pid, signal.SIGKILL)  # only if an assertion above failed
             except ProcessLookupError:
                 pass
-    err = log_path.read_text()
-    assert err.count("\n") == 1 and "Traceback" not in err, err
+    # stderr is a file: the progress lines of rows flown, if any (docs/campaigns.md), then one line
+    lines = log_path.read_text().splitlines(keepends=True)
+    assert all(line.startswith("campaign: ") and " rows (" in line for line in lines[:-1]), lines
+    err = lines[-1]
+    assert "Traceback" not in "".join(lines), lines
     saved = row_count(db)
     assert f"interrupted; {saved} of {N_ROLLOUTS} rollouts are saved in {db}" in err
     assert saved_before <= saved < N_ROLLOUTS

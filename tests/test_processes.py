@@ -227,7 +227,10 @@ def test_each_ending_signal_stops_a_campaign_with_one_line_and_no_process_left(t
         assert_no_process_left(proc.pid)
     finally:
         kill_session(proc)
-    err = log.read_text()
+    # stderr is a file: the progress lines of rows flown (docs/campaigns.md), then the one line
+    lines = log.read_text().splitlines(keepends=True)
+    assert all(line.startswith("campaign: ") and " rows (" in line for line in lines[:-1]), lines
+    err = lines[-1]
     how = "interrupted" if sig == signal.SIGINT else f"interrupted by {sig.name}"
     assert err == (f"quadsim campaign: {how}; {row_count(db)} of 4 rollouts are saved in {db}; "
                    "rerun the same command to resume\n")

@@ -53,8 +53,8 @@ def test_a_line_every_30_seconds_when_the_rows_are_slow():
     clock.t += 1
     stage.update(2)
     assert out.getvalue() == "paper envelope: 2/1000 flights (0%), 0.07/s, ETA 4 h 09 min\n"
-    stage.close(stopped=True)
-    assert out.getvalue().splitlines()[-1] == "paper envelope: 2/1000 flights (0%), 0.07/s, stopped after 30 s"
+    stage.close(stopped=True)  # an interrupt: the command's own line says so, no final line
+    assert len(out.getvalue().splitlines()) == 1
 
 
 def test_quiet_display_writes_nothing():

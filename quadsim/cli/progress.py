@@ -6,7 +6,8 @@ command line's; library code only calls back (:func:`quadsim.campaign.run_campai
   10 times a second, left on screen when the stage ends.
 - Not on a terminal (a log file, CI, a pipe): a plain line now and then, at every
   :data:`LINE_FRACTION` of the stage or every :data:`LINE_SECONDS` seconds, whichever comes first,
-  and one when the stage ends, e.g. ``campaign: 40/128 rows (31%), 2.5/s, ETA 35 s``. A log gets
+  and one when the stage ends (not when an error or an interrupt ends it: the command's one-line
+  message says that), e.g. ``campaign: 40/128 rows (31%), 2.5/s, ETA 35 s``. A log gets
   a few dozen lines, not a bar's carriage returns.
 - ``--quiet``: nothing.
 
@@ -107,8 +108,9 @@ class Stage:
             print(text, file=self.stream, flush=True)
 
     def close(self, postfix: str | None = None, stopped: bool = False) -> None:
-        """The stage ended (``stopped``: it was stopped by an error or an interrupt): the bar's
-        last state, or the final line (``... done in 12 s`` or ``... stopped after 12 s``)."""
+        """The stage ended: the bar's last state, or the final line (``... done in 12 s``).
+        ``stopped`` (an error or an interrupt ended it): the bar as it was, and no final line,
+        since the command's own one-line message says what happened and what was kept."""
         if self._closed:
             return
         self._closed = True
@@ -116,8 +118,8 @@ class Stage:
             if postfix is not None:
                 self._bar.set_postfix_str(postfix, refresh=False)
             self._bar.close()
-        elif self.mode == "lines":
-            self._line(self._clock(), postfix, final="stopped after" if stopped else "done in")
+        elif self.mode == "lines" and not stopped and self.total > 0:  # nothing to do, nothing said
+            self._line(self._clock(), postfix, final="done in")
 
 
 class ProgressDisplay:
