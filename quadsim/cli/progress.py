@@ -17,7 +17,9 @@ ours because tqdm's own non-terminal output is the bar's text with carriage retu
 
 from __future__ import annotations
 
+import io
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -40,6 +42,14 @@ def _duration(seconds: float) -> str:
     return f"{s // 3600} h {s % 3600 // 60:02d} min"
 
 
+def _columns(stream: TextIO) -> int:
+    """The width of the terminal ``stream`` is on (0 if unknown)."""
+    try:
+        return os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
+        return 0
+
+
 class Stage:
     """The progress of one stage of ``total`` items (rows, flights), shown on ``stream``.
 
@@ -60,8 +70,12 @@ class Stage:
         if mode == "bar":
             from tqdm import tqdm
 
-            self._bar = tqdm(total=self.total, desc=name, unit=unit, file=stream, dynamic_ncols=True,
-                             mininterval=0.1, leave=True)
+            # A terminal that reports no width (a pty without a size, e.g. under `script`) gets
+            # 80 x 24: tqdm draws nothing at width 0, and hides a bar below the last of 0 rows.
+            sized = _columns(stream) > 0
+            self._bar = tqdm(total=self.total, desc=name, unit=unit, file=stream, dynamic_ncols=sized,
+                             ncols=None if sized else 80, nrows=None if sized else 24, mininterval=0.1,
+                             leave=True)
 
     def update(self, done: int, postfix: str | None = None) -> None:
         """``done`` items of the stage are finished (a count, not an increment)."""
