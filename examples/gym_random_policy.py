@@ -40,7 +40,8 @@ def main() -> None:
         env.action_space.seed(0)
         ret, steps, lost, info = episode(env, policy, seed=int(rng.integers(1000)))
         print(f"{name:13s}: {info['faults'][0]:34s} return {ret:8.2f} over {steps} steps "
-              f"({info['time']:.2f} s), {'lost' if lost else 'time limit'}, final error {info['position_error']:.3f} m")
+              f"({info['time']:.2f} s), {'lost' if lost else 'time limit'}, "
+              f"final error {info['position_error']:.3f} m")
     env.close()
 
     envs = gymnasium.make_vec("quadsim/Hover-v0", num_envs=4, vectorization_mode="vector_entry_point",

@@ -36,6 +36,21 @@ def test_import_quadsim_registers_the_ids_without_importing_gymnasium_or_mujoco(
     assert before.stdout.strip() == "quadsim.rl.gym:make_fault_recovery"
 
 
+def test_without_gymnasium_import_quadsim_works_and_installs_no_finder():
+    code = ("import sys\n"
+            "class Block:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'gymnasium' or name.startswith('gymnasium.'):\n"
+            "            raise ImportError('gymnasium is blocked')\n"
+            "sys.meta_path.insert(0, Block())\n"
+            "import quadsim\n"
+            "from quadsim.rl.gym_ids import _RegisterOnImport\n"
+            "print(any(isinstance(f, _RegisterOnImport) for f in sys.meta_path), 'mujoco' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False False"
+
+
 def test_check_env_passes_and_the_spaces_are_the_documented_ones():
     env = gymnasium.make("quadsim/FaultRecovery-v0", time_limit=0.5, onset=(0.1, 0.4))
     with warnings.catch_warnings():

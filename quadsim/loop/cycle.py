@@ -4,10 +4,10 @@ MuJoCo model and data for one control step.
 Every flight in quadsim goes through :class:`Cycle`: ``quadsim run`` and campaigns
 (:class:`quadsim.loop.rollout.Rollout`, whose compiled path fuses the same order into one numba
 call per step, :mod:`quadsim.loop.stepgen`), ``quadsim compare``'s open-loop flights
-(:mod:`quadsim.analysis.open_loop`) and the reinforcement-learning environment
-(:mod:`quadsim.rl.env`). What differs between them is only what fills the controller slot between
-:meth:`Cycle.observe` and :meth:`Cycle.act`: a controller, an open-loop command sequence, or an
-agent's action.
+(:mod:`quadsim.analysis.open_loop`) and the reinforcement-learning environments
+(:mod:`quadsim.rl.env`, and :mod:`quadsim.rl.gym` over it). What differs between them is only
+what fills the controller slot between :meth:`Cycle.observe` and :meth:`Cycle.act`: a
+controller, an open-loop command sequence, or an agent's action.
 
 One control step k at t_k:
 

@@ -129,16 +129,17 @@ class QuadsimEnv(gymnasium.Env):
                  sensor_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (),
                  render_mode: str | None = None):
         if render_mode is not None:
-            raise ConfigError(f"render_mode must be None (quadsim's environments do not render), got {render_mode!r}")
+            raise ConfigError(f"render_mode must be None (quadsim's environments do not render), "
+                              f"got {render_mode!r}")
         faults = _faults(faults)
         # make_env checks every argument as the dm_control environment does, and builds the
         # physics (the vehicle's MjModel) and the first task on it.
-        dm = make_env(faults, rotor_direction, time_limit, control_timestep, climb, initial_offset, model, random=0,
-                      plant=plant, plant_params=plant_params, sensors=sensors, sensor_params=sensor_params)
+        dm = make_env(faults, rotor_direction, time_limit, control_timestep, climb, initial_offset, model,
+                      random=0, plant=plant, plant_params=plant_params, sensors=sensors, sensor_params=sensor_params)
         self._physics = dm.physics
         self._task: FaultyHover = dm.task
-        self._settings = dict(climb=climb, initial_offset=initial_offset, plant=plant, plant_params=plant_params,
-                              sensors=sensors, sensor_params=sensor_params)
+        self._settings = dict(climb=climb, initial_offset=initial_offset, plant=plant,
+                              plant_params=plant_params, sensors=sensors, sensor_params=sensor_params)
         self.faults = tuple(faults)
         self.onset = _onset(onset, float(time_limit))
         if self.onset is not None and not self.faults:
@@ -208,8 +209,8 @@ class QuadsimEnv(gymnasium.Env):
         return np.concatenate([obs["state"], obs["reference"]]).astype(np.float64)
 
     def _info(self) -> dict[str, Any]:
-        info = {"time": float(self._physics.data.time), "position_error": self._task.position_error(self._physics),
-                "faults": self._episode_faults, "seed": self._episode_seed}
+        info = {"time": float(self._physics.data.time),
+                "position_error": self._task.position_error(self._physics), "faults": self._episode_faults, "seed": self._episode_seed}
         if self._task._true_state:  # noqa: SLF001 - the task says whether the state is estimated
             info["true_state"] = self._physics.paper_state().copy()
         return info

@@ -42,9 +42,17 @@ def watch() -> None:
     """Register now if gymnasium is imported already, else when it is; nothing without gymnasium."""
     if "gymnasium" in sys.modules:
         _register_quietly(sys.modules["gymnasium"])
-    elif (not any(isinstance(f, _RegisterOnImport) for f in sys.meta_path)
-          and importlib.util.find_spec("gymnasium") is not None):
+    elif not any(isinstance(f, _RegisterOnImport) for f in sys.meta_path) and _installed():
         sys.meta_path.insert(0, _RegisterOnImport())
+
+
+def _installed() -> bool:
+    """Whether gymnasium can be imported (without importing it); a finder that refuses it
+    counts as absent, so ``import quadsim`` never fails for gymnasium's sake."""
+    try:
+        return importlib.util.find_spec("gymnasium") is not None
+    except (ImportError, ValueError):
+        return False
 
 
 class _RegisterOnImport:
