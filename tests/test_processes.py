@@ -227,7 +227,10 @@ def test_each_ending_signal_stops_a_campaign_with_one_line_and_no_process_left(t
         assert_no_process_left(proc.pid)
     finally:
         kill_session(proc)
-    err = log.read_text()
+    # stderr is a file: the progress lines of rows flown (docs/campaigns.md), then the one line
+    lines = log.read_text().splitlines(keepends=True)
+    assert all(line.startswith("campaign: ") and " rows (" in line for line in lines[:-1]), lines
+    err = lines[-1]
     how = "interrupted" if sig == signal.SIGINT else f"interrupted by {sig.name}"
     assert err == (f"quadsim campaign: {how}; {row_count(db)} of 4 rollouts are saved in {db}; "
                    "rerun the same command to resume\n")
@@ -267,7 +270,8 @@ def test_sigterm_on_paper_ends_it_with_one_line_and_no_process_left(tmp_path):
         kill_session(proc)
     lines = log.read_text().splitlines()
     assert lines[-1] == "quadsim paper: interrupted by SIGTERM", lines
-    assert all(line.startswith("  ") for line in lines[:-1]), lines  # progress lines of runs flown, if any
+    # the lines of runs flown and the stage's progress lines, if any
+    assert all(line.startswith(("  ", "paper runs: ")) for line in lines[:-1]), lines
     assert sorted(p.name for p in tmp_path.iterdir()) == ["stderr.txt"]
 
 
