@@ -417,7 +417,7 @@ def test_an_accepted_check_needs_a_known_key_and_is_not_warned(tmp_path):
 
 
 def test_every_fault_kind_flies_on_a_body_mujoco_would_compile_simple(tmp_path):
-    from quadsim.faults import kinds
+    from quadsim.faults import fault_class, kinds
     from quadsim.loop.rollout import Rollout
     from quadsim.scenario import Scenario
 
@@ -428,7 +428,8 @@ def test_every_fault_kind_flies_on_a_body_mujoco_would_compile_simple(tmp_path):
              "invert-torque": "invert-torque:rotor=1@0.1", "kf": "kf:rotor=1,factor=0.8@0.1",
              "stuck": "stuck:rotor=3@0.1", "com": "com:dx=0.01,dy=0.005@0.1", "mass": "mass:factor=1.2@0.1",
              "wind": "wind:vx=1@0.1", "gust": "gust:intensity=1@0.1"}
-    assert set(specs) == set(kinds())
+    built_in = {k for k in kinds() if fault_class(k).__module__.startswith("quadsim.faults.")}
+    assert set(specs) == built_in  # every built-in kind (plugins loaded by other tests aside)
     for kind, fault in specs.items():
         result = Rollout(Scenario(controller="lqr", faults=(fault,), duration=0.3, model=path)).run()
         assert np.all(np.isfinite(result.x)), kind
