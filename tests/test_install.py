@@ -107,11 +107,13 @@ def test_the_installed_commands_work_from_another_directory(installed, tmp_path)
                            capture_output=True, text=True, cwd=tmp_path, check=True).stdout.split()
     assert all(Path(p).is_relative_to(installed["purelib"]) for p in where), where
 
-    flight = run(installed, "run", "--controller", "mm-l1", "--duration", "0.5", "--fault",
-                 "invert:rotor=1,factor=0.5@0.2", "--json", "--save", "f.rrd", cwd=tmp_path)
+    # lqr: the installed kernels compile from cold here, and the baseline's are the fewest.
+    flight = run(installed, "run", "--controller", "lqr", "--duration", "0.5", "--fault",
+                 "loe:rotor=1,factor=0.8@0.2", "--json", "--save", "f.rrd", cwd=tmp_path)
     assert flight.returncode == 0, flight.stderr
     result = json.loads(flight.stdout)
-    assert result["diverged"] is False and result["final_model"] == 1
+    assert result["diverged"] is False and result["faults"] == ["loe:rotor=1,factor=0.8@0.2"]
+    assert 0 < result["max_position_error_after_fault"] < 0.05
 
     replay = run(installed, "replay", "f.rrd", "--summary", cwd=tmp_path)
     assert replay.returncode == 0, replay.stderr
