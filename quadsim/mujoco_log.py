@@ -88,43 +88,18 @@ def held():  # -> Iterator[list[str]]
             _log(text)
 
 
-class _InstallOnImport:
-    """Finds nothing itself: when ``mujoco`` is imported, it wraps the real loader so that
-    :func:`install` runs right after the module is executed, before anyone can load a model."""
-
-    def find_spec(self, name: str, path: object = None, target: object = None) -> object:
-        if name != "mujoco" or _installed:
-            return None
-        others = [f for f in sys.meta_path if f is not self]
-        for finder in others:
-            find = getattr(finder, "find_spec", None)
-            spec = find(name, path, target) if find is not None else None
-            if spec is not None:
-                if spec.loader is not None and hasattr(spec.loader, "exec_module"):
-                    spec.loader = _Loader(spec.loader)
-                return spec
-        return None
-
-
-class _Loader:
-    def __init__(self, loader: object) -> None:
-        self._loader = loader
-
-    def create_module(self, spec: object) -> object:
-        return self._loader.create_module(spec)
-
-    def exec_module(self, module: object) -> None:
-        self._loader.exec_module(module)
-        with contextlib.suppress(Exception):  # never break the import (plant.py installs it loudly)
-            install(module)
-
-    def __getattr__(self, name: str) -> object:  # get_resource_reader, is_package, ...: the real loader's
-        return getattr(self._loader, name)
+def _install_quietly(module: object) -> None:
+    if _installed:
+        return
+    with contextlib.suppress(Exception):  # never break the import (plant.py installs it loudly)
+        install(module)
 
 
 def watch() -> None:
     """Install the handlers now if ``mujoco`` is imported already, else as soon as it is."""
+    from quadsim.import_hooks import after_import
+
     if "mujoco" in sys.modules:
         install(sys.modules["mujoco"])
-    elif not any(isinstance(f, _InstallOnImport) for f in sys.meta_path):
-        sys.meta_path.insert(0, _InstallOnImport())
+    else:
+        after_import("mujoco", _install_quietly)

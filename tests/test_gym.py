@@ -44,8 +44,9 @@ def test_without_gymnasium_import_quadsim_works_and_installs_no_finder():
             "            raise ImportError('gymnasium is blocked')\n"
             "sys.meta_path.insert(0, Block())\n"
             "import quadsim\n"
-            "from quadsim.rl.gym_ids import _RegisterOnImport\n"
-            "print(any(isinstance(f, _RegisterOnImport) for f in sys.meta_path), 'mujoco' in sys.modules)\n")
+            "from quadsim.import_hooks import AfterImport\n"
+            "print(any(isinstance(f, AfterImport) and f.name == 'gymnasium' for f in sys.meta_path),\n"
+            "      'mujoco' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False False"
