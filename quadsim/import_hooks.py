@@ -1,6 +1,7 @@
 """Run a function right after a module is imported, without importing it: how ``import quadsim``
-stays cheap while MuJoCo's log handlers (:mod:`quadsim.mujoco_log`) and the Gymnasium ids
-(:mod:`quadsim.rl.gym_ids`) are in place before anyone uses those libraries.
+stays cheap while MuJoCo's log handlers (:mod:`quadsim.mujoco_log`), the numba cache's repair
+(:mod:`quadsim.loop.numba_cache`) and the Gymnasium ids (:mod:`quadsim.rl.gym_ids`) are in
+place before anyone uses those libraries.
 
 :func:`after_import` calls ``callback(module)`` at once if the module is imported already, else
 puts a finder on ``sys.meta_path`` that finds nothing itself: when the module is imported, it

@@ -19,7 +19,6 @@ one half-written: a file that does not unpickle is damaged, not busy.
 
 from __future__ import annotations
 
-import importlib.machinery
 import importlib.util
 import os
 import stat
@@ -163,29 +162,6 @@ def _patch(caching) -> None:
     cls._quadsim_heals = True
 
 
-class _PatchOnImport:
-    """A ``sys.meta_path`` finder that patches ``numba.core.caching`` as soon as numba imports it
-    (numba stays unimported until a command needs it)."""
-
-    name = "numba.core.caching"
-
-    def find_spec(self, fullname, path, target=None):
-        if fullname != self.name:
-            return None
-        spec = importlib.machinery.PathFinder.find_spec(fullname, path)
-        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
-            return spec
-        loader = spec.loader
-        exec_module = loader.exec_module
-
-        def exec_and_patch(module):
-            exec_module(module)
-            _patch(module)
-
-        loader.exec_module = exec_and_patch
-        return spec
-
-
 def heal_unreadable_entries() -> None:
     """From now on, a numba cache entry that cannot be read is discarded (one note on stderr)
     and compiled afresh, instead of failing the kernel's first call in every process. Cheap, and
@@ -193,8 +169,6 @@ def heal_unreadable_entries() -> None:
     if _healing["installed"]:
         return
     _healing["installed"] = True
-    caching = sys.modules.get(_PatchOnImport.name)
-    if caching is not None:
-        _patch(caching)
-    else:
-        sys.meta_path.insert(0, _PatchOnImport())
+    from quadsim.import_hooks import after_import
+
+    after_import("numba.core.caching", _patch)
