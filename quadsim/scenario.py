@@ -107,7 +107,8 @@ class Scenario:
     plugins: tuple[str, ...] = ()
     timestep: float | None = _flag(None, "physics step [s] (default the model file's)", metavar="S")
     plant: str | None = _flag(None, "plant preset: paper (the ideal actuator) | realistic (motor, delay, rotor "
-                                    "inertia); default the model file's own (the X-pro's: paper)", metavar="PRESET")
+                                    "inertia) | light (paper, Euler integrator, contacts off while airborne); "
+                                    "default the model file's own (the X-pro's: paper)", metavar="PRESET")
     plant_params: tuple[tuple[str, Any], ...] = ()
     sensors: str = _flag("ideal", "sensing preset (ideal = the true state)", metavar="PRESET")
     sensor_params: tuple[tuple[str, Any], ...] = ()

@@ -429,7 +429,8 @@ def test_presets(vehicle):
     assert realistic.has_motor and realistic.tau_down >= realistic.tau_up > 0
     assert realistic.delay_steps(vehicle.model.opt.timestep) >= 0  # a whole number of the file's steps
     assert realistic.has_rotor_inertia and realistic.rotor_speed_constant > 0
-    assert set(PRESETS) == {"paper", "realistic"}
+    assert set(PRESETS) == {"paper", "realistic", "light"}
+    assert PRESETS["light"] == paper  # its lighter physics is quadsim.plant.light's, its actuator the paper's
 
 
 def test_motor_tau_sets_both_and_explicit_ones_win():

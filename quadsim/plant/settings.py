@@ -15,7 +15,8 @@ Resolution (:func:`resolve_plant_settings`), lowest to highest precedence: every
 ideal plant), the model file's numerics, a named preset (``paper`` is all zero, the paper's plant;
 ``realistic`` is the flown vehicle's own motor: its file's ``realistic_KEY`` numerics, else an
 estimate from its size, :mod:`quadsim.vehicle.motor_estimate`; :data:`PRESETS` holds the X-pro's,
-values and sources in ``assets/draganfly_xpro/README.md``), then explicit overrides. Within one layer,
+values and sources in ``assets/draganfly_xpro/README.md``; ``light`` is the paper's actuator on
+the lighter physics of :mod:`quadsim.plant.light`), then explicit overrides. Within one layer,
 ``motor_tau`` sets both ``motor_tau_up`` and ``motor_tau_down``, and an explicit ``motor_tau_up`` or
 ``motor_tau_down`` of the same layer wins over it. The motor law itself is in :mod:`quadsim.plant.motor`.
 """
@@ -220,6 +221,10 @@ PRESETS: dict[str, PlantSettings] = {
                            rotor_speed_constant=0.0),
     "realistic": PlantSettings(motor_tau_up=0.060, motor_tau_down=0.120, delay=0.002, rotor_inertia=6.0e-4,
                                rotor_speed_constant=22.4),
+    # The lighter plant for bulk learning: the paper's ideal actuator here; its integrator (Euler)
+    # and contacts (off while airborne) are the keys of quadsim.plant.light, which reads the name.
+    "light": PlantSettings(motor_tau_up=0.0, motor_tau_down=0.0, delay=0.0, rotor_inertia=0.0,
+                           rotor_speed_constant=0.0),
 }
 
 
