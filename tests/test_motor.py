@@ -409,7 +409,7 @@ def test_delay_must_be_whole_physics_steps():
 def test_unknown_preset_and_key():
     with pytest.raises(ConfigError) as err:
         preset("racing")
-    assert str(err.value) == "unknown plant preset 'racing'; choose one of paper, realistic"
+    assert str(err.value) == "unknown plant preset 'racing'; choose one of paper, realistic, light"
     with pytest.raises(ConfigError, match="unknown plant preset 'racing'"):
         resolve_plant_settings(preset_name="racing")
     with pytest.raises(ConfigError, match="unknown plant setting 'motr_tau'"):

@@ -40,7 +40,11 @@ Two checks, both computed from the vehicle parameters read from the MJCF model:
    is linearised exactly by central differences of :func:`quadsim.frames.mujoco_to_paper`
    composed with ``mj_integratePos``.
 
-3. **Air, per effect** (``--air``, ``--density``, ``--rotor-drag``, ``--wind``; :mod:`quadsim.plant.air`).
+3. **The lighter plant** (``--light``; :mod:`quadsim.analysis.compare_light`): MuJoCo's Euler
+   integrator against the file's on the same sequence (open loop), and one controller flown on
+   both plants (closed loop), position and attitude differences over time.
+
+4. **Air, per effect** (``--air``, ``--density``, ``--rotor-drag``, ``--wind``; :mod:`quadsim.plant.air`).
    The same command sequence is flown through the plant with one air effect at a time: body
    drag (MuJoCo's fluid model at the density, still air), rotor drag (the H-force kernel, still
    air, no fluid model) and wind (both drags, a steady wind). Each is compared (i) with the
@@ -216,7 +220,7 @@ def compare(
     vehicle: Vehicle | None = None, seed: int = 0, duration: float = 5.0, *, keep_series: bool = False,
     timestep: float | None = None, integrator: str | None = None, plant: str | None = None,
     plant_params: Mapping[str, Any] | None = None,
-    air: AirCase | None = None,
+    air: AirCase | None = None, light: bool = False, light_controller: str | None = None,
 ) -> dict[str, Any]:
     """Compare the MuJoCo plant with the analytic model (Eqs. 5-8) of the same vehicle.
 
@@ -232,6 +236,9 @@ def compare(
             resolved over the model file's numerics (:func:`quadsim.plant.settings.resolve_plant_settings`).
         air: also fly the sequence in this air, one effect at a time (:func:`air_effects`),
             reported under ``"air"``.
+        light: also compare the lighter plant (:mod:`quadsim.plant.light`) with this one, open
+            loop on the same sequence and closed loop under ``light_controller`` (default mm-l1),
+            reported under ``"light"`` (:mod:`quadsim.analysis.compare_light`).
 
     Returns:
         A JSON-ready dict: ``max_position_difference`` [m], ``max_attitude_difference`` [rad]
@@ -342,6 +349,14 @@ def compare(
     }
     if air is not None:
         out["air"] = air_effects(vehicle, u, flown["x_analytic"], air, timestep, integrator)
+    if light:
+        from quadsim.analysis import compare_light
+
+        out["light"] = {
+            "open_loop": compare_light.open_loop(vehicle, u, flown["x_plant"], timestep, seed),
+            "closed_loop": compare_light.closed_loop(vehicle, float(duration),
+                                                     light_controller or compare_light.CONTROLLER, timestep),
+        }
     if keep_series:
         out["series"] = {"t": flown["t"], "u": u, **res, "with_motor_position": motor_res["position"],
                          "effect_position": effect_position, "ctrl": with_motor["ctrl"]}

@@ -36,6 +36,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--air", action="store_true",
                         help="also compare in air, per effect (body drag, rotor drag, wind); defaults: "
                              "density 1.204 kg/m^3, the X-pro's rotor drag, 3 m/s wind from the north")
+    parser.add_argument("--light", action="store_true",
+                        help="also compare the light plant (Euler, contacts off while airborne) with this one: "
+                             "open loop on the same commands and closed loop under --controller (default mm-l1, the "
+                             "paper's case (b) fault at 60 %% of --duration)")
     parser.add_argument("--density", type=float, metavar="RHO", help="air density [kg/m^3] of the air check")
     parser.add_argument("--rotor-drag", type=float, metavar="KD", dest="rotor_drag",
                         help="rotor-drag coefficient at hover speed [N per m/s] of the air check")
@@ -45,7 +49,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "open loop through the analytic model and the hover linearisation, per speed and tilt "
                              "(e.g. circle:radius=2,speed=2; docs/references.md)")
     parser.add_argument("--controller", default=None,
-                        help="controller flying --reference (default lqr)")
+                        help="controller flying --reference (default lqr) and the --light closed loop (default mm-l1)")
     parser.add_argument("--horizon", type=float, metavar="S",
                         help="open-loop window of the --reference check [s] (default 0.5)")
     parser.add_argument("--window-step", type=float, metavar="S", dest="window_step",
@@ -129,6 +133,10 @@ def format_text(r: dict[str, Any]) -> str:
                          f"{d['max_position_difference']:.3e} m, attitude {d['max_attitude_difference']:.3e} rad; "
                          f"drag-free: position {f['max_position_difference']:.3e} m, attitude "
                          f"{f['max_attitude_difference']:.3e} rad")
+    if "light" in r:
+        from quadsim.analysis.compare_light import light_lines
+
+        lines += light_lines(r["light"])
     if "reference" in r:
         lines += reference_lines(r["reference"])
     if r["plant_unstable"]:
@@ -184,11 +192,17 @@ def main(args: argparse.Namespace) -> int:
     case = air_case(args)
     along = {k: getattr(args, k) for k in ("controller", "horizon", "window_step", "bins")
              if getattr(args, k) is not None}
-    if along and args.reference is None:
+    if along and args.reference is None and not (args.light and set(along) == {"controller"}):
         flag = "--" + next(iter(along)).replace("_", "-")
         raise ConfigError(f"{flag} needs --reference (it sets the check along a reference)")
     if args.bins is not None and args.bins < 1:
         raise ConfigError(f"--bins must be an integer >= 1, got {args.bins}")
+    if args.controller is not None:
+        from quadsim import controllers
+
+        if args.controller not in controllers.registered():
+            raise ConfigError(f"unknown controller {args.controller!r}; choose one of "
+                              f"{', '.join(controllers.registered())}")
     vehicle = load_vehicle(args.model)
     print_warnings("compare", vehicle.warnings)
     reference = None
@@ -202,7 +216,8 @@ def main(args: argparse.Namespace) -> int:
                                                                                     compare_reference.STEP))
     result = compare(vehicle, seed=args.seed, duration=args.duration, keep_series=plot_path is not None,
                      timestep=args.timestep, integrator=args.integrator, plant=args.plant,
-                     plant_params={"motor_tau": args.motor_tau, "delay": args.delay}, air=case)
+                     plant_params={"motor_tau": args.motor_tau, "delay": args.delay}, air=case,
+                     light=args.light, light_controller=args.controller)
     if reference is not None:
         result["reference"] = compare_reference.fly(
             reference, along.get("horizon", compare_reference.HORIZON),
