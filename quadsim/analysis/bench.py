@@ -22,6 +22,10 @@ entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim 
                        (:mod:`quadsim.batch`) and one after another, N in :data:`BATCH_SIZES`:
                        drone-steps/s and the ratio of a drone-step to the floor
                        (:func:`batched_throughput`)
+``light``              the light plant (Euler, contacts off while airborne): drone-steps/s with lqr,
+                       mm-l1 and bare, in one process and in two at once, beside the issue's 0.7 M
+                       target and crazyflow's figure; and bare ``mj_step`` RK4 vs Euler, contacts
+                       on vs off, which bound it (:func:`light_throughput`)
 ``mm-l1+rerun``        a 30 s mm-l1 flight plus saving it to an .rrd file (every control step),
                        in 5 rounds after the others (3 with ``--quick``), each between two floors;
                        ``rerun.save_overhead`` is the median of save time / flight time
@@ -285,6 +289,108 @@ def batched_throughput(sizes=BATCH_SIZES, steps: int = 2000, rounds: int = 3, co
     }
 
 
+#: The issue's target for the light plant [drone-steps/s on this machine's cores], and
+#: crazyflow's figure beside it (JAX, its own analytic dynamics, 1024 worlds on 2 cores).
+LIGHT_TARGET = 7.0e5
+CRAZYFLOW_DRONE_STEPS = (7.0e5, 1.1e6)
+#: The bare steps of :func:`light_throughput`: integrator and whether contacts are disabled.
+LIGHT_FLOORS = {"rk4": ("rk4", False), "rk4_no_contacts": ("rk4", True), "euler": ("euler", False),
+                "euler_no_contacts": ("euler", True)}
+#: ... and the last one again with every step in one ``mj_step(m, d, n)`` call: MuJoCo's C alone.
+LIGHT_C_FLOOR = "euler_no_contacts_in_c"
+
+
+def _bare_us(model: mujoco.MjModel, integrator: str, no_contacts: bool, steps: int, in_c: bool = False) -> float:
+    """:func:`_floor_us` on a copy of ``model`` with the given integrator and contact flag;
+    ``in_c``: all steps in one ``mj_step(model, data, steps)`` call (no Python between steps)."""
+    import copy
+
+    from quadsim.plant.physics import INTEGRATORS
+
+    m = copy.copy(model)
+    m.opt.integrator = INTEGRATORS[integrator]
+    if no_contacts:
+        m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    if not in_c:
+        return _floor_us(m, steps)
+    data = mujoco.MjData(m)
+    key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "hover")
+    if key >= 0:
+        mujoco.mj_resetDataKeyframe(m, data, key)
+    started = time.perf_counter()
+    mujoco.mj_step(m, data, steps)
+    return (time.perf_counter() - started) / steps * 1e6
+
+
+def _light_flights(controllers: Sequence[str], steps: int, rounds: int) -> dict[str, Any]:
+    """In this process: each controller on the light plant, one warm flight then ``rounds``
+    timed ones of ``steps`` control steps, and the light plant's bare step; drone-steps/s
+    (medians) and the wall-clock window [start, end] (time.time()) the timed part took."""
+    from quadsim.loop.rollout import Rollout
+    from quadsim.scenario import Scenario
+
+    rollouts = {c: Rollout(Scenario(controller=c, duration=steps / 1000.0, plant="light")) for c in controllers}
+    for r in rollouts.values():
+        r.run()
+    model = next(iter(rollouts.values())).plant.model
+    rates: dict[str, list[float]] = {c: [] for c in (*controllers, "bare")}
+    start = time.time()
+    for _ in range(rounds):
+        for c, r in rollouts.items():
+            rates[c].append(1e6 / _flight_us(r))
+        rates["bare"].append(1e6 / _bare_us(model, "euler", True, steps))
+    return {"drone_steps_per_second": {c: statistics.median(v) for c, v in rates.items()},
+            "window": [start, time.time()]}
+
+
+def light_throughput(steps: int = 10000, rounds: int = 3, workers: int = 2,
+                     controllers: Sequence[str] = ("lqr", "mm-l1"), floor_model: mujoco.MjModel | None = None
+                     ) -> dict[str, Any]:
+    """Drone-steps per second of the light plant (``plant = "light"``: Euler, contacts off while
+    airborne; :mod:`quadsim.plant.light`) with each of ``controllers`` and bare (``mj_step`` in a
+    Python loop on the light model, nothing else), in this process and in ``workers`` processes
+    at once (:func:`quadsim.campaign.local_pool`; the aggregate is the sum of the workers'
+    rates, and ``overlap`` the fraction of the timed windows they shared), beside the issue's
+    target :data:`LIGHT_TARGET` and crazyflow's figure; and what bounds it: the bare ``mj_step``
+    of the X-pro with RK4 or Euler, contacts on or disabled (:data:`LIGHT_FLOORS`, interleaved
+    rounds, medians, [us/step] and as a fraction of RK4's; the last also as one ``mj_step(m, d,
+    n)`` call, MuJoCo's C alone), and the ceilings they give ``workers`` cores. A drone-step is one
+    control step of one vehicle (one physics step of the X-pro)."""
+    from quadsim.campaign import local_pool
+
+    model = floor_model
+    if model is None:
+        from quadsim.vehicle.model import load_vehicle
+
+        model = load_vehicle().model
+    bare: dict[str, list[float]] = {k: [] for k in (*LIGHT_FLOORS, LIGHT_C_FLOOR)}
+    for _ in range(rounds):
+        for name, (integrator, off) in LIGHT_FLOORS.items():
+            bare[name].append(_bare_us(model, integrator, off, steps))
+        bare[LIGHT_C_FLOOR].append(_bare_us(model, "euler", True, steps, in_c=True))
+    floors = {k: statistics.median(v) for k, v in bare.items()}
+    single = _light_flights(controllers, steps, rounds)
+    with local_pool(workers) as ex:
+        parts = list(ex.map(_light_flights, [tuple(controllers)] * workers, [steps] * workers, [rounds] * workers))
+    starts, ends = [p["window"][0] for p in parts], [p["window"][1] for p in parts]
+    shared = max(0.0, min(ends) - max(starts)) / max(1e-9, max(ends) - min(starts))
+    names = [*controllers, "bare"]
+    together = {c: sum(p["drone_steps_per_second"][c] for p in parts) for c in names}
+    best = max(together.values())
+    return {
+        "plant": "light", "steps": steps, "rounds": rounds, "workers": workers,
+        "single_process": single["drone_steps_per_second"],
+        "processes": together, "overlap": shared,
+        "mj_step_us": floors,
+        "mj_step_vs_rk4": {k: v / floors["rk4"] for k, v in floors.items()},
+        "target_drone_steps_per_second": LIGHT_TARGET,
+        "crazyflow_drone_steps_per_second": list(CRAZYFLOW_DRONE_STEPS),
+        "target_met": bool(best >= LIGHT_TARGET),
+        "ceiling_drone_steps_per_second": workers * 1e6 / floors["euler_no_contacts"],
+        "ceiling_in_c_drone_steps_per_second": workers * 1e6 / floors[LIGHT_C_FLOOR],
+    }
+
+
 #: The most control steps per timed flight and interleaved rounds: each of some twenty entries
 #: flies steps x rounds steps (plus its floor), so 10^6 x 100 is already days of one core.
 MAX_STEPS = 10**6
@@ -293,7 +399,7 @@ MAX_ROUNDS = 100
 
 def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: bool = True,
             campaign_n: int = 24, rerun_duration: float = 30.0, rerun_rounds: int = 5,
-            fresh_processes: bool = False, batched: bool = True,
+            fresh_processes: bool = False, batched: bool = True, light: bool = True,
             batch_sizes: tuple[int, ...] = BATCH_SIZES,
             controller_names: Sequence[str] | None = None) -> dict[str, Any]:
     """All figures of the bench as a dict (see the module docstring); ``fresh_processes`` adds
@@ -408,6 +514,9 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     if batched:
         out["batched"] = batched_throughput(batch_sizes, steps=min(steps, 2000), rounds=min(rounds, 3),
                                             floor_model=floor_model)
+    if light:
+        out["light"] = light_throughput(steps, rounds=min(rounds, 3), workers=min(2, os.cpu_count() or 1),
+                                        floor_model=floor_model)
     if campaign:
         # 6 s flights: each rollout is ~75 ms of work, so the figure measures the pool and
         # not the fixed cost of starting and collecting a 25 ms one.

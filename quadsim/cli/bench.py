@@ -53,6 +53,20 @@ def format_table(fig: dict[str, Any]) -> str:
         per = ", ".join(f"N={n}: {b['drone_steps_per_second'][n]:.3g}/s (x{b['ratio'][n]:.2f}; one after another "
                         f"{b['sequential_drone_steps_per_second'][n]:.3g}/s)" for n in b["drone_steps_per_second"])
         lines.append(f"batched {b['controller']} flights, drone-steps per second: {per}")
+    if "light" in fig:
+        lt = fig["light"]
+        fl = lt["mj_step_us"]
+        one = ", ".join(f"{c} {v:.3g}" for c, v in lt["single_process"].items())
+        many = ", ".join(f"{c} {v:.3g}" for c, v in lt["processes"].items())
+        lines.append(f"light plant, drone-steps per second: one process {one}; {lt['workers']} processes {many} "
+                     f"(target {lt['target_drone_steps_per_second']:.3g}: {'met' if lt['target_met'] else 'NOT met'}; "
+                     f"crazyflow {lt['crazyflow_drone_steps_per_second'][0]:.2g}-"
+                     f"{lt['crazyflow_drone_steps_per_second'][1]:.2g})")
+        lines.append(f"bare mj_step [us]: rk4 {fl['rk4']:.2f}, rk4 no contacts {fl['rk4_no_contacts']:.2f}, euler "
+                     f"{fl['euler']:.2f}, euler no contacts {fl['euler_no_contacts']:.2f} (in one C call "
+                     f"{fl['euler_no_contacts_in_c']:.2f}): ceiling on {lt['workers']} cores "
+                     f"{lt['ceiling_drone_steps_per_second']:.3g} drone-steps/s "
+                     f"({lt['ceiling_in_c_drone_steps_per_second']:.3g} in C)")
     if "campaign" in fig:
         c = fig["campaign"]
         lines.append(f"campaign: {c['rollouts']} rollouts, {c['workers']} workers: speedup {c['speedup']:.2f}, "
