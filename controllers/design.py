@@ -179,14 +179,48 @@ def make_design(
     if not np.isfinite(dt) or dt <= 0:
         raise ConfigError(f"control period must be positive, got {dt}")
     a, b = model.linearise()
+    weights = (LQR_Q if lqr_q is None else lqr_q, input_weight(model) if lqr_r is None else lqr_r,
+               np.eye(12) if q_lyap is None else q_lyap)
+    key = _design_key(a, b, model.trim(), model.params.ctrl_range, command_unit(model), float(dt), *weights)
+    made = _DESIGNS.get(key)
+    if made is None:
+        made = _make_design(model, a, b, float(dt), *weights)
+        if len(_DESIGNS) >= _DESIGN_CACHE_SIZE:
+            _DESIGNS.pop(next(iter(_DESIGNS)))
+        _DESIGNS[key] = made
+    # A copy of every array: a caller may edit its design without touching the next one's.
+    return Design(**{f: (v.copy() if isinstance(v, np.ndarray) else v) for f, v in vars(made).items()})
+
+
+#: Designs made in this process, by everything they are computed from (:func:`_design_key`): a
+#: campaign worker flies hundreds of rows of one vehicle, and the CARE, Lyapunov equation and
+#: matrix exponential of each (tens of ms) would be the same bytes every time.
+_DESIGNS: dict[bytes, Design] = {}
+_DESIGN_CACHE_SIZE = 32
+
+
+def _design_key(*parts) -> bytes:
+    """The bytes of every input of a design (arrays with their shape and dtype)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for part in parts:
+        arr = np.ascontiguousarray(part, dtype=float)
+        h.update(repr(arr.shape).encode())
+        h.update(arr.tobytes())
+    return h.digest()
+
+
+def _make_design(model: AnalyticModel, a: np.ndarray, b: np.ndarray, dt: float, lqr_q: np.ndarray,
+                 lqr_r: np.ndarray, q: np.ndarray) -> Design:
+    """:func:`make_design`'s computation, given the linearisation (a, b) and the weights."""
     c = output_matrix()
-    gain = lqr(a, b, LQR_Q if lqr_q is None else lqr_q, input_weight(model) if lqr_r is None else lqr_r)
+    gain = lqr(a, b, lqr_q, lqr_r)
     k_l = -np.asarray(gain)
     a_m = a + b @ k_l
     if np.max(np.linalg.eigvals(a_m).real) >= 0:
         raise ConfigError("A_m = A + B K_l is not Hurwitz; check the LQR weights")
     k_g = -np.linalg.inv(c @ np.linalg.solve(a_m, b))
-    q = np.eye(12) if q_lyap is None else q_lyap
     p = np.asarray(lyap(a_m.T, q))
     p = 0.5 * (p + p.T)
     b_u = scipy.linalg.null_space(b.T)

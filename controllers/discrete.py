@@ -41,13 +41,25 @@ from quadsim.controllers.design import Design
 
 def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """The zero-order-hold discretisation over ``dt`` [s] of x' = A x + B u: (A_d, B_d), from
-    the matrix exponential of [[A, B], [0, 0]] dt."""
+    the matrix exponential of [[A, B], [0, 0]] dt (remembered in this process by the bytes of
+    A, B and dt: every flight of a campaign checks the same sampled loops; copies returned)."""
     n, m = b.shape
     aug = np.zeros((n + m, n + m))
     aug[:n, :n] = a * dt
     aug[:n, n:] = b * dt
-    e = scipy.linalg.expm(aug)
-    return e[:n, :n], e[:n, n:]
+    key = (aug.shape, aug.tobytes())
+    e = _ZOH.get(key)
+    if e is None:
+        e = scipy.linalg.expm(aug)
+        if len(_ZOH) >= _ZOH_CACHE_SIZE:
+            _ZOH.pop(next(iter(_ZOH)))
+        _ZOH[key] = e
+    return e[:n, :n].copy(), e[:n, n:].copy()
+
+
+#: Matrix exponentials of :func:`zoh`, by the bytes of the augmented matrix (oldest dropped first).
+_ZOH: dict[tuple, np.ndarray] = {}
+_ZOH_CACHE_SIZE = 64
 
 
 def adaptation_gains(design: Design, gamma: float, x0: np.ndarray | None = None) -> np.ndarray:

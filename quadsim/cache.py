@@ -92,6 +92,19 @@ def _digest(kind: str, name: str, version: str, inputs) -> str:
     return h.hexdigest()
 
 
+#: Entries :func:`remember` read or computed in this process (copies), by directory and digest: a
+#: campaign worker asks for the same hover LP at the end of every flight, and reading its file
+#: each time cost a few ms a row. The oldest are dropped first beyond :data:`_MEMO_SIZE`.
+_MEMO: dict[tuple[str, str], list[np.ndarray]] = {}
+_MEMO_SIZE = 256
+
+
+def _hold(memo: tuple[str, str], out: Sequence[np.ndarray]) -> None:
+    if len(_MEMO) >= _MEMO_SIZE:
+        _MEMO.pop(next(iter(_MEMO)))
+    _MEMO[memo] = [np.array(a, copy=True) for a in out]
+
+
 def remember(kind: str, name: str, version: str, inputs: Sequence,
              compute: Callable[[], Sequence[np.ndarray]]) -> list[np.ndarray]:
     """``compute()``'s arrays, read from ``cache_dir(kind)`` if they were computed before for
@@ -99,19 +112,28 @@ def remember(kind: str, name: str, version: str, inputs: Sequence,
     by dtype, shape and exact bytes; floats by their hex; None; other values by repr), else
     computed and stored. What is read back is what was computed, to the bit (``.npz``, no
     pickles). ``compute`` must be a pure function of the inputs. An entry that cannot be read
-    is computed again, and one that cannot be written is not kept: neither is an error."""
+    is computed again, and one that cannot be written is not kept: neither is an error. Within
+    a process an entry is read once (then held in memory, :data:`_MEMO`; copies returned)."""
+    digest = _digest(kind, name, version, inputs)
     try:
         directory = cache_dir(kind)
     except ConfigError:
         directory = None
-    path = None if directory is None else directory / f"{_digest(kind, name, version, inputs)}.npz"
+    memo = (str(directory), digest)
+    held = _MEMO.get(memo)
+    if held is not None:  # read or computed before in this process: no file read
+        return [a.copy() for a in held]
+    path = None if directory is None else directory / f"{digest}.npz"
     if path is not None:
         try:
             with np.load(path, allow_pickle=False) as entry:
-                return [entry[f"out{i}"] for i in range(len(entry.files))]
+                out = [entry[f"out{i}"] for i in range(len(entry.files))]
+            _hold(memo, out)
+            return out
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass
     out = [np.asarray(a) for a in compute()]
+    _hold(memo, out)
     if path is not None:
         tmp = None
         try:

@@ -252,6 +252,17 @@ def local_pool(workers: int) -> cf.ProcessPoolExecutor:
     ignores them (:func:`_worker_start`) but for a SIGTERM from the owner itself
     (:func:`stop_pool`, or the pool ending its workers when one has died). Every process of the
     pool ends with its owner, however the owner ends (SIGKILL included)."""
+    ctx = start_forkserver()
+    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_start,
+                                  initargs=(os.getpid(), _start_time(os.getpid())))
+
+
+def start_forkserver():
+    """Start the forkserver of :func:`local_pool` (idempotent) and return its multiprocessing
+    context. The server is a fresh interpreter that imports quadsim (seconds); the command line
+    calls this before it checks the spec, so that import runs beside the check instead of after
+    it (measured: the first row of a campaign arrives that much sooner). A server started for a
+    spec that is then refused ends with its owner; it writes nothing."""
     import multiprocessing
     from multiprocessing import forkserver, resource_tracker
 
@@ -271,8 +282,7 @@ def local_pool(workers: int) -> cf.ProcessPoolExecutor:
         resource_tracker.ensure_running()
         block_again()
         forkserver.ensure_running()
-    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_start,
-                                  initargs=(os.getpid(), _start_time(os.getpid())))
+    return ctx
 
 
 @contextlib.contextmanager

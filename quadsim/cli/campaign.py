@@ -134,6 +134,10 @@ def main(args: argparse.Namespace) -> int:
         check_writable_file(Path(args.out), f"--out {args.out}")  # may exist: a campaign resumes
         if outputs.claimed_by(Path(args.out)) is not None:
             raise ConfigError(f"--out {args.out} and {outputs.claimed_by(Path(args.out))} name the same file")
+        if args.executor is None:  # the workers' server imports quadsim while the spec is checked
+            from quadsim.campaign.executors import start_forkserver
+
+            start_forkserver()
         spec = load_campaign(args.spec, plugins=args.plugin or ())  # everything is validated before the database or a pool exists
         _check_pair(pair, _axes_of(c.axes for c in spec.configurations), args.spec)
         done = check_database(args.out, args.allow_other_tables)  # a file that is not a campaign's is refused
