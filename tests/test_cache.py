@@ -219,3 +219,25 @@ def test_a_run_does_not_import_python_control_matplotlib_or_dask(tmp_path):
                           capture_output=True, text=True, timeout=HANG_GUARD_S, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "HEAVY []" in proc.stderr, proc.stderr[-2000:]
+
+
+def test_a_design_is_made_once_per_process_and_handed_out_as_copies():
+    from quadsim.controllers import design as d
+    from quadsim.controllers import discrete
+    from quadsim.vehicle.analytic import AnalyticModel
+    from quadsim.vehicle.model import load_vehicle
+
+    model = AnalyticModel(load_vehicle().params)
+    d._DESIGNS.clear()
+    fresh = d.make_design(model, 1e-3)
+    again = d.make_design(model, 1e-3)  # from the process's memory
+    for name, value in vars(fresh).items():
+        if isinstance(value, np.ndarray):
+            assert value.tobytes() == getattr(again, name).tobytes(), name
+            assert value is not getattr(again, name), name
+    again.k_l[:] = 0.0  # one caller's edit is not the next design's
+    assert d.make_design(model, 1e-3).k_l.tobytes() == fresh.k_l.tobytes()
+    assert d.make_design(model, 2e-3).phi.tobytes() != fresh.phi.tobytes()  # another period, another design
+    a, b = discrete.zoh(fresh.a_m, fresh.b, 1e-3)
+    a[:] = 0.0
+    assert discrete.zoh(fresh.a_m, fresh.b, 1e-3)[0].tobytes() != a.tobytes()

@@ -103,3 +103,23 @@ def test_an_unwritable_cache_only_means_highs_runs(tmp_path, monkeypatch):
     monkeypatch.setattr(tempfile, "tempdir", str(blocker))
     problem = _problem(_params(1.0))
     assert _same(lp.linprog(*problem), lp.solve(*problem))
+
+
+def test_an_entry_is_read_once_per_process_and_handed_out_as_copies(cache, monkeypatch):
+    from quadsim import cache as qcache
+
+    problem = _problem(_params(0.75))
+    first = lp.linprog(*problem)
+    for entry in cache.glob("*.npz"):
+        entry.unlink()  # from now on only the process's memory has it
+
+    def no_highs(*args, **kwargs):
+        raise AssertionError("HiGHS ran although this process solved the problem before")
+
+    monkeypatch.setattr(lp, "solve", no_highs)
+    again = lp.linprog(*problem)
+    assert _same(first, again)
+    out = qcache.remember("memo-test", "n", "1", [np.arange(3.0)], lambda: [np.arange(3.0)])
+    out[0][:] = -1.0  # a caller's edit stays the caller's
+    assert np.array_equal(qcache.remember("memo-test", "n", "1", [np.arange(3.0)], lambda: [np.zeros(3)])[0],
+                          np.arange(3.0))

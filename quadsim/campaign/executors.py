@@ -274,7 +274,11 @@ def start_forkserver():
     for var in BLAS_THREAD_VARIABLES:
         os.environ.setdefault(var, "1")
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["quadsim.campaign", "quadsim.loop.rollout", "quadsim.analysis.metrics"])
+    # quadsim.campaign.warm flies a tiny flight in the server, so that every worker forked from it
+    # starts with the MJCF, a design, numba's kernels and the LP solver loaded (a worker's first
+    # row cost 1-2 s more without it).
+    ctx.set_forkserver_preload(["quadsim.campaign", "quadsim.loop.rollout", "quadsim.analysis.metrics",
+                                "quadsim.campaign.warm"])
     # Each process started meanwhile inherits the block (and so every worker the server forks).
     # The tracker's own start blocks SIGINT and SIGTERM and then unblocks them (it ignores them
     # itself): blocked again before the server starts.
