@@ -121,3 +121,14 @@ def test_rl_environment_takes_the_light_plant():
     model = env.physics.model.ptr
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT  # airborne at the hover
+
+
+def test_compare_light_refuses_an_unknown_controller_in_one_line(capsys):
+    from quadsim.cli import app as cli
+
+    assert cli.main(["compare", "--duration", "0.1", "--light", "--controller", "nosuch"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown controller 'nosuch'" in err[0], err
+    # --controller without --light or --reference still names what it needs.
+    assert cli.main(["compare", "--duration", "0.1", "--controller", "lqr"]) == 2
+    assert "needs --reference" in capsys.readouterr().err
