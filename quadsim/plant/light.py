@@ -23,7 +23,8 @@ built and a flight is the model file's plant bit for bit:
   ``ground contact`` exactly as with contacts on; while contacts are off no contact could have
   existed, and the flight equals the one with contacts on bit for bit (MuJoCo's constraint solver
   has nothing to solve either way). A scene geom that moves (another body, a mocap body) or a
-  vehicle with jointed parts keeps contacts on (the bound is not made for them).
+  vehicle with jointed parts keeps contacts on (the bound is not made for them); a model file
+  that disables contacts itself keeps them off.
 
 Both are model-hook components without a kernel: the compiled loop stays compiled, and the
 settings reach every loop that builds the scenario's components (``quadsim run``, campaigns,
@@ -115,6 +116,11 @@ class AirborneContacts(Component):
         self._q, self._v = v.qpos_adr, v.qvel_adr
         self._acts = v.actuator_ids
         self.switches = []
+        if not hasattr(self, "_file_off"):  # the model file's own setting, before this component's edits
+            self._file_off = bool(model.opt.disableflags & _CONTACT_BIT)
+        if self._file_off:  # contacts are off throughout already: nothing to switch
+            self.contacts_on, self._possible, self._next = False, False, math.inf
+            return
         self._possible = self._prepare(model, data, v.body_id)
         self._set(0.0, True)
         self._next = 0.0
