@@ -36,8 +36,6 @@ loads its vehicle; a vehicle passed to several flights keeps the options of the 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from typing import Any
 
 import mujoco
 import numpy as np
@@ -223,7 +221,3 @@ def _build(ctx: BuildContext) -> list[Component]:
         out.append(AirborneContacts())
     return out
 
-
-def describe(settings: Mapping[str, Any]) -> str:
-    """One line naming the light settings in force ('' for none)."""
-    return ", ".join(f"{k} {settings[k]}" for k in KEYS if k in settings)
