@@ -132,3 +132,16 @@ def test_compare_light_refuses_an_unknown_controller_in_one_line(capsys):
     # --controller without --light or --reference still names what it needs.
     assert cli.main(["compare", "--duration", "0.1", "--controller", "lqr"]) == 2
     assert "needs --reference" in capsys.readouterr().err
+
+
+def test_bench_light_figures_are_consistent():
+    from quadsim.analysis.bench import LIGHT_TARGET, light_throughput
+
+    r = light_throughput(steps=100, rounds=1, workers=1, controllers=("lqr",))
+    assert set(r["single_process"]) == set(r["processes"]) == {"lqr", "bare"}
+    floors = r["mj_step_us"]
+    assert set(floors) == {"rk4", "rk4_no_contacts", "euler", "euler_no_contacts", "euler_no_contacts_in_c"}
+    assert r["ceiling_drone_steps_per_second"] == pytest.approx(1e6 / floors["euler_no_contacts"])
+    assert r["mj_step_vs_rk4"]["rk4"] == 1.0
+    assert r["target_met"] == (max(r["processes"].values()) >= LIGHT_TARGET)
+    assert 0.0 <= r["overlap"] <= 1.0

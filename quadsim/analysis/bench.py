@@ -399,13 +399,15 @@ MAX_ROUNDS = 100
 
 def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: bool = True,
             campaign_n: int = 24, rerun_duration: float = 30.0, rerun_rounds: int = 5,
-            fresh_processes: bool = False, batched: bool = True, light: bool = True,
+            fresh_processes: bool = False, batched: bool = True, light: bool = False,
             batch_sizes: tuple[int, ...] = BATCH_SIZES,
             controller_names: Sequence[str] | None = None) -> dict[str, Any]:
     """All figures of the bench as a dict (see the module docstring); ``fresh_processes`` adds
     :func:`first_flight` (three fresh processes, one of them compiling everything: minutes on a
     slow machine, so the command line asks for it and a library caller chooses); ``batched``
-    adds :func:`batched_throughput` for ``batch_sizes`` (flights of min(steps, 2000) steps).
+    adds :func:`batched_throughput` for ``batch_sizes`` (flights of min(steps, 2000) steps);
+    ``light`` adds :func:`light_throughput` (a pool of two processes: the command line asks
+    for it).
     ``controller_names``: the controllers benched alone and with a fault (default every
     registered one: the built-ins and any plugin's)."""
     from quadsim import controllers

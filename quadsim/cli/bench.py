@@ -85,7 +85,7 @@ def main(args: argparse.Namespace) -> int:
     rounds = args.rounds if args.rounds is not None else (3 if args.quick else 5)
     fig = measure(steps=steps, rounds=rounds, campaign_n=8 if args.quick else 32,
                   rerun_duration=5.0 if args.quick else 30.0, rerun_rounds=3 if args.quick else 5,
-                  fresh_processes=True)
+                  fresh_processes=True, light=True)
     if args.json:
         print_json(fig)
     else:
