@@ -47,6 +47,8 @@ from quadsim.controllers.models import ModelHypothesis
 from quadsim.errors import ConfigError, as_float
 
 UNMATCHED_MODES = ("none", "dc")
+#: Values of SwitchingRule.settle: on, off, or resolved by the flight's reference.
+SETTLE_CHOICES = (True, False, "auto")
 
 
 @dataclass(frozen=True)
@@ -80,15 +82,17 @@ class SwitchingRule:
     # per step after inverting rotor 1; with the reset, 0.002).
     reset_estimates: bool = True
     warmup: float = 0.0
-    # Opt-in (default False: the paper's rule, whose sweep results stay as published): the
-    # model switched to settles for the dwell time. With its estimates restarted from the
+    # The model switched to settles for the dwell time. With its estimates restarted from the
     # priors, its prediction error then is its own convergence, not evidence against its
     # hypothesis, so it is not added to its cost (which only decays). Without it, on a
     # figure-eight, mm-l1 switched to rotor 1 inverted within 30 ms of the fault, and one dwell
     # later back to the nominal model, whose estimates had had time to absorb the fault in
-    # sigma_hat, and lost the vehicle (docs/controllers.md). As a default it changed 12 of the
-    # paper sweep's lost flights (factor-0.25 inversions, lost either way).
-    settle: bool = False
+    # sigma_hat, and lost the vehicle (docs/controllers.md). Default "auto": off on the paper's
+    # climb (its rule as published: on, it changed 12 of the paper sweep's lost flights,
+    # factor-0.25 inversions, lost either way), on for any other reference; the flight resolves
+    # it (:meth:`resolved`, called by the loop through Controller.for_reference). true or false
+    # always wins; a rule never resolved flies "auto" as off (the paper's rule).
+    settle: bool | str = "auto"
     # No switch while the active model's cost is at most this (default 0: the paper's rule, opt-in).
     # 1e-6 is a prediction error of about sqrt(c3 J) = 1.4e-3 (m, m/s, rad, rad/s) held for the
     # cost's memory: every model explains the data and the ratio of two costs is noise. On a
@@ -105,6 +109,20 @@ class SwitchingRule:
                 raise ConfigError(f"switching {key} must be a finite number >= 0")
         if not 0 < self.hysteresis <= 1:
             raise ConfigError("switching hysteresis must be in (0, 1]")
+        if self.settle not in SETTLE_CHOICES or not isinstance(self.settle, (bool, str)):
+            raise ConfigError(f"switching settle must be true, false or \"auto\", got {self.settle!r}")
+
+    def resolved(self, paper_climb: bool) -> SwitchingRule:
+        """The rule flown on a flight whose reference is the paper's climb (``paper_climb``) or
+        another one: ``settle = "auto"`` becomes False on the climb (the paper's rule), True on
+        any other reference; a rule with settle true or false is returned as it is."""
+        if self.settle != "auto":
+            return self
+        return replace(self, settle=not paper_climb)
+
+    def settles(self) -> bool:
+        """Whether the kernel settles the model switched to: settle true ("auto" unresolved: no)."""
+        return self.settle is True
 
     @classmethod
     def of(cls, value: object, default: SwitchingRule | None = None) -> SwitchingRule:
@@ -126,12 +144,15 @@ class SwitchingRule:
         for key, v in value.items():
             if key not in names:
                 raise ConfigError(f"switching has no field {key!r} (fields: {', '.join(names)})")
-            if isinstance(getattr(base, key), bool):  # a flag
+            if key == "settle":
+                if v not in SETTLE_CHOICES or not isinstance(v, (bool, str)):
+                    raise ConfigError(f"switching settle must be true, false or \"auto\", got {v!r}")
+            elif isinstance(getattr(base, key), bool):  # a flag
                 if not isinstance(v, bool):
                     raise ConfigError(f"switching {key} must be true or false, got {v!r}")
             elif isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"switching {key} must be a number, got {v!r}")
-        return replace(base, **{k: (as_float(v, f"switching {k}") if not isinstance(v, bool) else v)
+        return replace(base, **{k: (as_float(v, f"switching {k}") if not isinstance(v, (bool, str)) else v)
                                 for k, v in value.items()})
 
 
@@ -188,7 +209,7 @@ class AdaptiveController(Controller):
         f["params"][:] = [design.dt, float(law == "l1"), float(unmatched == "dc"), self.k_filter, rule.c1,
                           rule.c2, math.exp(-rule.c3 * design.dt), rule.dwell, rule.hysteresis,
                           float(rule.reset_predictor), float(rule.reset_estimates), rule.warmup,
-                          float(rule.settle), rule.floor]
+                          float(rule.settles()), rule.floor]
         self._beta_inv_t = f["beta_inv_t"]
         self._u = f["u"]  # filter state (L1) / last law output (CE), model coordinates
         self._v = f["v"]  # applied adaptive input, model coordinates
@@ -199,6 +220,13 @@ class AdaptiveController(Controller):
     @property
     def n_models(self) -> int:
         return len(self.models) if len(self.models) > 1 else 0
+
+    def for_reference(self, paper_climb: bool) -> None:
+        """The switching rule resolved for the flight's reference (:meth:`SwitchingRule.resolved`:
+        ``settle = "auto"`` off on the paper's climb, on for any other reference); ``switching``
+        is then the rule flown."""
+        self.switching = self.switching.resolved(paper_climb)
+        self.packed.views["params"][kernels.CP_SETTLE] = float(self.switching.settles())
 
     @property
     def active_model(self) -> int | None:

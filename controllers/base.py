@@ -84,6 +84,13 @@ class Controller(ABC):
         return the input feed-forward u_ff (N, 4) [V^2] of :mod:`quadsim.controllers.feedforward`."""
         return None
 
+    def for_reference(self, paper_climb: bool) -> None:
+        """Told once, after it is built and before its first flight, whether the flight's
+        reference is the paper's climb (``paper_climb`` True: no ``[reference]``, or ``climb``)
+        or another one; the loop calls it on every :class:`Controller`. Default: nothing. The
+        adaptive family resolves its switching rule's ``settle = "auto"`` here
+        (:class:`quadsim.controllers.adaptive.SwitchingRule`)."""
+
     def design_checks(self) -> dict:
         """What ``quadsim design-check`` reports about this controller beyond its analytic design
         (A_m's poles, reported for every controller): plain JSON data."""

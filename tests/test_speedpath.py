@@ -102,6 +102,9 @@ class NumpyAdaptive(Controller):
         self.cost[:] = 0.0
         self.active, self.last_switch = 0, -math.inf  # the first switch may come at any time
 
+    def for_reference(self, paper_climb):
+        self.rule = self.rule.resolved(paper_climb)  # settle = "auto": off on the climb
+
     def compute(self, t, x, r):
         d, b, gam, dt = self.design, self.bounds, self.gamma, self.design.dt
         self.xtilde = self.xhat - x
@@ -113,7 +116,7 @@ class NumpyAdaptive(Controller):
         if len(self.models) > 1:
             e2 = np.einsum("ij,ij->i", self.xtilde, self.xtilde)
             added = dt * e2
-            if self.rule.settle and self.rule.reset_estimates and t - self.last_switch < self.rule.dwell:
+            if self.rule.settle is True and self.rule.reset_estimates and t - self.last_switch < self.rule.dwell:
                 added[self.active] = 0.0  # the model switched to settles: its integral only decays
             self.cost_int = self.cost_int * self.decay + added
             self.cost = self.rule.c1 * e2 + self.rule.c2 * self.cost_int

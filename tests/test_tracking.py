@@ -12,7 +12,7 @@ import scipy.linalg
 from quadsim import controllers, frames, references
 from quadsim.cli.app import main
 from quadsim.controllers.adaptive import SwitchingRule
-from quadsim.controllers import feedforward
+from quadsim.controllers import feedforward, kernels
 from quadsim.errors import ConfigError
 from quadsim.loop.rollout import Rollout
 from quadsim.scenario import Scenario
@@ -181,16 +181,51 @@ EIGHT_TURN = 13.0
 
 @pytest.fixture(scope="module")
 def eight_flights():
-    """mm-l1 (no feed-forward) on the figure-eight, with no fault and with rotor 1 inverted
-    mid-turn, 6 s after it: the paper's switching rule with the opt-in ``settle``."""
-    assert SwitchingRule().settle is False  # opt-in: the paper's rule, as published
+    """mm-l1 at its defaults (no options, no feed-forward) on the figure-eight, with no fault and
+    with rotor 1 inverted mid-turn, 6 s after it: on a moving reference its switching rule
+    settles (settle = "auto" resolved by the flight)."""
+    assert SwitchingRule().settle == "auto"
     out = {}
     for faults in ((), (f"invert:rotor=1,factor=0.5@{EIGHT_TURN:g}",)):
         sc = Scenario(controller="mm-l1", duration=EIGHT_TURN + 6.0, reference="lissajous",
-                      reference_params=tuple(EIGHT.items()), faults=faults,
-                      controller_params=(("switching", (("settle", True),)),))
-        out[bool(faults)] = Rollout(sc).run()
+                      reference_params=tuple(EIGHT.items()), faults=faults)
+        rollout = Rollout(sc)
+        assert rollout.controller.switching.settle is True  # the rule flown
+        out[bool(faults)] = rollout.run()
     return out
+
+
+@pytest.mark.parametrize("reference, given, flown", [
+    ((), None, False),  # the paper's climb: its rule as published
+    ((("kind", "hover"),), None, True),  # any other reference settles
+    ((("kind", "circle"),), False, False),  # an explicit value always wins
+    ((), True, True),
+])
+def test_the_switching_rule_settles_by_default_on_any_reference_but_the_paper_climb(reference, given, flown):
+    table = dict(reference)
+    kind = table.pop("kind", "climb")
+    options = () if given is None else (("switching", (("settle", given),)),)
+    for name in ("mm-l1", "mm-mrac"):
+        sc = Scenario(controller=name, duration=1.0, reference=kind, reference_params=tuple(table.items()),
+                      controller_params=options)
+        rollout = Rollout(sc)
+        assert rollout.controller.switching.settle is flown
+        assert rollout.controller.packed.views["params"][kernels.CP_SETTLE] == float(flown)
+
+
+def test_a_controller_built_outside_a_flight_keeps_the_paper_rule(design):
+    ctrl = controllers.make("mm-l1", design)
+    assert ctrl.switching.settle == "auto"
+    assert ctrl.packed.views["params"][kernels.CP_SETTLE] == 0.0
+    ctrl.for_reference(paper_climb=True)
+    assert ctrl.switching.settle is False
+
+
+@pytest.mark.parametrize("value", ["AUTO", 1, 0.0, "yes", None])
+def test_settle_takes_true_false_or_auto_only(value):
+    with pytest.raises(ConfigError, match="settle must be true, false or"):
+        SwitchingRule.of({"settle": value})
+    assert SwitchingRule.of({"settle": "auto"}).settle == "auto"
 
 
 def test_mm_l1_never_switches_on_a_figure_eight_without_a_fault(eight_flights):

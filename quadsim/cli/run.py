@@ -145,6 +145,7 @@ def main(args: argparse.Namespace) -> int:
             streamer.close()
     summary = summarise(result)
     summary["command_unit"] = rollout.vehicle.params.command_unit_label()  # the unit of hover_margin
+    summary["switching"] = switching_flown(rollout.controller)
     wind = result.wind_ned  # as the flight recorded it, gusts included
     with outputs:  # an error or Ctrl-C before publish() leaves none of the files
         if save is not None:
@@ -163,6 +164,19 @@ def main(args: argparse.Namespace) -> int:
         else:
             sys.stdout.write(format_summary(summary))
     return 0
+
+
+def switching_flown(controller) -> dict | None:
+    """The switching rule a multiple-model controller flew (its fields, ``settle`` resolved for
+    the reference: quadsim.controllers.adaptive.SwitchingRule), None for any other controller."""
+    from dataclasses import asdict
+
+    from quadsim.controllers.adaptive import SwitchingRule
+
+    rule = getattr(controller, "switching", None)
+    if not isinstance(rule, SwitchingRule) or not getattr(controller, "n_models", 0):
+        return None
+    return asdict(rule)
 
 
 def report_setup(command: str, rollout) -> None:
@@ -206,6 +220,10 @@ def format_summary(s: dict) -> str:
         f"hover feasible at the end: {s['hover_feasible']} (margin {m(s['hover_margin'])} {s.get('command_unit', 'V^2')})",
     ]
     lines += [f"design warning: {w}" for w in s.get("design_warnings", [])]
+    rule = s.get("switching")
+    if rule:
+        lines.append(f"switching: dwell {rule['dwell']:g} s, hysteresis {rule['hysteresis']:g}, settle "
+                     f"{'on' if rule['settle'] is True else 'off'}, floor {rule['floor']:g}, warmup {rule['warmup']:g} s")
     if s["active_model"]:
         lines.append("active model: " + ", ".join(f"{i} from {t:.3f} s" for t, i in s["active_model"]))
     return "\n".join(lines) + "\n"

@@ -133,6 +133,10 @@ class Rollout:
         self.controller = make_controller(scenario.controller, self.design, options)
         #: The reference tracked (:mod:`quadsim.references`), checked before anything flies.
         self.reference = references.of_scenario(scenario)
+        # Whether it is the paper's climb: the adaptive family's switching rule depends on it
+        # (settle = "auto", quadsim.controllers.adaptive.SwitchingRule).
+        if isinstance(self.controller, controllers.Controller):
+            self.controller.for_reference(scenario.reference_is_default())
         x_start = self.plant.reset().copy()
         self.design_warnings = design_warnings(self.controller, self.design,
                                                hover_points(x_start, scenario.climb))

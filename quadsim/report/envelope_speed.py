@@ -13,7 +13,9 @@ at one speed of :data:`SPEEDS` [m/s]. Flights
 are :data:`DURATION` = 15 s, as the motor envelope's, with case (b) ``invert:rotor=1,factor=0.5@8``
 at :data:`ONSET` = 8 s for the cases ``"b"``; ``"none"`` is fault-free. Designs and cases are
 :data:`CONTROLLER_CASES` (LQR has no fault-tolerance claim: fault-free only), plants
-:data:`PLANTS` (the paper's ideal actuator and the ``realistic`` preset).
+:data:`PLANTS` (the paper's ideal actuator and the ``realistic`` preset); MM-L1 and M-MRAC fly
+the paper's switching rule (:data:`PAPER_RULE`), not the settling their default adds on a
+moving reference.
 
 **Tracks.** A flight *tracks* the circle when it is not lost and its path error -- the mean,
 over the last :data:`WINDOW` = 2 s, of the distance from the flown position to the nearest
@@ -82,9 +84,16 @@ def reference_params(speed: float) -> tuple[tuple[str, Any], ...]:
             ("start", CIRCLE_START))
 
 
+#: The multiple-model designs fly the paper's switching rule here (``settle = false``), as this
+#: axis was first measured and published; their default on a circle would settle
+#: (SwitchingRule.settle "auto", docs/controllers.md).
+PAPER_RULE = (("switching", (("settle", False),)),)
+
+
 def scenario(controller: str, case: str, plant: str, speed: float) -> Scenario:
+    params = PAPER_RULE if controller in ("mm-l1", "mm-mrac") else ()
     return Scenario(controller=controller, faults=CASE_FAULTS[case], duration=DURATION, plant=plant,
-                    reference="circle", reference_params=reference_params(speed))
+                    reference="circle", reference_params=reference_params(speed), controller_params=params)
 
 
 def path_error(result, window: float = WINDOW) -> float:
