@@ -169,6 +169,24 @@ def test_bad_distributions_and_references_are_one_line_errors():
         TrackEnv(climb=1.0)
 
 
+def test_a_reference_the_vehicle_cannot_fly_within_the_episode_is_refused_at_make():
+    """The X-pro tilts at most 74.5 deg level (docs/references.md): a 1 m circle at 8 m/s needs
+    atan(64 / 9.81) = 81 deg. Refused when its cruise falls inside the episode, as quadsim run
+    refuses it; accepted when the episode ends before its start."""
+    from quadsim.rl.env import make_env, start_state
+
+    fast = "circle:radius=1,speed=8,start={start}"
+    for build in (lambda spec, limit: TrackEnv(reference=[CIRCLE, spec], time_limit=limit),
+                  lambda spec, limit: make_env(time_limit=limit, reference=spec)):
+        with pytest.raises(ConfigError, match=r"^reference 'circle' cannot be flown by .*tilt of 8\d\.\d deg") as err:
+            build(fast.format(start=1), 5.0)
+        assert "\n" not in str(err.value)
+        build(fast.format(start=6), 5.0)  # its ramp starts after the episode: nothing to refuse
+    env = TrackEnv(reference=CIRCLE, time_limit=0.1, initial_offset=0.0)
+    obs, _ = env.reset(seed=0)
+    assert np.allclose(obs[frames.POSITION], start_state(env._physics)[frames.POSITION], atol=1e-9)
+
+
 def test_the_example_flies_lqr_better_than_random_and_the_open_loop_trim():
     results = _example("rl_scripted_vs_random").evaluate(seeds=(0,), time_limit=2.5)
     (lqr_return, lqr_lost, lqr_error), = results["lqr"]

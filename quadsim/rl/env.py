@@ -321,6 +321,28 @@ def _random_state(random: Any) -> np.random.RandomState:
 TRACK_BLOCK = 1024
 
 
+def start_state(physics: QuadrotorPhysics) -> np.ndarray:
+    """(12,) the paper-frame state an episode starts from before its offset: the hover keyframe's
+    pose (the model's qpos0 without one), at rest; read from the model, the physics untouched."""
+    key = physics.hover_keyframe()
+    qpos = physics.model.key_qpos[key] if key is not None else physics.model.qpos0
+    q = physics.vehicle.qpos_adr
+    return frames.mujoco_to_paper(np.array(qpos[q : q + 7], dtype=float), np.zeros(6))
+
+
+def check_track(reference: references.Reference, physics: QuadrotorPhysics, time_limit: float) -> None:
+    """ConfigError (one line) if the vehicle cannot fly ``reference`` over an episode of
+    ``time_limit`` [s], begun at the start pose: the check ``quadsim run --reference`` makes
+    (:func:`quadsim.references.reach.check_reachable`, at every physics step of the episode)."""
+    from quadsim.references.reach import check_reachable, vehicle_label
+
+    h = float(physics.vehicle.model.opt.timestep)
+    x0 = start_state(physics)
+    times = np.arange(int(round(time_limit / h)) + 1) * h
+    check_reachable(reference, physics.vehicle.params, times, x0[frames.POSITION], float(x0[frames.PSI]),
+                    vehicle_label(physics.vehicle))
+
+
 class FaultyHover(control.Task):
     """Hold the reference with rotor commands while the fault schedule changes the plant.
 
@@ -530,6 +552,8 @@ def make_env(faults: Sequence[str] = (), rotor_direction: str = "bidirectional",
     task = FaultyHover(faults, vehicle, climb=climb, initial_offset=initial_offset, random=random,
                        plant=plant, plant_params=plant_params, sensors=sensors, sensor_params=sensor_params,
                        seed=seed, reference=reference)
+    if task.track is not None:  # a reference the vehicle cannot fly: refused now, as quadsim run does
+        check_track(task.track, physics, time_limit)
     try:
         return control.Environment(physics, task, time_limit=time_limit, control_timestep=control_timestep)
     except ValueError as exc:

@@ -103,6 +103,11 @@ class TrackEnv(QuadsimEnv):
             weights.append(w)
         self.velocity_weight, self.effort_weight = weights
         super().__init__(**kwargs)
+        from quadsim.rl.env import _reference_spec, check_track
+        from quadsim import references
+
+        for spec in self.references:  # each reachable over an episode, or one ConfigError line now
+            check_track(references.make(*_reference_spec(spec)), self._physics, self.time_limit)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(_NOBS,), dtype=np.float64)
         self._u_max = float(self.action_space.high.max())
         self._effort = 0.0
