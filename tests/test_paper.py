@@ -71,11 +71,40 @@ def test_rotor_direction_reaches_every_run_but_the_one_way_inversion_and_is_reco
     """`quadsim paper --rotor-direction` (flights stubbed): every scenario of the runs and the
     sweep flies the direction asked for, b-unidirectional keeps its own, summary.json's settings
     and REPORT.md say it; on the X-pro a direction its file does not have skips the envelope."""
+    seen = _stubbed_paper(monkeypatch)
+    reports = seen["reports"]
+
+    def directions():  # (key, rotor direction) of every flight
+        return [(k, sc.rotor_direction) for k, sc in seen["runs"]]
+
+    assert main(["paper", "--model", "crazyflie2", "--rotor-direction", "bidirectional", "--out", str(tmp_path / "cf"),
+                 "--workers", "1", "--quiet"]) == 0
+    flown = directions()
+    kept = {key: d for key, d in flown if key == "b-unidirectional/mm-l1"}
+    assert kept == {"b-unidirectional/mm-l1": "unidirectional"}
+    assert len(flown) > 200 and {d for key, d in flown if key not in kept} == {"bidirectional"}
+    summary = json.loads((tmp_path / "cf" / "summary.json").read_text())
+    assert summary["settings"] == {"model": "crazyflie2", "rotor_direction": "bidirectional",
+                                   "file_rotor_direction": "unidirectional", "rotor_direction_flown": "bidirectional"}
+    assert reports[-1][5]["rotor_direction_flown"] == "bidirectional" and reports[-1][6] == summary["settings"]
+
+    seen["runs"].clear()
+    assert main(["paper", "--rotor-direction", "unidirectional", "--out", str(tmp_path / "xpro"), "--workers", "1",
+                 "--quiet"]) == 0
+    summary = json.loads((tmp_path / "xpro" / "summary.json").read_text())
+    assert summary["settings"]["file_rotor_direction"] == "bidirectional"
+    assert "--rotor-direction unidirectional" in summary["envelope_skipped"]
+    assert {d for _, d in directions()} == {"unidirectional"}
+
+
+def _stubbed_paper(monkeypatch) -> dict:
+    """``quadsim paper`` with its flights, figures, claims and report stubbed: what it would fly
+    (``runs``: (key, scenario) in order), whether the envelope and the manoeuvre section were
+    flown, and render_report's arguments."""
     import contextlib
-    from types import SimpleNamespace
 
     from quadsim import campaign
-    from quadsim.report import envelope, paper
+    from quadsim.report import envelope, manoeuvre, paper
 
     class Pool:
         def map(self, fn, items, chunksize=1):
@@ -85,46 +114,80 @@ def test_rotor_direction_reaches_every_run_but_the_one_way_inversion_and_is_reco
     def local_pool(workers):
         yield Pool()
 
-    flown = []
+    seen = {"runs": [], "envelope": 0, "manoeuvre": 0, "reports": []}
 
     def fly(run):
-        flown.append((run.key, run.scenario.rotor_direction))
+        seen["runs"].append((run.key, run.scenario))
         return run.key, {"diverged": False, "max_position_error_after_fault": 0.1}, None
 
-    reports = []
+    def flew(name, value):
+        def stub(*a, **k):
+            seen[name] += 1
+            return value
+        return stub
+
     monkeypatch.setattr(campaign, "local_pool", local_pool)
     monkeypatch.setattr(paper, "_fly", fly)
     monkeypatch.setattr(paper, "_summary_only", lambda run: fly(run)[0:2])
     monkeypatch.setattr(paper, "write_figures", lambda results, out: {})
     monkeypatch.setattr(paper, "write_sweep_figure", lambda sweep, out: {})
     for name in ("evaluate_claims", "evaluate_sweep"):
-        monkeypatch.setattr(paper, name, lambda *a: [])
-    monkeypatch.setattr(paper, "render_report", lambda *a: reports.append(a) or "report\n")
-    monkeypatch.setattr(envelope, "fly", lambda pool, model, on_progress=None: envelope.EnvelopeResults())
+        monkeypatch.setattr(paper, name, lambda *a: [{"claim": "c", "source": "s", "measured": "m", "reproduced": True}])
+    monkeypatch.setattr(paper, "render_report", lambda *a: seen["reports"].append(a) or "report\n")
+    monkeypatch.setattr(envelope, "fly", flew("envelope", envelope.EnvelopeResults()))
     monkeypatch.setattr(envelope, "write_figure", lambda env, out: {})
     monkeypatch.setattr(envelope, "render_section", lambda *a: "")
-    from quadsim.report import manoeuvre
+    monkeypatch.setattr(manoeuvre, "fly", flew("manoeuvre", manoeuvre.Outcome({}, 0.0)))
+    monkeypatch.setattr(manoeuvre, "claims", lambda moves: [])
+    return seen
 
-    monkeypatch.setattr(manoeuvre, "fly",  # its own section (and its claims): not what this test is about
-                        lambda pool, fly_one=None, on_progress=None: manoeuvre.Outcome({}, 0.0))
 
-    assert main(["paper", "--model", "crazyflie2", "--rotor-direction", "bidirectional", "--out", str(tmp_path / "cf"),
-                 "--workers", "1", "--quiet"]) == 0
-    kept = {key: d for key, d in flown if key == "b-unidirectional/mm-l1"}
-    assert kept == {"b-unidirectional/mm-l1": "unidirectional"}
-    assert len(flown) > 200 and {d for key, d in flown if key not in kept} == {"bidirectional"}
-    summary = json.loads((tmp_path / "cf" / "summary.json").read_text())
-    assert summary["settings"] == {"model": "crazyflie2", "rotor_direction": "bidirectional",
-                                   "file_rotor_direction": "unidirectional", "rotor_direction_flown": "bidirectional"}
-    assert reports[-1][5]["rotor_direction_flown"] == "bidirectional" and reports[-1][6] == summary["settings"]
+def test_paper_reference_flies_every_run_and_the_sweep_on_it_and_says_so(tmp_path, monkeypatch, capsys):
+    """`quadsim paper --reference` (flights stubbed): with ``climb`` the same flights and the same
+    summary as without the flag; with a circle every run and sweep flight is today's scenario on
+    the circle, the envelope and the manoeuvre section are not flown, and summary.json, each
+    claim and REPORT.md name the reference. Bad references: one line, exit 2, nothing flown or written."""
+    from dataclasses import replace
 
-    flown.clear()
-    assert main(["paper", "--rotor-direction", "unidirectional", "--out", str(tmp_path / "xpro"), "--workers", "1",
-                 "--quiet"]) == 0
-    summary = json.loads((tmp_path / "xpro" / "summary.json").read_text())
-    assert summary["settings"]["file_rotor_direction"] == "bidirectional"
-    assert "--rotor-direction unidirectional" in summary["envelope_skipped"]
-    assert {d for _, d in flown} == {"unidirectional"}
+    from quadsim.report.paper import render_report
+
+    seen = _stubbed_paper(monkeypatch)
+    outputs = {}
+    for name, flag in (("none", []), ("climb", ["--reference", "climb"]),
+                       ("circle", ["--reference", "circle:radius=2,speed=1"])):
+        seen["runs"].clear()
+        out = tmp_path / name
+        assert main(["paper", "--out", str(out), "--workers", "1", "--quiet", *flag]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        summary.pop("elapsed_s")
+        outputs[name] = (list(seen["runs"]), summary, seen["envelope"], seen["manoeuvre"], seen["reports"][-1])
+    base, climb, circle = outputs["none"], outputs["climb"], outputs["circle"]
+    assert climb[0] == base[0] and climb[1] == base[1] and "reference" not in base[1]["settings"]
+    assert climb[4][6] == base[4][6]  # the report's settings: the same text
+    assert len(base[0]) > 200 and circle[0] and [k for k, _ in circle[0]] == [k for k, _ in base[0]]
+    for (_, moved), (_, paper_sc) in zip(circle[0], base[0]):
+        assert moved.reference == "circle" and dict(moved.reference_params) == {"radius": 2, "speed": 1}
+        assert replace(moved, reference="climb", reference_params=()) == paper_sc
+    # the envelope and the manoeuvre flew for the first two invocations only
+    assert (base[2], base[3], climb[2], climb[3], circle[2], circle[3]) == (1, 1, 2, 2, 2, 2)
+    settings = circle[1]["settings"]
+    assert settings["reference"] == {"spec": "circle:radius=2,speed=1", "kind": "circle",
+                                     "params": {"radius": 2, "speed": 1}}
+    assert "--reference circle:radius=2,speed=1" in circle[1]["envelope_skipped"]
+    assert "manoeuvre" not in json.dumps(sorted(circle[1]))
+    assert all(c["reference"] == "circle:radius=2,speed=1" for c in circle[1]["claims"])
+    text = render_report({}, [], {}, 1.0, None, None, settings)
+    assert "fly the reference `circle:radius=2,speed=1` instead of the paper's climb" in text
+    assert "1 m climb" not in text and "1 m climb" in render_report({}, [], {}, 1.0, None, None, base[1]["settings"])
+    capsys.readouterr()
+    for spec, needle in (("circle:radius=1,speed=30", "cannot be flown by"), ("nope", "unknown reference 'nope'"),
+                         ("climb:climb=2", "takes no keys"), ("circle:radius=-1", "radius must be > 0"),
+                         ("circle:speed=nan", "speed must be"), ("waypoints:points=[[0,0,-2]],speed=1", "at least two")):
+        seen["runs"].clear()
+        assert main(["paper", "--out", str(tmp_path / "bad"), "--workers", "1", "--quiet", "--reference", spec]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1, (spec, err)
+        assert not seen["runs"] and not (tmp_path / "bad").exists()
 
 
 def test_the_report_says_the_rotor_direction_flown_and_claims_follow_it(fly):

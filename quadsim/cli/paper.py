@@ -22,6 +22,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rotor-direction", choices=("bidirectional", "unidirectional"),
                         help="fly every run (but the one-way inversion) with reversible motors or u >= 0 only "
                              "(default: as the model file's limits); recorded in summary.json and REPORT.md")
+    parser.add_argument("--reference", metavar="KIND[:key=value,...]",
+                        help="fly Section 5's runs and the sweep on this reference instead of the paper's climb "
+                             "(as quadsim run --reference; the claims are evaluated on it, the envelope and the "
+                             "manoeuvre section are not flown; default or climb: the paper's)")
     parser.add_argument("--robustness", action="store_true",
                         help="also score mm-l1 and mm-l1-motor on the quick robustness grid (about a minute "
                              "each; docs/robustness.md)")
@@ -52,7 +56,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         outcome = reproduce(args.out, workers=args.workers, save_rrd=args.save_rrd,
                             model=getattr(args, "model", None),
-                            rotor_direction=getattr(args, "rotor_direction", None), on_run=landed, on_warning=warn,
+                            rotor_direction=getattr(args, "rotor_direction", None),
+                            reference=getattr(args, "reference", None), on_run=landed, on_warning=warn,
                             on_progress=progress, robustness=getattr(args, "robustness", False))
     except BaseException:
         display.close(stopped=True)

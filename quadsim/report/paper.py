@@ -313,8 +313,48 @@ def rotor_direction_settings(model: str | None, rotor_direction: str | None) -> 
             "file_rotor_direction": file_direction, "rotor_direction_flown": rotor_direction or file_direction}
 
 
+def with_reference(runs: list[Run], reference: tuple[str, tuple] | None) -> list[Run]:
+    """``runs`` with every scenario flying ``reference`` ((kind, sorted (key, value) pairs), as
+    :func:`quadsim.references.parse_reference` gives) instead of the paper's climb; None: the
+    runs as they are."""
+    if reference is None:
+        return runs
+    from dataclasses import replace
+
+    kind, params = reference
+    return [Run(r.key, replace(r.scenario, reference=kind, reference_params=params)) for r in runs]
+
+
+def reference_settings(spec: str | None, model: str | None, rotor_direction: str | None
+                       ) -> tuple[tuple[str, tuple] | None, dict]:
+    """``--reference``'s (kind, params) for :func:`with_reference` and summary.json's
+    ``settings`` keys for it, checked before any flight: the kind and keys
+    (:func:`quadsim.references.make`), and that the vehicle can fly it over the longest run
+    (60 s, :mod:`quadsim.references.reach`); one ConfigError line otherwise. None or the
+    paper's climb (``--reference climb``): (None, {}), today's runs and output."""
+    if spec is None:
+        return None, {}
+    from quadsim.loop.rollout import Rollout
+    from quadsim.references import parse_reference
+    from quadsim.scenario import Scenario
+
+    if not isinstance(spec, str):
+        raise ConfigError(f"--reference must be a reference spec KIND[:key=value,...], got {spec!r}")
+    kind, params = parse_reference(spec)
+    longest = max(r.scenario.duration for r in paper_runs(model=model))
+    sc = Scenario(controller="lqr", duration=longest, model=model, rotor_direction=rotor_direction,
+                  reference=kind, reference_params=params)
+    if sc.reference_is_default():
+        return None, {}
+    Rollout(sc)  # the reach check (and the vehicle's), as quadsim run makes it
+    from quadsim.references.base import thaw
+
+    return (kind, params), {"reference": {"spec": spec.strip(), "kind": kind,
+                                          "params": {k: thaw(v) for k, v in params}}}
+
+
 def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | None = None,
-              rotor_direction: str | None = None,
+              rotor_direction: str | None = None, reference: str | None = None,
               on_run: Callable[[str, dict], None] | None = None,
               on_warning: Callable[[str], None] | None = None,
               on_progress: Callable[[str, int, int], None] | None = None,
@@ -330,11 +370,17 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
     ``model``: an MJCF file or a built-in vehicle's name (default the X-pro). ``rotor_direction``:
     "bidirectional" or "unidirectional" to fly the runs with those command limits instead of the
     file's (:func:`with_rotor_direction`; None, the default, as the file says). ``robustness``:
-    also the built-in designs' robustness scores (:mod:`quadsim.report.paper_robustness`)."""
+    also the built-in designs' robustness scores (:mod:`quadsim.report.paper_robustness`).
+    ``reference``: a spec ``KIND[:key=value,...]`` the paper's runs and the sweep fly instead of
+    the climb (:func:`reference_settings`; the claims are evaluated on it, and summary.json's
+    ``settings`` and REPORT.md say so; the envelope and the manoeuvre section fly their own
+    references and are not flown); None or ``climb``: today's runs and output."""
     from quadsim.campaign import check_workers
 
     check_workers(workers)
     settings = rotor_direction_settings(model, rotor_direction)
+    flown_reference, reference_keys = reference_settings(reference, model, rotor_direction)
+    settings.update(reference_keys)
     out = Path(out)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ManifestWarning)
@@ -349,7 +395,7 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
     vehicle_facts = _vehicle_facts(model)
     if vehicle_facts is not None and rotor_direction is not None:
         vehicle_facts = {**vehicle_facts, "rotor_direction_flown": settings["rotor_direction_flown"]}
-    runs = with_rotor_direction(paper_runs(model=model), rotor_direction)
+    runs = with_reference(with_rotor_direction(paper_runs(model=model), rotor_direction), flown_reference)
     results = {}
     summaries = {}
     from quadsim.campaign import local_pool, stop_pool
@@ -369,7 +415,7 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
         # A sweep flight identical to a paper run (the 30 s loss and inversion of the fault
         # kinds) is not flown again.
         flown = {run.scenario: summaries[run.key] for run in runs}
-        extra = with_rotor_direction(sweep_runs(model), rotor_direction)
+        extra = with_reference(with_rotor_direction(sweep_runs(model), rotor_direction), flown_reference)
         todo = [r for r in extra if r.scenario not in flown]
         new = {}
         progress("sweep", 0, len(todo))
@@ -380,7 +426,11 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
         paper_done = time.perf_counter()
         from quadsim.report import envelope  # robustness to motor lag and delay, and beyond the paper
 
-        if model is None and settings["rotor_direction_flown"] != settings["file_rotor_direction"]:
+        if flown_reference is not None:
+            env = envelope.EnvelopeResults(skipped=f"the envelope flies its own flights (the paper's climb and its "
+                                                   f"circles); it was not flown for --reference "
+                                                   f"{settings['reference']['spec']}")
+        elif model is None and settings["rotor_direction_flown"] != settings["file_rotor_direction"]:
             env = envelope.EnvelopeResults(skipped=f"the envelope is flown with the X-pro's motors as its file has them "
                                                    f"({settings['file_rotor_direction']}); it was not flown for "
                                                    f"--rotor-direction {rotor_direction}")
@@ -388,7 +438,7 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
             env = envelope.fly(pool, model, on_progress=lambda done, total: progress("envelope", done, total))
         # Faults mid-manoeuvre (quadsim.report.manoeuvre): the X-pro's designs on moving references.
         moves = None
-        if model is None:
+        if model is None and flown_reference is None:  # its own paths: not flown for --reference
             from quadsim.report import manoeuvre
 
             moves = manoeuvre.fly(pool, _summary_only,
@@ -409,6 +459,8 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
                   + vehicle_claims(summaries, vehicle_facts))
         move_claims = manoeuvre.claims(moves) if moves is not None else []
         claims += move_claims
+        if flown_reference is not None:  # each claim labelled with the reference it was evaluated on
+            claims = [{**c, "reference": settings["reference"]["spec"]} for c in claims]
         if save_rrd:
             from quadsim.viz.log import save_rrd as save
             from quadsim.vehicle.model import load_vehicle

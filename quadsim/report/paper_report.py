@@ -360,6 +360,14 @@ def render_report(r: dict, claims: list[dict], figures: dict[str, str], elapsed:
              f"(timestep {vehicle['timestep']:g} s); controllers designed on the analytic hover linearisation of that "
              f"vehicle's MJCF, at the rate policy's control period; 1 m climb, X, Y, psi held; faults at 13 s; "
              f"{vehicle['rotor_direction']} motors as the file says unless stated.")
+    moving = None if settings is None else settings.get("reference")
+    if moving is not None:  # --reference: the flights and the claims are on it, not on the climb
+        plant = plant.replace("1 m climb from 2 to 3 m, X, Y, psi held", f"reference `{moving['spec']}`").replace(
+            "1 m climb, X, Y, psi held", f"reference `{moving['spec']}`")
+        plant += (f" **Every run and the sweep fly the reference `{moving['spec']}` instead of the paper's climb** "
+                  f"(`--reference`): the claims below are the paper's, with its thresholds, evaluated on that "
+                  "reference (errors from the moving reference point, so a design that lags it reads as an "
+                  "error); the envelope and the faults mid-manoeuvre fly their own flights and were not flown.")
     if asked is not None:
         plant += (f" Motors: **{asked}** for every run but `b-unidirectional/mm-l1` (`--rotor-direction {asked}`; "
                   f"the file's are {settings['file_rotor_direction']})."
@@ -402,9 +410,10 @@ def render_report(r: dict, claims: list[dict], figures: dict[str, str], elapsed:
         )
     if sweep:
         table = sweep_table(sweep)
+        during = "the climb runs from 2 to 5 s" if moving is None else f"on the reference `{moving['spec']}`"
         lines += ["", "## Beyond the paper: severity x onset sweep", "",
                   f"Inversion `invert:rotor=k,factor=f@onset` of each rotor k = 1..4, onsets "
-                  f"{', '.join(f'{o:g}' for o in SWEEP_ONSETS)} s (the climb runs from 2 to 5 s), {SWEEP_DURATION:g} s "
+                  f"{', '.join(f'{o:g}' for o in SWEEP_ONSETS)} s ({during}), {SWEEP_DURATION:g} s "
                   "flights. Recovered = not lost and final error < 0.05 m; counts over rotors and onsets.", "",
                   "| controller | " + " | ".join(f"factor {f:g}" for f in SWEEP_FACTORS) + " |",
                   "|---|" + "---|" * len(SWEEP_FACTORS)]
