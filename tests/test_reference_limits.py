@@ -11,6 +11,7 @@ import math
 import pytest
 
 from quadsim import cli
+from quadsim.cli.app import main
 from quadsim.analysis import compare_reference
 from quadsim.errors import ConfigError, SpecError
 from quadsim.references import reach
@@ -187,6 +188,72 @@ def test_a_campaign_sweeps_reference_keys_and_rows_record_them(tmp_path):
         db.insert(confs[0], run_config(confs[0].config))
         (row,) = db.rows()
     assert row["axes"] == {"reference.speed": 0.5} and row["status"] == "ok"
+
+
+def test_a_campaign_sweeps_list_valued_reference_keys_and_the_kind_in_axes_reference(tmp_path):
+    """[axes.reference]: each entry's list is that key's values (a 3-vector, a list of points, a
+    kind), each row's configuration is the fixed table's with that value, key for key; with a
+    kind axis [reference.KIND] holds each kind's own keys. A row flies its own reference."""
+    from quadsim.campaign.db import ResultsDB
+    from quadsim.campaign.spec import load_campaign
+    from quadsim.campaign.worker import run_config
+
+    def spec(name, text):
+        path = tmp_path / f"{name}.toml"
+        path.write_text('controllers = ["lqr"]\nduration = 0.5\n' + text)
+        return load_campaign(path).configurations
+
+    points = [[[0, 0, -2], [1, 0, -2]], [[0, 0, -2], [0, 1, -2], [0, 1, -3]]]
+    swept = spec("points", f'[reference]\nkind = "waypoints"\nspeed = 1.0\n[axes.reference]\npoints = {points}\n')
+    assert [c.axes for c in swept] == [{"reference.points": p} for p in points]
+    for conf, p in zip(swept, points):
+        (fixed,) = spec("one", f'[reference]\nkind = "waypoints"\nspeed = 1.0\npoints = {p}\n')
+        assert conf.key == fixed.key and conf.config == fixed.config
+    kinds = spec("kinds", '[reference.circle]\nradius = 2.0\n[reference.lissajous]\namplitudes = [2.0, 1.0]\n'
+                          'frequencies = [0.1, 0.2]\n[axes.reference]\nkind = ["circle", "lissajous"]\n'
+                          'centre = [[0.0, 2.0], [1.0, 2.0, -3.0]]\n')
+    assert [(c.axes["reference.kind"], c.axes["reference.centre"]) for c in kinds] == [
+        ("circle", [0.0, 2.0]), ("circle", [1.0, 2.0, -3.0]), ("lissajous", [0.0, 2.0]), ("lissajous", [1.0, 2.0, -3.0])]
+    (circle,) = spec("circle", '[reference]\nkind = "circle"\nradius = 2.0\ncentre = [1.0, 2.0, -3.0]\n')
+    assert kinds[1].key == circle.key and kinds[1].config == circle.config
+    assert kinds[2].config["scenario"]["reference_params"] == {"amplitudes": [2.0, 1.0], "centre": [0.0, 2.0],
+                                                               "frequencies": [0.1, 0.2]}
+    # hover at the X-pro's start (NED, 2 m up) beside a circle: the hover row holds its point
+    held = spec("held", '[reference.hover]\nposition = [0.0, 0.0, -2.0]\n[axes.reference]\nkind = ["circle", "hover"]\n')
+    assert [c.config["scenario"]["reference"] for c in held] == ["circle", "hover"]
+    with ResultsDB(tmp_path / "r.sqlite") as db:
+        db.insert(held[1], run_config(held[1].config))
+        (row,) = db.rows()
+    assert row["axes"] == {"reference.kind": "hover"} and row["status"] == "ok"
+    assert row["final_position_error"] < 1e-6
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('[reference]\nkind = "circle"\nspeed = 1.0\n[axes.reference]\nspeed = [1.0, 2.0]\n',
+     "'speed' is given in [reference] and in [axes.reference]"),
+    ('[axes.reference]\ncentre = [[0.0, 2.0]]\n', "needs the reference's kind"),
+    ('[axes.reference]\nkind = ["circle", "nope"]\n', "unknown reference 'nope'"),
+    ('[axes.reference]\nkind = ["circle", "circle"]\n', "lists a value twice"),
+    ('[axes.reference]\nkind = [1, 2]\n', "must list kind names"),
+    ('[reference]\nkind = "circle"\n[axes.reference]\ncentre = []\n', "non-empty list"),
+    ('[reference]\nkind = "circle"\n[axes.reference]\ncentre = [[0.0, nan]]\n', "not a finite number"),
+    ('[reference.lissajous]\namplitudes = [1.0, 1.0]\nfrequencies = [0.1, 0.1]\n[axes.reference]\n'
+     'kind = ["circle"]\n', "[reference.lissajous] names a kind the axis 'reference.kind' does not list"),
+    ('[reference]\nspeed = 1.0\n[reference.circle]\nspeed = 2.0\n[axes.reference]\nkind = ["circle"]\n',
+     "'speed' is given in [reference.circle] and for every kind"),
+    ('[reference.circle]\nspeed = [1.0, 2.0]\n[axes.reference]\nkind = ["circle"]\n', "a kind's own keys are fixed"),
+    ('[reference]\nradius = 2.0\n[axes.reference]\nkind = ["circle", "lissajous"]\n',
+     "reference.kind='lissajous': reference 'lissajous' takes no key 'radius'"),
+    ('[reference]\ncentre = [[0.0, 2.0], [1.0, 2.0]]\n[axes.reference]\nkind = ["circle", "lissajous"]\n',
+     "centre[0] must be a number, got [0.0, 2.0]"),
+])
+def test_ambiguous_or_bad_reference_axes_are_one_line_exit_2(tmp_path, capsys, text, needle):
+    path = tmp_path / "c.toml"
+    path.write_text('controllers = ["lqr"]\nduration = 0.5\n' + text)
+    assert main(["campaign", str(path), "--out", str(tmp_path / "r.sqlite")]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "r.sqlite").exists()
 
 
 def test_a_campaign_reference_axis_the_vehicle_cannot_fly_names_its_value(tmp_path):

@@ -182,6 +182,10 @@ class CampaignSpec:
         axes_table = data.get("axes", {})
         if not isinstance(axes_table, dict):
             raise SpecError(f"{source}: [axes] must be a table of name = [values]")
+        # [axes.reference]: axes over reference keys, each entry's list its values (any value a
+        # key takes: a 3-vector, a list of points, a kind's name); not a fault template's axis.
+        axes_table = dict(axes_table)
+        reference_axes_table = axes_table.pop("reference") if isinstance(axes_table.get("reference"), dict) else None
         axes: dict[str, list[Any]] = {}
         for name, values in axes_table.items():
             if name in SETTING_KEYS or name in ("controller", "wind"):
@@ -198,10 +202,18 @@ class CampaignSpec:
 
         fixed: dict[str, Any] = {"plugins": list(plugins)} if plugins else {}
         setting_axes: dict[str, list[Any]] = {}
+        kind_tables: dict[str, dict[str, Any]] = {}
+        if reference_axes_table is not None and "reference" not in data:
+            data = {**data, "reference": {}}  # every key of the reference is an axis
         for key in SETTING_KEYS:
             if key not in data:
                 continue
             value = data[key]
+            if key == "reference" and reference_axes_table is not None:
+                if isinstance(value, str):
+                    value = {"kind": value}
+                elif not isinstance(value, dict):
+                    raise SpecError(f"{source}: 'reference' must be a [reference] table with [axes.reference]")
             if key == "model":
                 values = value if isinstance(value, list) else [value]
                 if not values or not all(isinstance(v, str) for v in values):
@@ -212,7 +224,7 @@ class CampaignSpec:
                 values = [str((base / v).resolve()) for v in values]
                 value = values if isinstance(value, list) else values[0]
             if key == "reference" and isinstance(value, dict):
-                value, reference_axes = _reference_axes(value, source)
+                value, reference_axes, kind_tables = _reference_axes(value, source, reference_axes_table)
                 setting_axes.update(reference_axes)
             if isinstance(value, list):
                 setting_axes[key] = _axis_values(key, value, source)
@@ -241,6 +253,9 @@ class CampaignSpec:
             settings.update(zip(setting_axes, combo))
             for name in [k for k in settings if k.startswith(REFERENCE_AXIS)]:  # back into its table
                 settings["reference"] = {**settings["reference"], name[len(REFERENCE_AXIS):]: settings.pop(name)}
+            if kind_tables:  # a kind axis: the row's kind with its own keys
+                table = settings["reference"]
+                settings["reference"] = {**table, **kind_tables.get(table["kind"], {})}
             if settings.get("rotor_direction") is None:
                 settings["rotor_direction"] = _file_direction(settings.get("model"))
             chosen = dict(zip(tpl.axes, values))
@@ -255,7 +270,10 @@ class CampaignSpec:
                 given = {"controller_params": options[ctrl]} if options.get(ctrl) else {}
                 sc = scenario_from_dict({**settings, **given, "controller": ctrl, "faults": specs}, source)
             except QuadsimError as exc:
-                raise SpecError(_prefixed(source, exc)) from None
+                # Which reference axis values the failing row has (a kind axis: which kind).
+                where = "".join(f"{k}={v!r}: " for k, v in zip(setting_axes, combo) if k.startswith(REFERENCE_AXIS))
+                text = _prefixed(source, exc)
+                raise SpecError(f"{source}: {where}{text[len(source) + 2:]}" if where else text) from None
             config: dict[str, Any] = {"scenario": sc.to_dict()}
             if wind is not None:
                 config["wind"] = wind
@@ -294,28 +312,102 @@ class CampaignSpec:
 REFERENCE_AXIS = "reference."
 
 
-def _reference_axes(table: dict[str, Any], source: str) -> tuple[dict[str, Any], dict[str, list[Any]]]:
-    """A spec's ``[reference]`` table split into its fixed keys and its axes: a list given for a
-    key that takes one number or string (:func:`quadsim.references.base.scalar_key`: ``speed``,
-    ``radius``, ...) is an axis named ``reference.KEY``; any other value (a list for ``points``
-    or ``centre``) is the key's value, as in a scenario file."""
+def _reference_axes(table: dict[str, Any], source: str, axes_table: dict[str, Any] | None = None
+                    ) -> tuple[dict[str, Any], dict[str, list[Any]], dict[str, dict[str, Any]]]:
+    """A spec's ``[reference]`` table split into its fixed keys, its axes and, with a kind axis,
+    each kind's own keys (docs/campaigns.md):
+
+    - in ``[reference]``, a list given for a key that takes one number or string
+      (:func:`quadsim.references.base.scalar_key`: ``speed``, ``radius``, ...) is an axis named
+      ``reference.KEY``; any other value (a list for ``points`` or ``centre``) is the key's
+      value, as in a scenario file;
+    - every entry of ``[axes.reference]`` (``axes_table``) is an axis ``reference.KEY`` whose
+      list holds the values, whatever the key takes (``centre = [[0, 2], [1, 2]]``,
+      ``points = [[[0,0,-2],[2,0,-2]], ...]``, ``kind = ["circle", "lissajous"]``);
+    - with a kind axis, ``[reference.KIND]`` holds the keys of that kind only (fixed values);
+      keys directly in ``[reference]`` go to every kind.
+
+    A key both in ``[reference]`` and in ``[axes.reference]``, a shared key that is one value for
+    one kind and a list for another, a ``[reference.KIND]`` for a kind the axis does not list,
+    or a list for a one-value key inside one: SpecError (one line)."""
     from quadsim import references
     from quadsim.errors import ConfigError
 
-    kind = table.get("kind")
-    if not isinstance(kind, str):
-        return table, {}  # the scenario's own check names what is wrong
+    table = dict(table)
+    axes_table = dict(axes_table or {})
+    for key in axes_table:
+        if key in table:
+            raise SpecError(f"{source}: reference key {key!r} is given in [reference] and in [axes.reference]; "
+                            "give it in one")
+    kind_axis = axes_table.get("kind")
+    if "kind" in axes_table:
+        kinds = _axis_values(REFERENCE_AXIS + "kind", kind_axis, source)
+        if not all(isinstance(k, str) for k in kinds):
+            raise SpecError(f"{source}: axis 'reference.kind' must list kind names (strings), got {kind_axis!r}")
+    else:
+        kind = table.get("kind")
+        if not isinstance(kind, str):
+            if axes_table:
+                raise SpecError(f"{source}: [axes.reference] needs the reference's kind: [reference] kind = \"...\" "
+                                "or an axis kind = [...] in [axes.reference]")
+            return table, {}, {}  # the scenario's own check names what is wrong
+        kinds = [kind]
     try:
-        references.reference_class(kind)
+        for k in kinds:
+            references.reference_class(k)
     except ConfigError as exc:
         raise SpecError(f"{source}: [reference]: {exc}") from None
+    kind_tables: dict[str, dict[str, Any]] = {}
+    if "kind" in axes_table:
+        for name in [n for n, v in table.items() if isinstance(v, dict)]:
+            if name in kinds:
+                kind_tables[name] = table.pop(name)
+            elif name in references.registered():
+                raise SpecError(f"{source}: [reference.{name}] names a kind the axis 'reference.kind' does not list "
+                                f"({', '.join(kinds)})")
+        for name, keys in kind_tables.items():
+            for key, value in keys.items():
+                if key in table or key in axes_table:
+                    raise SpecError(f"{source}: reference key {key!r} is given in [reference.{name}] and for every "
+                                    "kind; give it in one")
+                if isinstance(value, list) and references.base.scalar_key(name, key):
+                    raise SpecError(f"{source}: [reference.{name}] {key} = [...]: a kind's own keys are fixed "
+                                    f"values; sweep a key of every kind in [axes.reference]")
     fixed, axes = {}, {}
     for key, value in table.items():
-        if key != "kind" and isinstance(value, list) and references.base.scalar_key(kind, key):
+        if key == "kind" or not isinstance(value, list):
+            fixed[key] = value
+            continue
+        takes = [k for k in kinds if key in references.keys_of(k)]
+        one_value = {k: references.base.scalar_key(k, key) for k in takes}
+        if len(set(one_value.values())) > 1:
+            a = next(k for k, v in one_value.items() if v)
+            b = next(k for k, v in one_value.items() if not v)
+            raise SpecError(f"{source}: [reference] {key} = [...] is an axis for the kind {a!r} and a value for "
+                            f"{b!r}; write the axis in [axes.reference] or the value in [reference.{b}]")
+        if any(one_value.values()):
             axes[REFERENCE_AXIS + key] = _axis_values(REFERENCE_AXIS + key, value, source)
         else:
             fixed[key] = value
-    return fixed, axes
+    for key, values in axes_table.items():
+        axes[REFERENCE_AXIS + key] = _value_axis(REFERENCE_AXIS + key, values, source)
+    return fixed, axes, kind_tables
+
+
+def _value_axis(name: str, values: Any, source: str) -> list[Any]:
+    """An axis of ``[axes.reference]``: a non-empty list of values, each a finite number, a
+    string or a list of them (nested: a list of points), none twice."""
+    def ok(v: Any) -> bool:
+        return _finite(v) or isinstance(v, str) or (isinstance(v, list) and all(ok(x) for x in v))
+
+    if not isinstance(values, list) or not values:
+        raise SpecError(f"{source}: axis {name!r} must be a non-empty list of values (each value one the key takes)")
+    for v in values:
+        if not ok(v):
+            raise SpecError(f"{source}: axis {name!r}: {repr(v)[:60]} is not a finite number, a string or a list of them")
+    if len({json.dumps(v) for v in values}) != len(values):
+        raise SpecError(f"{source}: axis {name!r} lists a value twice")
+    return values
 
 
 #: The most rows a campaign may hold: 10^6. A million flights of the paper's 30 s take about
