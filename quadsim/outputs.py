@@ -68,10 +68,15 @@ def output_dir(path: str | Path, flag: str) -> Path:
         raise ConfigError(f"{flag} {path}: exists and is not a directory")
     parent = d if d.exists() else d.parent
     if not parent.is_dir():
-        raise ConfigError(f"{flag} {path}: directory {parent} does not exist")
+        raise ConfigError(f"{flag} {path}: {_no_directory(parent)}")
     if not writable_dir(parent):
         raise ConfigError(f"{flag} {path}: directory {parent} is not writable")
     return d
+
+
+def _no_directory(d: Path) -> str:
+    """Why ``d`` (not a directory) cannot hold a file: it is a file, or it does not exist."""
+    return f"{d} is a file, not a directory" if d.exists() else f"directory {d} does not exist"
 
 
 def check_new_file(p: Path, name: str | None = None) -> None:
@@ -84,7 +89,7 @@ def check_new_file(p: Path, name: str | None = None) -> None:
     if p.exists() or p.is_symlink():
         raise ConfigError(f"{name} exists; {NO_OVERWRITE}")
     if not p.parent.is_dir():
-        raise ConfigError(f"{name}: directory {p.parent} does not exist")
+        raise ConfigError(f"{name}: {_no_directory(p.parent)}")
     longest = _name_max(p.parent) - _TEMP_EXTRA  # the temporary file's name must fit too
     if len(os.fsencode(p.name)) > longest:
         raise ConfigError(f"{name}: the file name is too long (at most {longest} bytes here)")
@@ -108,7 +113,7 @@ def check_writable_file(p: Path, name: str | None = None) -> None:
     if p.is_dir():
         raise ConfigError(f"{name}: is a directory, not a file")
     if not p.parent.is_dir():
-        raise ConfigError(f"{name}: directory {p.parent} does not exist")
+        raise ConfigError(f"{name}: {_no_directory(p.parent)}")
     if p.exists():
         if not os.access(p, os.W_OK):
             raise ConfigError(f"{name}: the file is not writable")

@@ -172,6 +172,15 @@ def test_a_users_reference_from_a_plugin_file_flies_and_is_exported(tmp_path, ca
     ("spiral", "unknown reference 'spiral'"),
     ("circle:radius", "is not key=value"),
     ("climb:climb=2", "takes no keys"),
+    # huge numbers: named, not an overflow warning, a traceback or a lost flight
+    ("circle:speed=1e308", "its snap overflows"),
+    ("circle:radius=1e-300,speed=1", "its snap overflows"),
+    ("lissajous:amplitudes=[1,1],frequencies=[1e308,1]", "its snap overflows"),
+    ("circle:radius=1e7", "radius must be within 1e+06 m"),
+    ("waypoints:points=[[0,0,-2],[1e308,0,-2]],speed=1", "points[1][0] must be within 1e+06 m"),
+    ("hover:position=[0,0,1e308]", "position[2] must be within 1e+06 m"),
+    ("circle:yaw=1e308", "flat().yaw is 1e+308 rad at t = 0 s, beyond 1e+06 rad"),
+    ("lissajous:amplitudes=[1,1],frequencies=[-1,1]", "frequencies must be >= 0 Hz, got [-1, 1]"),
 ])
 def test_bad_references_are_one_line_exit_2_before_flying(tmp_path, capsys, spec, needle):
     out = tmp_path / "f.csv"
@@ -181,6 +190,14 @@ def test_bad_references_are_one_line_exit_2_before_flying(tmp_path, capsys, spec
     assert not out.exists()
 
 
+def test_an_export_into_a_file_is_one_line_naming_it(tmp_path, capsys):
+    (tmp_path / "f.csv").write_text("x")
+    out = tmp_path / "f.csv" / "g.csv"
+    assert main(["run", "--reference", "circle:radius=2", "--duration", "0.1", "--export", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'f.csv'} is a file, not a directory" in err and len(err.strip().splitlines()) == 1
+
+
 def test_a_reference_table_without_a_kind_is_one_line(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text("[reference]\nradius = 2\n")
@@ -188,6 +205,37 @@ def test_a_reference_table_without_a_kind_is_one_line(tmp_path):
         load_scenario(path)
     with pytest.raises(ConfigError, match="reference 'hover'"):
         Scenario(reference="hover", reference_params={"position": [1, 2]})
+
+
+def test_a_plugin_reference_whose_init_raises_or_overflows_is_one_line(capsys):
+    """A plugin kind's __init__ raising anything, or its flat() overflowing, is one ConfigError
+    line naming the kind, with no RuntimeWarning on stderr."""
+    import warnings
+
+    class Raises(references.Reference):
+        def __init__(self, k: float = 1.0):
+            raise KeyError("no such table")
+
+    class Overflows(references.Reference):
+        def flat(self, t):
+            out = references.Flat.hold(np.zeros(3), 0.0, len(t))
+            out.snap[:, 0] = np.float64(1e308) * (10.0 * t)  # inf beyond t = 0
+            return out
+
+    references.register("test-raises")(Raises)
+    references.register("test-overflows")(Overflows)
+    try:
+        with pytest.raises(ConfigError, match=r"^reference 'test-raises': __init__ raised KeyError: 'no such table'$"):
+            references.make("test-raises")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # an overflow warning would raise here
+            with pytest.raises(ConfigError, match=r"flat\(\)\.snap is not finite at t = 1 s"):
+                references.make("test-overflows").at(np.arange(3.0))
+    finally:
+        from quadsim.references import base
+
+        base._REGISTRY.pop("test-raises", None)
+        base._REGISTRY.pop("test-overflows", None)
 
 
 def test_a_plugin_reference_that_returns_the_wrong_shape_is_one_line():

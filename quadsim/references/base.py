@@ -66,6 +66,16 @@ class Flat:
 
 _FIELDS = ("position", "velocity", "acceleration", "jerk", "snap", "yaw", "yaw_rate", "yaw_acceleration")
 
+#: [m] the farthest a reference's position (each NED coordinate) may be from the origin: farther
+#: than a multirotor flies in a day (at 8 m/s, 690 km), so a huge number is refused before it
+#: reaches the plant, the export and a recording as an overflow.
+MAX_DISTANCE = 1e6
+#: [rad] the largest reference yaw: about 160 000 turns (a turn a second for a day is 86 400),
+#: where a float still resolves 2e-10 rad.
+MAX_YAW = 1e6
+_FAR = {"position": (MAX_DISTANCE, "m", "farther than a multirotor flies in a day"),
+        "yaw": (MAX_YAW, "rad", "160 000 turns")}
+
 
 class Reference:
     """Base class of a reference kind. Subclasses take their keys as keyword arguments of
@@ -107,9 +117,11 @@ class Reference:
         scalar = np.ndim(t) == 0
         times = np.atleast_1d(np.asarray(t, dtype=float)).ravel()
         try:
-            out = self.flat(times)
-            if self.yaw_law is not None and not self.yaw_law.identity and isinstance(out, Flat):
-                out = self.yaw_law.apply(out, times, self.start_yaw)
+            # An overflow is not a warning on stderr: it is the non-finite value refused below.
+            with np.errstate(all="ignore"):
+                out = self.flat(times)
+                if self.yaw_law is not None and not self.yaw_law.identity and isinstance(out, Flat):
+                    out = self.yaw_law.apply(out, times, self.start_yaw)
         except (ConfigError, KeyboardInterrupt):
             raise
         except Exception as exc:  # a plugin's bug: one line naming it
@@ -128,6 +140,13 @@ class Reference:
             if not np.all(np.isfinite(value)):
                 k = int(np.flatnonzero(~np.all(np.isfinite(value.reshape(n, -1)), axis=1))[0])
                 raise ConfigError(f"reference {self.kind!r}: flat().{name} is not finite at t = {times[k]:g} s")
+            limit = _FAR.get(name)
+            if limit is not None and n:
+                size = np.abs(value.reshape(n, -1)).max(axis=1)
+                if np.any(size > limit[0]):
+                    k = int(np.argmax(size > limit[0]))
+                    raise ConfigError(f"reference {self.kind!r}: flat().{name} is {size[k]:.3g} {limit[1]} at "
+                                      f"t = {times[k]:g} s, beyond {limit[0]:g} {limit[1]} ({limit[2]})")
             setattr(out, name, value[0] if scalar else value)
         if scalar:
             for name in ("yaw", "yaw_rate", "yaw_acceleration"):
@@ -198,17 +217,23 @@ def make(kind: str, keys: dict[str, Any] | tuple = ()) -> Reference:
     cls = _REGISTRY[kind]
     law = {k: keys.pop(k) for k in cls.YAW_KEYS if k in keys}
     try:
-        ref = cls(**{k: thaw(v) for k, v in keys.items()})
+        with np.errstate(all="ignore"):  # an overflow is the kind's own check's to name, not a warning
+            ref = cls(**{k: thaw(v) for k, v in keys.items()})
         if cls.YAW_KEYS:
             from quadsim.references.yaw import YawLaw
 
             ref.yaw_law = YawLaw.of(law.get("yaw", _YAW_DEFAULTS["yaw"]), law.get("yaw_rate", 0.0))
         return ref
+    except KeyboardInterrupt:
+        raise
     except ConfigError as exc:
         text = str(exc)
         raise ConfigError(text if text.startswith(f"reference {kind!r}") else f"reference {kind!r}: {text}") from None
     except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigError(f"reference {kind!r}: {' '.join(str(exc).split())}") from None
+    except Exception as exc:  # a plugin's bug: one line naming it
+        raise ConfigError(f"reference {kind!r}: __init__ raised {type(exc).__name__}: "
+                          f"{' '.join(str(exc).split())}") from None
 
 
 def of_scenario(scenario) -> Reference:
@@ -241,8 +266,10 @@ def thaw(value: Any) -> Any:
 
 # ------------------------------------------------------------------------------ checking helpers
 
-def number(value: Any, what: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    """A finite number (ValueError naming ``what`` otherwise)."""
+def number(value: Any, what: str, *, positive: bool = False, nonnegative: bool = False,
+           distance: bool = False) -> float:
+    """A finite number (ValueError naming ``what`` otherwise); ``distance``: a length [m] within
+    :data:`MAX_DISTANCE` (a huge one loses the vehicle's start to rounding)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{what} must be a number, got {value!r}")
     try:
@@ -255,15 +282,19 @@ def number(value: Any, what: str, *, positive: bool = False, nonnegative: bool =
         raise ValueError(f"{what} must be > 0, got {value!r}")
     if nonnegative and x < 0:
         raise ValueError(f"{what} must be >= 0, got {value!r}")
+    if distance and abs(x) > MAX_DISTANCE:
+        raise ValueError(f"{what} must be within {MAX_DISTANCE:g} m (farther than a multirotor flies in a day), "
+                         f"got {value!r}")
     return x
 
 
-def vector(value: Any, what: str, sizes: tuple[int, ...] = (3,)) -> np.ndarray:
-    """A list of finite numbers of one of the given lengths (ValueError otherwise)."""
+def vector(value: Any, what: str, sizes: tuple[int, ...] = (3,), *, distance: bool = False) -> np.ndarray:
+    """A list of finite numbers of one of the given lengths (ValueError otherwise); ``distance``:
+    each a length [m] within :data:`MAX_DISTANCE` (:func:`number`)."""
     if not isinstance(value, (list, tuple)) or len(value) not in sizes:
         want = " or ".join(str(s) for s in sizes)
         raise ValueError(f"{what} must be a list of {want} numbers, got {value!r}")
-    return np.array([number(v, f"{what}[{i}]") for i, v in enumerate(value)])
+    return np.array([number(v, f"{what}[{i}]", distance=distance) for i, v in enumerate(value)])
 
 
 def scalar_key(kind: str, key: str) -> bool:

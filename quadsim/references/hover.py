@@ -13,7 +13,7 @@ class Hover(Reference):
     YAW_KEYS = ("yaw_rate",)  # its own ``yaw`` is the heading held
 
     def __init__(self, position: list | None = None, yaw: float | None = None):
-        self.position = None if position is None else vector(position, "position")
+        self.position = None if position is None else vector(position, "position", distance=True)
         self.yaw = None if yaw is None else number(yaw, "yaw")
 
     def flat(self, t: np.ndarray) -> Flat:

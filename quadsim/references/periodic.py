@@ -30,8 +30,8 @@ class Warped(Reference):
     YAW_KEYS = ("yaw", "yaw_rate")
 
     def _place(self, centre, altitude, ramp, start) -> None:
-        self.centre = None if centre is None else vector(centre, "centre", (2, 3))
-        self.altitude = None if altitude is None else number(altitude, "altitude")
+        self.centre = None if centre is None else vector(centre, "centre", (2, 3), distance=True)
+        self.altitude = None if altitude is None else number(altitude, "altitude", distance=True)
         if self.centre is not None and len(self.centre) == 3 and self.altitude is not None:
             raise ValueError("give centre = [x, y, z] or altitude, not both")
         self.ramp = number(ramp, "ramp", nonnegative=True)
@@ -82,8 +82,10 @@ class Circle(Warped):
 
     def __init__(self, radius: float = 1.0, speed: float = 1.0, centre: list | None = None,
                  altitude: float | None = None, ramp: float = 2.0, start: float = 0.0):
-        self.radius = number(radius, "radius", positive=True)
+        self.radius = number(radius, "radius", positive=True, distance=True)
         self.speed = number(speed, "speed")
+        _derivatives_finite(self.radius, abs(self.speed) / self.radius,
+                            f"speed {self.speed:g} m/s on a radius of {self.radius:g} m")
         self._place(centre, altitude, ramp, start)
 
     def period(self):
@@ -107,11 +109,14 @@ class Lissajous(Warped):
 
     def __init__(self, amplitudes: list, frequencies: list, phases: list | None = None, centre: list | None = None,
                  altitude: float | None = None, ramp: float = 2.0, start: float = 0.0):
-        self.amplitudes = _three(vector(amplitudes, "amplitudes", (2, 3)))
+        self.amplitudes = _three(vector(amplitudes, "amplitudes", (2, 3), distance=True))
         self.frequencies = _three(vector(frequencies, "frequencies", (2, 3)))
         self.phases = np.zeros(3) if phases is None else _three(vector(phases, "phases", (2, 3)))
         if np.any(self.frequencies < 0):
-            raise ValueError(f"frequencies must be >= 0 Hz, got {list(self.frequencies)}")
+            raise ValueError(f"frequencies must be >= 0 Hz, got {frequencies!r}")
+        for i in range(3):
+            _derivatives_finite(abs(self.amplitudes[i]), 2 * math.pi * self.frequencies[i],
+                                f"amplitude {self.amplitudes[i]:g} m at {self.frequencies[i]:g} Hz")
         self._place(centre, altitude, ramp, start)
 
     def period(self):
@@ -124,6 +129,17 @@ class Lissajous(Warped):
         a = self.amplitudes
         s, c = np.sin(arg), np.cos(arg)
         return np.stack([a * s, a * w * c, -a * w**2 * s, -a * w**3 * c, a * w**4 * s])
+
+
+def _derivatives_finite(size: float, rate: float, what: str) -> None:
+    """ValueError unless a path of ``size`` [m] at the angular rate ``rate`` [rad/s] has finite
+    derivatives up to snap (size rate^4): a number that overflows is named, not a traceback."""
+    try:
+        snap = float(size) * float(rate) ** 4
+    except OverflowError:
+        snap = math.inf
+    if not math.isfinite(snap):
+        raise ValueError(f"{what} turns at {rate:.3g} rad/s: its snap overflows (no vehicle follows that)")
 
 
 def _three(v: np.ndarray) -> np.ndarray:

@@ -93,7 +93,7 @@ class Waypoints(Reference):
                              f"{' point' if count == 1 else ''}")
         if len(points) > MAX_POINTS:
             raise ValueError(f"at most {MAX_POINTS} points, got {len(points)}")
-        self.points = np.array([vector(p, f"points[{i}]") for i, p in enumerate(points)])
+        self.points = np.array([vector(p, f"points[{i}]", distance=True) for i, p in enumerate(points)])
         if (times is None) == (speed is None):
             raise ValueError("give times = [...] (one per point) or speed = V, not both or neither")
         if times is not None:
