@@ -179,6 +179,15 @@ def test_paper_reference_flies_every_run_and_the_sweep_on_it_and_says_so(tmp_pat
     text = render_report({}, [], {}, 1.0, None, None, settings)
     assert "fly the reference `circle:radius=2,speed=1` instead of the paper's climb" in text
     assert "1 m climb" not in text and "1 m climb" in render_report({}, [], {}, 1.0, None, None, base[1]["settings"])
+    # a plugin's kind: its file goes with every run to the pool's workers
+    from pathlib import Path
+
+    plugin = str(Path(__file__).parent / "plugins" / "sway_reference.py")
+    seen["runs"].clear()
+    assert main(["paper", "--out", str(tmp_path / "sway"), "--workers", "1", "--quiet", "--plugin", plugin,
+                 "--reference", "sway:amplitude=0.3"]) == 0
+    assert {(sc.reference, sc.plugins) for _, sc in seen["runs"]} == {("sway", (plugin,))}
+    assert json.loads((tmp_path / "sway" / "summary.json").read_text())["settings"]["reference"]["plugins"] == [plugin]
     capsys.readouterr()
     for spec, needle in (("circle:radius=1,speed=30", "cannot be flown by"), ("nope", "unknown reference 'nope'"),
                          ("climb:climb=2", "takes no keys"), ("circle:radius=-1", "radius must be > 0"),

@@ -161,6 +161,13 @@ def test_compare_cli_reference_adds_its_section_and_keeps_the_contract(capsys):
     assert "reference  hover flown by lqr" in format_text(r)
     assert cli.main(["compare", "--horizon", "0.3"]) == 2
     assert "--horizon needs --reference" in capsys.readouterr().err
+    # a plugin's kind: --plugin loads it; its bad value is one line before anything flies
+    from pathlib import Path
+
+    plugin = str(Path(__file__).parent / "plugins" / "sway_reference.py")
+    assert cli.main(["compare", "--plugin", plugin, "--reference", "sway:amplitude=1e308", "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "reference 'sway': flat().position is" in err and len(err.strip().splitlines()) == 1
 
 
 # ---------------------------------------------------------------------------- campaign axis

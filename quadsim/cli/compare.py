@@ -50,6 +50,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="open-loop window of the --reference check [s] (default 0.5)")
     parser.add_argument("--window-step", type=float, metavar="S", dest="window_step",
                         help="a --reference window starts every S seconds (default 0.25)")
+    parser.add_argument("--plugin", action="append", metavar="FILE.py",
+                        help="load a plugin file first (a reference kind or a controller for --reference); repeatable")
     parser.add_argument("--bins", type=int, help="speed and tilt bins of the --reference check (default 4)")
 
 
@@ -189,6 +191,10 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"{flag} needs --reference (it sets the check along a reference)")
     if args.bins is not None and args.bins < 1:
         raise ConfigError(f"--bins must be an integer >= 1, got {args.bins}")
+    if getattr(args, "plugin", None):  # its reference kinds and controllers, before the names are checked
+        from quadsim.plugins import load_plugins, resolve_paths
+
+        load_plugins(resolve_paths(args.plugin, None))
     vehicle = load_vehicle(args.model)
     print_warnings("compare", vehicle.warnings)
     reference = None

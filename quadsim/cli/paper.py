@@ -26,6 +26,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="fly Section 5's runs and the sweep on this reference instead of the paper's climb "
                              "(as quadsim run --reference; the claims are evaluated on it, the envelope and the "
                              "manoeuvre section are not flown; default or climb: the paper's)")
+    parser.add_argument("--plugin", action="append", metavar="FILE.py",
+                        help="load a plugin file (a reference kind for --reference); repeatable")
     parser.add_argument("--robustness", action="store_true",
                         help="also score mm-l1 and mm-l1-motor on the quick robustness grid (about a minute "
                              "each; docs/robustness.md)")
@@ -57,7 +59,8 @@ def main(args: argparse.Namespace) -> int:
         outcome = reproduce(args.out, workers=args.workers, save_rrd=args.save_rrd,
                             model=getattr(args, "model", None),
                             rotor_direction=getattr(args, "rotor_direction", None),
-                            reference=getattr(args, "reference", None), on_run=landed, on_warning=warn,
+                            reference=getattr(args, "reference", None), plugins=tuple(getattr(args, "plugin", None) or ()),
+                            on_run=landed, on_warning=warn,
                             on_progress=progress, robustness=getattr(args, "robustness", False))
     except BaseException:
         display.close(stopped=True)

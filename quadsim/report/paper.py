@@ -313,20 +313,23 @@ def rotor_direction_settings(model: str | None, rotor_direction: str | None) -> 
             "file_rotor_direction": file_direction, "rotor_direction_flown": rotor_direction or file_direction}
 
 
-def with_reference(runs: list[Run], reference: tuple[str, tuple] | None) -> list[Run]:
+def with_reference(runs: list[Run], reference: tuple[str, tuple] | None, plugins: tuple[str, ...] = ()) -> list[Run]:
     """``runs`` with every scenario flying ``reference`` ((kind, sorted (key, value) pairs), as
-    :func:`quadsim.references.parse_reference` gives) instead of the paper's climb; None: the
-    runs as they are."""
+    :func:`quadsim.references.parse_reference` gives) instead of the paper's climb, with the
+    ``plugins`` (absolute paths) a plugin kind needs in the pool's workers; None: the runs as
+    they are."""
     if reference is None:
         return runs
     from dataclasses import replace
 
     kind, params = reference
-    return [Run(r.key, replace(r.scenario, reference=kind, reference_params=params)) for r in runs]
+    return [Run(r.key, replace(r.scenario, reference=kind, reference_params=params,
+                               plugins=tuple(dict.fromkeys(r.scenario.plugins + tuple(plugins)))))
+            for r in runs]
 
 
-def reference_settings(spec: str | None, model: str | None, rotor_direction: str | None
-                       ) -> tuple[tuple[str, tuple] | None, dict]:
+def reference_settings(spec: str | None, model: str | None, rotor_direction: str | None,
+                       plugins: tuple[str, ...] = ()) -> tuple[tuple[str, tuple] | None, dict]:
     """``--reference``'s (kind, params) for :func:`with_reference` and summary.json's
     ``settings`` keys for it, checked before any flight: the kind and keys
     (:func:`quadsim.references.make`), and that the vehicle can fly it over the longest run
@@ -343,18 +346,19 @@ def reference_settings(spec: str | None, model: str | None, rotor_direction: str
     kind, params = parse_reference(spec)
     longest = max(r.scenario.duration for r in paper_runs(model=model))
     sc = Scenario(controller="lqr", duration=longest, model=model, rotor_direction=rotor_direction,
-                  reference=kind, reference_params=params)
+                  reference=kind, reference_params=params, plugins=plugins)
     if sc.reference_is_default():
         return None, {}
     Rollout(sc)  # the reach check (and the vehicle's), as quadsim run makes it
     from quadsim.references.base import thaw
 
     return (kind, params), {"reference": {"spec": spec.strip(), "kind": kind,
-                                          "params": {k: thaw(v) for k, v in params}}}
+                                          "params": {k: thaw(v) for k, v in params},
+                                          **({"plugins": list(plugins)} if plugins else {})}}
 
 
 def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | None = None,
-              rotor_direction: str | None = None, reference: str | None = None,
+              rotor_direction: str | None = None, reference: str | None = None, plugins: tuple[str, ...] = (),
               on_run: Callable[[str, dict], None] | None = None,
               on_warning: Callable[[str], None] | None = None,
               on_progress: Callable[[str, int, int], None] | None = None,
@@ -374,12 +378,16 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
     ``reference``: a spec ``KIND[:key=value,...]`` the paper's runs and the sweep fly instead of
     the climb (:func:`reference_settings`; the claims are evaluated on it, and summary.json's
     ``settings`` and REPORT.md say so; the envelope and the manoeuvre section fly their own
-    references and are not flown); None or ``climb``: today's runs and output."""
+    references and are not flown); None or ``climb``: today's runs and output. ``plugins``:
+    plugin files loaded first (a plugin's reference kind), flown with the reference's runs."""
     from quadsim.campaign import check_workers
+    from quadsim.plugins import load_plugins, resolve_paths
 
     check_workers(workers)
+    plugins = tuple(resolve_paths(plugins, None))
+    load_plugins(plugins)
     settings = rotor_direction_settings(model, rotor_direction)
-    flown_reference, reference_keys = reference_settings(reference, model, rotor_direction)
+    flown_reference, reference_keys = reference_settings(reference, model, rotor_direction, plugins)
     settings.update(reference_keys)
     out = Path(out)
     with warnings.catch_warnings(record=True) as caught:
@@ -395,7 +403,7 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
     vehicle_facts = _vehicle_facts(model)
     if vehicle_facts is not None and rotor_direction is not None:
         vehicle_facts = {**vehicle_facts, "rotor_direction_flown": settings["rotor_direction_flown"]}
-    runs = with_reference(with_rotor_direction(paper_runs(model=model), rotor_direction), flown_reference)
+    runs = with_reference(with_rotor_direction(paper_runs(model=model), rotor_direction), flown_reference, plugins)
     results = {}
     summaries = {}
     from quadsim.campaign import local_pool, stop_pool
@@ -415,7 +423,7 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
         # A sweep flight identical to a paper run (the 30 s loss and inversion of the fault
         # kinds) is not flown again.
         flown = {run.scenario: summaries[run.key] for run in runs}
-        extra = with_reference(with_rotor_direction(sweep_runs(model), rotor_direction), flown_reference)
+        extra = with_reference(with_rotor_direction(sweep_runs(model), rotor_direction), flown_reference, plugins)
         todo = [r for r in extra if r.scenario not in flown]
         new = {}
         progress("sweep", 0, len(todo))
