@@ -213,6 +213,20 @@ def test_the_switching_rule_settles_by_default_on_any_reference_but_the_paper_cl
         assert rollout.controller.packed.views["params"][kernels.CP_SETTLE] == float(flown)
 
 
+def test_run_json_reports_the_switching_rule_flown(capsys):
+    import json
+
+    flown = {}
+    for name, extra in (("eight", ["--reference", "lissajous:amplitudes=[2,1],frequencies=[0.1,0.2]"]), ("climb", [])):
+        assert main(["run", "--controller", "mm-l1", "--duration", "0.2", "--json", *extra]) == 0
+        flown[name] = json.loads(capsys.readouterr().out)["switching"]
+    assert flown["eight"]["settle"] is True and flown["climb"]["settle"] is False
+    assert {k: v for k, v in flown["eight"].items() if k != "settle"} == {
+        k: v for k, v in flown["climb"].items() if k != "settle"}
+    assert main(["run", "--controller", "lqr", "--duration", "0.2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["switching"] is None
+
+
 def test_a_controller_built_outside_a_flight_keeps_the_paper_rule(design):
     ctrl = controllers.make("mm-l1", design)
     assert ctrl.switching.settle == "auto"
