@@ -167,6 +167,10 @@ def main(args: argparse.Namespace) -> int:
 
     outputs = command_outputs(args)
     plot_path = outputs.claim(args.plot, ".png", "--plot")
+    if getattr(args, "plugin", None):  # its reference kinds and controllers, before any name is checked
+        from quadsim.plugins import load_plugins, resolve_paths
+
+        load_plugins(resolve_paths(args.plugin, None))
     if args.seed < 0:
         raise ConfigError(f"--seed must be an integer >= 0, got {args.seed}")
     if not math.isfinite(args.duration) or args.duration <= 0:
@@ -191,10 +195,6 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"{flag} needs --reference (it sets the check along a reference)")
     if args.bins is not None and args.bins < 1:
         raise ConfigError(f"--bins must be an integer >= 1, got {args.bins}")
-    if getattr(args, "plugin", None):  # its reference kinds and controllers, before the names are checked
-        from quadsim.plugins import load_plugins, resolve_paths
-
-        load_plugins(resolve_paths(args.plugin, None))
     vehicle = load_vehicle(args.model)
     print_warnings("compare", vehicle.warnings)
     reference = None
