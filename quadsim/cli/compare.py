@@ -54,6 +54,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="open-loop window of the --reference check [s] (default 0.5)")
     parser.add_argument("--window-step", type=float, metavar="S", dest="window_step",
                         help="a --reference window starts every S seconds (default 0.25)")
+    parser.add_argument("--plugin", action="append", metavar="FILE.py",
+                        help="load a plugin file first (a reference kind or a controller for --reference); repeatable")
     parser.add_argument("--bins", type=int, help="speed and tilt bins of the --reference check (default 4)")
 
 
@@ -173,6 +175,10 @@ def main(args: argparse.Namespace) -> int:
 
     outputs = command_outputs(args)
     plot_path = outputs.claim(args.plot, ".png", "--plot")
+    if getattr(args, "plugin", None):  # its reference kinds and controllers, before any name is checked
+        from quadsim.plugins import load_plugins, resolve_paths
+
+        load_plugins(resolve_paths(args.plugin, None))
     if args.seed < 0:
         raise ConfigError(f"--seed must be an integer >= 0, got {args.seed}")
     if not math.isfinite(args.duration) or args.duration <= 0:
