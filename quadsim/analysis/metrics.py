@@ -127,3 +127,26 @@ def _first_switch_delay(sw: list[list[float]], onset: float | None) -> float | N
         return None
     later = [t for t, _ in sw[1:] if t >= onset]
     return float(later[0] - onset) if later else None
+
+
+def flight_summary(rollout, result: RolloutResult) -> dict[str, Any]:
+    """The JSON object of ``quadsim run --json`` and of a campaign row (the rows are that JSON):
+    :func:`summarise`, the unit of ``hover_margin`` (``command_unit``) and the switching rule a
+    multiple-model controller flew (``switching``: its fields with ``settle`` resolved for the
+    reference, :class:`quadsim.controllers.adaptive.SwitchingRule`; null for any other controller)."""
+    summary = summarise(result)
+    summary["command_unit"] = rollout.vehicle.params.command_unit_label()
+    summary["switching"] = switching_flown(rollout.controller)
+    return summary
+
+
+def switching_flown(controller) -> dict[str, Any] | None:
+    """The switching rule a multiple-model controller flew, as a dict; None for any other."""
+    from dataclasses import asdict
+
+    from quadsim.controllers.adaptive import SwitchingRule
+
+    rule = getattr(controller, "switching", None)
+    if not isinstance(rule, SwitchingRule) or not getattr(controller, "n_models", 0):
+        return None
+    return asdict(rule)

@@ -91,11 +91,9 @@ def _error(exc: BaseException) -> dict[str, Any]:
 def _outcome(config: dict[str, Any], rollout: Any, result: Any, record: dict[str, str] | None) -> dict[str, Any]:
     """The outcome of a flown rollout: its summary, and its recording if one was asked for."""
     try:
-        from quadsim.analysis.metrics import summarise
+        from quadsim.analysis.metrics import flight_summary
 
-        summary = summarise(result)
-        # as `quadsim run --json` gives it: the unit of hover_margin (the rows are that JSON)
-        summary["command_unit"] = rollout.vehicle.params.command_unit_label()
+        summary = flight_summary(rollout, result)  # as `quadsim run --json` gives it
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - as a failure of the rollout
         return _error(exc)
     status = "diverged" if summary["diverged"] else "ok"

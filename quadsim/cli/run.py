@@ -117,7 +117,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from quadsim.report.export import SUFFIXES, check_path, export_table
-    from quadsim.analysis.metrics import summarise
+    from quadsim.analysis.metrics import flight_summary
     from quadsim.outputs import command_outputs
     from quadsim.loop.rollout import Rollout
 
@@ -143,9 +143,7 @@ def main(args: argparse.Namespace) -> int:
     finally:
         if streamer is not None:
             streamer.close()
-    summary = summarise(result)
-    summary["command_unit"] = rollout.vehicle.params.command_unit_label()  # the unit of hover_margin
-    summary["switching"] = switching_flown(rollout.controller)
+    summary = flight_summary(rollout, result)
     wind = result.wind_ned  # as the flight recorded it, gusts included
     with outputs:  # an error or Ctrl-C before publish() leaves none of the files
         if save is not None:
@@ -164,19 +162,6 @@ def main(args: argparse.Namespace) -> int:
         else:
             sys.stdout.write(format_summary(summary))
     return 0
-
-
-def switching_flown(controller) -> dict | None:
-    """The switching rule a multiple-model controller flew (its fields, ``settle`` resolved for
-    the reference: quadsim.controllers.adaptive.SwitchingRule), None for any other controller."""
-    from dataclasses import asdict
-
-    from quadsim.controllers.adaptive import SwitchingRule
-
-    rule = getattr(controller, "switching", None)
-    if not isinstance(rule, SwitchingRule) or not getattr(controller, "n_models", 0):
-        return None
-    return asdict(rule)
 
 
 def report_setup(command: str, rollout) -> None:
