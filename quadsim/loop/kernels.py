@@ -25,6 +25,9 @@ DIVERGENCE_REASONS = (None, "non-finite state", "MuJoCo instability warning",
 
 #: ``phase`` of a compiled step: observe and control, observe only, control only.
 BOTH, OBSERVE, CONTROL = 0, 1, 2
+#: What the fused loop (``fly`` of :mod:`quadsim.loop.stepgen`) returns for a step that starts
+#: with a contact in the scene: Python counts the vehicle's contacts and takes that step.
+CONTACTS = -1
 
 #: Fields of the compiled loop's per-flight buffer (see :func:`flight_shapes`).
 FLIGHT_FIELDS = ("t", "ref", "x", "u", "record", "ctrlrange", "warnings_at_reset", "cmd", "thrust", "measured",
