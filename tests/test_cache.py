@@ -21,16 +21,18 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 HANG_GUARD_S = 900  # a cold compile on a loaded 2-core machine takes a minute; a hang, forever
 
-#: Flies one short lqr flight (the library path, no CLI) and prints what the step cache did.
+#: Flies one short lqr flight (the library path, no CLI, the fused loop: the generated module's
+#: ``step`` and ``fly``) and prints what the step cache did.
 FLY = """
 import json, sys
 from quadsim.scenario import Scenario
 from quadsim.loop.rollout import Rollout
-Rollout(Scenario(controller="lqr", duration=0.05)).run()
+Rollout(Scenario(controller="lqr", duration=0.05)).run(fused=True)
 steps = {n: m for n, m in sys.modules.items() if n.startswith("quadsim_step_")}
+stats = [f.stats for m in steps.values() for f in (m.step, m.fly)]
 print(json.dumps({"modules": sorted(steps),
-                  "hits": sum(sum(m.step.stats.cache_hits.values()) for m in steps.values()),
-                  "misses": sum(sum(m.step.stats.cache_misses.values()) for m in steps.values())}))
+                  "hits": sum(sum(s.cache_hits.values()) for s in stats),
+                  "misses": sum(sum(s.cache_misses.values()) for s in stats)}))
 """
 
 
@@ -61,11 +63,11 @@ def filled(tmp_path_factory):
 
 def test_two_processes_with_different_hash_seeds_share_one_cached_step(filled, tmp_path):
     cache, first = filled
-    assert len(first["modules"]) == 1 and first["misses"] == 1  # compiled into an empty cache
+    assert len(first["modules"]) == 1 and first["misses"] == 2  # step and fly, compiled into an empty cache
     before = _files(cache)
     second, _ = _fly(cache, "2", tmp_path)
     assert second["modules"] == first["modules"]  # the same digest, whatever the hash seed
-    assert second["hits"] >= 1 and second["misses"] == 0  # numba loaded the machine code
+    assert second["hits"] >= 2 and second["misses"] == 0  # numba loaded the machine code of both
     assert _files(cache) == before  # and wrote nothing: one entry for both processes
     assert list(tmp_path.iterdir()) == []
 
@@ -140,7 +142,7 @@ def test_a_subpackage_installed_outside_its_parents_folder_is_read(tmp_path, mon
 def test_a_truncated_cache_entry_is_discarded_and_rebuilt_with_one_note(filled, tmp_path, suffix):
     cache = tmp_path / "cache"
     shutil.copytree(filled[0], cache)  # copy2: numba's stamps (the source's mtime) survive
-    (damaged,) = [p for p in cache.rglob(f"*{suffix}")]
+    (damaged,) = [p for p in cache.rglob(f"*.step-*{suffix}")]  # the step's (fly has its own entry)
     whole = damaged.read_bytes()
     damaged.write_bytes(whole[: len(whole) // 2])
     env = _env(cache, "3")

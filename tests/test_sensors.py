@@ -164,7 +164,7 @@ def test_ideal_is_todays_flight_bit_for_bit():
 ])
 def test_compiled_loop_is_the_generic_loop_bit_for_bit(preset, controller, faults):
     ro = Rollout(Scenario(controller=controller, faults=faults, duration=1.5, sensors=preset, seed=11))
-    assert ro.loop_path() == ("compiled", "quadsim.controllers.kernels:adaptive_command + quadsim.sensing.sensors:sense")
+    assert ro.loop_path() == ("compiled", "quadsim.controllers.kernels:adaptive_command + quadsim.sensing.sensors:sense, fused loop")
     a, b = ro.run(), ro.run(compiled=False)
     for name in ("x", "u", "thrust", "measured"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)

@@ -211,7 +211,7 @@ def test_compiled_path_matches_the_numpy_equations(design, name, fault):
     scenario = Scenario(controller=name, faults=FAULTS[fault], duration=DURATION)
     fast = Rollout(scenario)
     kernel = "quadsim.controllers.kernels:" + ("lqr_step" if name == "lqr" else "adaptive_command")
-    assert fast.loop_path() == ("compiled", kernel)
+    assert fast.loop_path() == ("compiled", f"{kernel}, fused loop")
     slow = Rollout(scenario)
     slow.controller = numpy_reference(name, slow.design)
     assert slow.loop_path()[0] == "generic"  # a user's own Python controller
@@ -265,7 +265,7 @@ def test_on_step_observer_sees_the_same_flight_on_both_loops():
 
 def test_stuck_rotors_fly_compiled_and_overridden_controllers_take_the_generic_path(design):
     ro = Rollout(Scenario(controller="l1", faults=("stuck:rotor=2@1-1.8",), duration=DURATION))
-    assert ro.loop_path() == ("compiled", "quadsim.controllers.kernels:adaptive_command + quadsim.faults.kernels:hold")
+    assert ro.loop_path() == ("compiled", "quadsim.controllers.kernels:adaptive_command + quadsim.faults.kernels:hold, fused loop")
     result = ro.run()
     assert result.u[1799, 1] == result.u[1000, 1]  # frozen from the onset to the end
     assert len(np.unique(result.u[1000:1800, 1])) == 1 and result.u[1800, 1] != result.u[1000, 1]
