@@ -18,6 +18,14 @@ entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim 
                        with rotor inertia, compiled kernels at the command and actuator hooks; the
                        same MjModel as the others (the motor is loop components, not a model
                        edit), so its ratio is to the same bare-step floor
+``mm-l1-motor+realistic+mocap``
+                       mm-l1-motor (which models the motor) at the ``realistic`` preset with
+                       ``mocap`` sensing: every plant and sensing kernel of a realistic flight
+``mm-l1+per-step-loop``
+                       mm-l1 on the compiled step's per-step loop (one numba call and one Python
+                       ``mj_step`` a step: what a flight with an ``on_step`` observer flies) beside
+                       ``mm-l1`` on the fused loop (one numba call from event to event); ``loops``
+                       in the output says which loop each entry flew
 ``batched``            N mm-l1 flights with mixed inversions and seeds flown together
                        (:mod:`quadsim.batch`) and one after another, N in :data:`BATCH_SIZES`:
                        drone-steps/s and the ratio of a drone-step to the floor
@@ -61,6 +69,8 @@ from quadsim.errors import ConfigError
 
 #: The issue's targets: entry -> largest acceptable ratio to the floor.
 TARGETS = {"lqr": 1.5, "l1": 1.5, "mm-l1": 2.0, "mm-l1+realistic": 2.0, "mm-l1+mocap+air": 2.0}
+#: Issue 25's targets for one flight on the fused loop (reported beside :data:`TARGETS`).
+FUSED_TARGETS = {"mm-l1": 1.15, "mm-l1+realistic": 1.25, "mm-l1-motor+realistic+mocap": 1.25}
 #: Air for the ``mm-l1+mocap+air`` entry: a 3 m/s wind from the north with moderate Dryden gusts,
 #: MuJoCo's fluid model at sea-level density and rotor drag (its floor is the same model, fluid on).
 AIR_FAULTS = ("wind:vx=-3,vy=0,vz=0@0", "gust:intensity=15.4@0")
@@ -89,7 +99,7 @@ t1 = time.perf_counter()
 rollout.run()
 t2 = time.perf_counter()
 steps = {n: m for n, m in sys.modules.items() if n.startswith("quadsim_step_")}
-stats = [m.step.stats for m in steps.values() if hasattr(m, "step")]
+stats = [f.stats for m in steps.values() for f in (getattr(m, "step", None), getattr(m, "fly", None)) if f is not None]
 print(json.dumps({"setup_s": t1 - t0, "first_flight_s": t2 - t1, "step_modules": sorted(steps),
                   "step_cache_hits": sum(sum(s.cache_hits.values()) for s in stats),
                   "step_cache_misses": sum(sum(s.cache_misses.values()) for s in stats)}))
@@ -221,8 +231,8 @@ def _floor_us(model: mujoco.MjModel, steps: int) -> float:
     return (time.perf_counter() - started) / steps * 1e6
 
 
-def _flight_us(rollout, compiled: bool | None = None) -> float:
-    result = rollout.run(compiled=compiled)
+def _flight_us(rollout, compiled: bool | None = None, fused: bool | None = None) -> float:
+    result = rollout.run(compiled=compiled, fused=fused)
     return result.wall_time / max(1, len(result.t) - 1) * 1e6
 
 
@@ -317,27 +327,42 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     onset = min(13.0, duration / 2)
     fault = (f"invert:rotor=1,factor=0.5@{onset:g}",)
     started = time.perf_counter()
-    entries: dict[str, tuple[Any, bool | None]] = {}
+    # name -> (rollout, run's keywords): compiled=False forces the generic loop, fused=False the
+    # compiled step's per-step loop; none: what Rollout.run() takes (the fused loop when it can).
+    entries: dict[str, tuple[Any, dict]] = {}
     for name in (controllers.registered() if controller_names is None else controller_names):
-        entries[name] = (Rollout(Scenario(controller=name, duration=duration)), None)
-        entries[name + "+fault"] = (Rollout(Scenario(controller=name, duration=duration, faults=fault)), None)
+        entries[name] = (Rollout(Scenario(controller=name, duration=duration)), {})
+        entries[name + "+fault"] = (Rollout(Scenario(controller=name, duration=duration, faults=fault)), {})
     eleven = Rollout(Scenario(controller="mm-l1", duration=duration), models=pairs_set())
-    entries["mm-l1-11models"] = (eleven, None)
-    entries["l1-generic-loop"] = (Rollout(Scenario(controller="l1", duration=duration)), False)
+    entries["mm-l1-11models"] = (eleven, {})
+    entries["l1-generic-loop"] = (Rollout(Scenario(controller="l1", duration=duration)), {"compiled": False})
+    entries["mm-l1+per-step-loop"] = (Rollout(Scenario(controller="mm-l1", duration=duration)), {"fused": False})
     realistic = Rollout(Scenario(controller="mm-l1", duration=duration, plant="realistic"))
-    entries["mm-l1+realistic"] = (realistic, None)
+    entries["mm-l1+realistic"] = (realistic, {})
     windy = Rollout(Scenario(controller="mm-l1", duration=duration, sensors="mocap", faults=AIR_FAULTS,
                              plant_params=AIR_PLANT))
-    entries["mm-l1+mocap+air"] = (windy, None)
+    entries["mm-l1+mocap+air"] = (windy, {})
+    sensed = Rollout(Scenario(controller="mm-l1-motor", duration=duration, plant="realistic", sensors="mocap"))
+    entries["mm-l1-motor+realistic+mocap"] = (sensed, {})
     notes = []
-    for name, ro in (("mm-l1+realistic", realistic), ("mm-l1+mocap+air", windy)):
+    for name, ro in (("mm-l1+realistic", realistic), ("mm-l1+mocap+air", windy),
+                     ("mm-l1-motor+realistic+mocap", sensed)):
         if ro.loop_path()[0] != "compiled":
             notes.append(f"{name} is not on the compiled path: {ro.loop_path()[1]}")
+    #: Which loop each entry flies: "fused", "per-step" or "generic" (Rollout.loop_path).
+    loops = {}
+    for name, (ro, kw) in entries.items():
+        path, what = ro.loop_path()
+        loops[name] = ("generic" if path != "compiled" or kw.get("compiled") is False
+                       else "per-step" if kw.get("fused") is False or not what.endswith(", fused loop") else "fused")
+    for name in FUSED_TARGETS:
+        if name in loops and loops[name] != "fused":
+            notes.append(f"{name} is not on the fused loop: {entries[name][0].loop_path()[1]}")
     dt = entries["lqr"][0].dt
     # First flights load (or, in a fresh checkout, compile) the numba kernels; not timed below.
     warm = time.perf_counter()
-    for rollout, compiled in entries.values():
-        rollout.run(compiled=compiled)
+    for rollout, kw in entries.values():
+        rollout.run(**kw)
     first_flights_s = time.perf_counter() - warm
     floor_model = entries["lqr"][0].plant.model  # never edited by a fault
     #: Entries whose floor is their own model (one the plain X-pro's floor would flatter).
@@ -351,16 +376,16 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     names = list(entries)
     for r in range(rounds):
         for name in names[r % len(names):] + names[: r % len(names)]:  # rotate the order each round
-            rollout, compiled = entries[name]
+            rollout, kw = entries[name]
             if name in own_floor:  # its own floor before and after, so the ratio compares like with like
                 before = _floor_us(own_floor[name], steps)
-                us = _flight_us(rollout, compiled)
+                us = _flight_us(rollout, **kw)
                 after = _floor_us(own_floor[name], steps)
                 floors.append(_floor_us(floor_model, steps))
                 costs[name].append(us)
                 ratios[name].append(us / (0.5 * (before + after)))
                 continue
-            us = _flight_us(rollout, compiled)
+            us = _flight_us(rollout, **kw)
             floors.append(_floor_us(floor_model, steps))
             costs[name].append(us)
             ratios[name].append(us / (0.5 * (floors[-2] + floors[-1])))
@@ -371,6 +396,7 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
         "ratios": {name: statistics.median(v) for name, v in ratios.items()},
         "us_per_step": {name: statistics.median(v) for name, v in costs.items()},
         "ratios_by_round": ratios,
+        "loops": loops,
         "notes": notes,
     }
     if rerun:
@@ -420,6 +446,8 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
             out["notes"].append(f"first_flight left out: a fresh process failed ({exc})")
     rat = out["ratios"]
     out["targets"] = {f"{name} <= {limit:g}x floor": rat[name] <= limit for name, limit in TARGETS.items()}
+    out["targets"].update({f"{name} <= {limit:g}x floor (fused loop)": rat[name] <= limit
+                           for name, limit in FUSED_TARGETS.items() if name in rat})
     if "rerun" in out:
         out["targets"][f"saving a flight to .rrd <= +{SAVE_OVERHEAD_TARGET:.0%} wall time"] = (
             out["rerun"]["save_overhead"] <= SAVE_OVERHEAD_TARGET)
