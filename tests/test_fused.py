@@ -149,3 +149,14 @@ def test_an_observer_of_every_step_takes_the_per_step_loop(flown):
     seen = []
     result = ro.run(on_step=lambda k, t, x, r, u, c: seen.append(k))
     assert seen == list(range(1000)) and differing(result, results["fused"]) == []
+
+
+def test_a_flight_flown_in_short_calls_is_the_same_flight(flown, monkeypatch):
+    """The fused loop returns to Python every FUSED_CHUNK steps (so that Ctrl-C is seen in a long
+    flight); where the calls end changes nothing."""
+    from quadsim.loop import rollout
+
+    monkeypatch.setattr(rollout, "FUSED_CHUNK", 97)
+    for case in ("inversion mid-flight", "lost to the ground", "two substeps"):
+        ro, results, _ = flown[case]
+        assert differing(ro.run(), results["fused"]) == [], case

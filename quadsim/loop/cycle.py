@@ -3,7 +3,7 @@ MuJoCo model and data for one control step.
 
 Every flight in quadsim goes through :class:`Cycle`: ``quadsim run`` and campaigns
 (:class:`quadsim.loop.rollout.Rollout`, whose compiled path fuses the same order into one numba
-call per step, :mod:`quadsim.loop.stepgen`), ``quadsim compare``'s open-loop flights
+step, :mod:`quadsim.loop.stepgen`, and flies the steps between two events in one numba call), ``quadsim compare``'s open-loop flights
 (:mod:`quadsim.analysis.open_loop`) and the reinforcement-learning environments
 (:mod:`quadsim.rl.env`, and :mod:`quadsim.rl.gym` over it). What differs between them is only
 what fills the controller slot between :meth:`Cycle.observe` and :meth:`Cycle.act`: a

@@ -69,6 +69,10 @@ from quadsim.limits import check_physics_steps
 from quadsim.scenario import Scenario
 from quadsim.vehicle.model import Vehicle, load_vehicle, read_params
 
+#: Most steps one call of the fused loop flies (about 0.1-0.3 s of wall time), so that a long
+#: flight stays interruptible: Python handles signals between calls only.
+FUSED_CHUNK = 10_000
+
 #: On-step observer: ``on_step(k, t, x, r, u, controller)``.
 OnStep = Callable[[int, float, np.ndarray, np.ndarray, np.ndarray, object], None]
 
@@ -491,7 +495,8 @@ class Rollout:
         next_event = self._next_event(-1, t_arr)
         k = 0
         while True:
-            stop = min(next_event, n)
+            # At most FUSED_CHUNK steps a call: Python sees Ctrl-C (and other signals) between calls.
+            stop = min(next_event, n, k + FUSED_CHUNK)
             if k < stop:
                 k, code = fly(k, stop, substeps, m, d, ncon_now, *args)
                 if code == CONTACTS:  # step k starts with a contact somewhere: counted here
@@ -505,6 +510,8 @@ class Rollout:
                     return k, code
             if k == n:
                 return n, step(n, OBSERVE, contacts(), *args)
+            if k < next_event:
+                continue  # the end of a chunk, not an event
             # A component's event is due at step k: observe, let the components act, then control.
             code = step(k, OBSERVE, contacts(), *args)
             if code:

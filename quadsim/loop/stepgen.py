@@ -2,7 +2,10 @@
 
 A compiled flight step is one numba call that observes the plant, runs the sensing kernels,
 the controller's command kernel, the command-filter kernels and the controller's record kernel
-(:mod:`quadsim.loop.kernels` has the loop's own pieces). The kernels come from the controller
+(:mod:`quadsim.loop.kernels` has the loop's own pieces). The same module's ``fly`` is the fused
+loop: it runs the steps from one event to the next, each ``step`` followed by MuJoCo's
+``mj_step`` called from compiled code (:mod:`quadsim.loop.native`), and returns at a loss, at a
+step that starts with a contact in the scene, or at the stretch's end. The kernels come from the controller
 (:class:`quadsim.controllers.base.CompiledStep`) and from plugins (:class:`quadsim.loop.hooks.Kernel`), named
 by import path, so the fused step is written as a small Python module and imported: numba then
 caches its machine code like any other file's. (A kernel handed over as an object cannot be
