@@ -8,8 +8,9 @@ step. Two things make that possible without giving up numba's on-disk cache:
   mjModel*, mjData*)`` with the two pointers passed as integers, ``MjModel._address`` and
   ``MjData._address``). The cached machine code then names the symbol, not an address of this
   process: the symbol is resolved when the code is loaded, which needs the MuJoCo library that
-  the Python bindings loaded in the process's symbol table (:func:`fused_unavailable` puts it
-  there with ``llvmlite.binding.load_library_permanently``). A ctypes function object would be
+  the Python bindings loaded in the process's symbol table (this module puts it there when it is
+  imported, with ``llvmlite.binding.load_library_permanently``; the generated step modules
+  import it). A ctypes function object would be
   baked in as a process-specific address, which numba refuses to cache.
 * The divergence test needs the number of contacts, ``mjData.ncon``, which the bindings expose
   as a property, not as memory compiled code can read. :func:`ncon_offset` finds where the
@@ -170,8 +171,10 @@ def ncon_view(data: mujoco.MjData, offset: int) -> np.ndarray | None:
     return view if int(view[0]) == data.ncon else None
 
 
-def _native_step_unavailable() -> str | None:
-    """None if :data:`mj_step` resolves to the bindings' own MuJoCo and steps like it, else why not."""
+def _load_library() -> str | None:
+    """Put the bindings' MuJoCo library in the process's symbol table, so that compiled code
+    naming :data:`mj_step` links (done when this module is imported: a compiled function that
+    names an unresolved symbol must never be loaded). None if done, else why not."""
     path = library_path()
     if path is None:
         return "no MuJoCo shared library found in the mujoco package"
@@ -189,6 +192,17 @@ def _native_step_unavailable() -> str | None:
         return f"MuJoCo's library cannot be loaded for compiled code ({exc})"
     if not llvm.address_of_symbol("mj_step"):
         return "mj_step is not in MuJoCo's library"
+    return None
+
+
+#: Why MuJoCo's library could not be loaded for compiled code (None: it is loaded).
+LOAD_FAILURE = _load_library()
+
+
+def _native_step_unavailable() -> str | None:
+    """None if :data:`mj_step` resolves to the bindings' own MuJoCo and steps like it, else why not."""
+    if LOAD_FAILURE is not None:
+        return LOAD_FAILURE
     model, data, states = _probe_states()
     centres, connect = states[3]
     _set(model, data, centres, connect)
