@@ -24,7 +24,8 @@ from quadsim.scenario import Scenario
 
 CASES = {
     "no fault": dict(controller="mm-l1", duration=1.0, seed=3),
-    "inversion mid-flight": dict(controller="mm-l1", faults=("invert:rotor=1,factor=0.5@0.3",), duration=1.0, seed=1),
+    "inversion mid-flight": dict(controller="mm-l1", faults=("invert:rotor=1,factor=0.5@0.3",), duration=1.0,
+                                 seed=1),
     "lost to the ground": dict(controller="lqr", faults=("invert:rotor=1,factor=0.5@0.3",), duration=1.2),
     "two substeps": dict(controller="mrac", control_rate=500.0, duration=1.0),
     "realistic motor + mocap": dict(controller="l1", sensors="mocap", plant="realistic",
@@ -52,7 +53,8 @@ def differing(a: RolloutResult, b: RolloutResult) -> list[str]:
         v = getattr(r, name)
         return [f.spec() for f in v] if name == "faults" and v is not None else v
 
-    return [f.name for f in dataclasses.fields(a) if f.name != "wall_time" and not _equal(value(a, f.name), value(b, f.name))]
+    return [f.name for f in dataclasses.fields(a)
+            if f.name != "wall_time" and not _equal(value(a, f.name), value(b, f.name))]
 
 
 @pytest.fixture(scope="module")

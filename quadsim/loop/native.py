@@ -74,7 +74,8 @@ def library_path() -> str | None:
     """The MuJoCo shared library shipped in the ``mujoco`` package (the one its bindings load),
     or None if there is none there."""
     folder = os.path.dirname(mujoco.__file__)
-    patterns = {"win32": ("mujoco*.dll",), "darwin": ("libmujoco*.dylib",)}.get(sys.platform, ("libmujoco.so*",))
+    patterns = {"win32": ("mujoco*.dll",), "darwin": ("libmujoco*.dylib",)}.get(sys.platform,
+                                                                                 ("libmujoco.so*",))
     for pattern in patterns:
         found = sorted(glob.glob(os.path.join(folder, pattern)))
         if found:
@@ -131,7 +132,7 @@ def find_ncon_offset() -> int | None:
     words = _words(data)
     if words is None:
         return None
-    match = {"ncon": np.ones(words.size, bool), "ne": np.ones(words.size, bool), "nefc": np.ones(words.size, bool)}
+    match = {key: np.ones(words.size, bool) for key in ("ncon", "ne", "nefc")}
     seen = []
     for centres, connect in states:
         counts = _set(model, data, centres, connect)

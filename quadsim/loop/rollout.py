@@ -233,9 +233,10 @@ class Rollout:
         if compiled is True and path != "compiled":
             raise ConfigError(f"no compiled loop for this rollout: {why}")
         use_compiled = path == "compiled" and compiled is not False
-        per_step = self._per_step_reason(on_step is not None) if use_compiled else "not compiled"
+        per_step = (self._per_step_reason(on_step is not None) if use_compiled
+                    else why if path != "compiled" else "the generic path was asked for (compiled=False)")
         if fused is True and per_step is not None:
-            raise ConfigError(f"no fused loop for this rollout: {why if path != 'compiled' else per_step}")
+            raise ConfigError(f"no fused loop for this rollout: {per_step}")
         use_fused = per_step is None and fused is not False
         sc = self.scenario
         plant, ctrl = self.plant, self.controller
