@@ -126,14 +126,16 @@ def bounded_update(theta, rate, dt, lo, hi, eps):
     """
     c = 0.5 * (hi + lo)
     d = theta - c
-    if rate * d > 0.0:  # outward: Proj may scale the rate down
-        h = 0.5 * (hi - lo)
-        inner = (1.0 - eps) * (1.0 - eps)
-        # f > 0 exactly when d^2/h^2 > inner; skip the divisions when clearly inside the inner box.
-        if d * d > 0.999 * inner * (h * h):
-            f = (d * d / (h * h) - inner) / (1.0 - inner)
-            if f > 0.0:
-                rate = rate * (1.0 - min(f, 1.0))
+    h = 0.5 * (hi - lo)
+    inner = (1.0 - eps) * (1.0 - eps)
+    # Outward (Proj may scale the rate down) and near the boundary: f > 0 exactly when
+    # d^2/h^2 > inner, so the divisions are skipped when clearly inside the inner box. One
+    # branch, rarely taken: a branch on the sign of rate * d alone goes either way at random
+    # (mispredicted about half the time, ~10 % of an adaptive step).
+    if (rate * d > 0.0) & (d * d > 0.999 * inner * (h * h)):
+        f = (d * d / (h * h) - inner) / (1.0 - inner)
+        if f > 0.0:
+            rate = rate * (1.0 - min(f, 1.0))
     return clip(theta + dt * rate, lo, hi)
 
 
@@ -308,17 +310,34 @@ def advance(v, xhat, omega, sigma_u, zoh, drive, xnew):
     for i in range(xhat.shape[0]):
         for j in range(4):
             drive[i, j] = omega[i, j] * v[i, j] + drive[i, j]
-        for j in range(12):
-            s1 = 0.0
+        # Four rows at a time: four independent sums in flight instead of one chain of additions;
+        # each sum still adds its terms in the order k = 0, 1, ..., so the bits are the same.
+        for j in range(0, 12, 4):
+            a0 = a1 = a2 = a3 = 0.0
             for k in range(12):
-                s1 += zoh[j, k] * xhat[i, k]
-            s2 = 0.0
+                xk = xhat[i, k]
+                a0 += zoh[j, k] * xk
+                a1 += zoh[j + 1, k] * xk
+                a2 += zoh[j + 2, k] * xk
+                a3 += zoh[j + 3, k] * xk
+            b0 = b1 = b2 = b3 = 0.0
             for k in range(4):
-                s2 += zoh[j, 12 + k] * drive[i, k]
-            s3 = 0.0
+                dk = drive[i, k]
+                b0 += zoh[j, 12 + k] * dk
+                b1 += zoh[j + 1, 12 + k] * dk
+                b2 += zoh[j + 2, 12 + k] * dk
+                b3 += zoh[j + 3, 12 + k] * dk
+            c0 = c1 = c2 = c3 = 0.0
             for k in range(8):
-                s3 += zoh[j, 16 + k] * sigma_u[i, k]
-            xnew[j] = s1 + s2 + s3
+                sk = sigma_u[i, k]
+                c0 += zoh[j, 16 + k] * sk
+                c1 += zoh[j + 1, 16 + k] * sk
+                c2 += zoh[j + 2, 16 + k] * sk
+                c3 += zoh[j + 3, 16 + k] * sk
+            xnew[j] = a0 + b0 + c0
+            xnew[j + 1] = a1 + b1 + c1
+            xnew[j + 2] = a2 + b2 + c2
+            xnew[j + 3] = a3 + b3 + c3
         for j in range(12):
             xhat[i, j] = xnew[j]
 
