@@ -162,3 +162,17 @@ def test_a_flight_flown_in_short_calls_is_the_same_flight(flown, monkeypatch):
     for case in ("inversion mid-flight", "lost to the ground", "two substeps"):
         ro, results, _ = flown[case]
         assert differing(ro.run(), results["fused"]) == [], case
+
+
+def test_bindings_that_cannot_be_checked_mean_the_per_step_loop(flown, monkeypatch):
+    """MuJoCo bindings without what the check reads (``MjData._address``, say) are a reason for
+    the per-step loop, not an error."""
+    def missing():
+        raise AttributeError("'MjData' object has no attribute '_address'")
+
+    monkeypatch.setattr(native, "_native_step_unavailable", missing)
+    monkeypatch.setattr(native, "_state", {})
+    ro, results, _ = flown["two substeps"]
+    path, what = ro.loop_path()
+    assert path == "compiled" and "per-step loop: MuJoCo's bindings could not be checked" in what and "_address" in what
+    assert differing(ro.run(), results["fused"]) == []

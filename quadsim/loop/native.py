@@ -197,7 +197,10 @@ def _load_library() -> str | None:
 
 
 #: Why MuJoCo's library could not be loaded for compiled code (None: it is loaded).
-LOAD_FAILURE = _load_library()
+try:
+    LOAD_FAILURE = _load_library()
+except (AttributeError, OSError, ValueError) as _exc:  # an unusual install: the per-step loop, said why
+    LOAD_FAILURE = f"MuJoCo's library could not be loaded for compiled code ({type(_exc).__name__}: {_exc})"
 
 
 def _native_step_unavailable() -> str | None:
@@ -222,12 +225,15 @@ def fused_unavailable() -> str | None:
     """None if the fused loop can run in this process, else why not (one phrase, for
     :meth:`quadsim.loop.rollout.Rollout.loop_path`). Checked once per process."""
     if "why" not in _state:
-        why = _native_step_unavailable()
         offset = None
-        if why is None:
-            offset = find_ncon_offset()
-            if offset is None:
-                why = "the place of mjData.ncon could not be verified"
+        try:
+            why = _native_step_unavailable()
+            if why is None:
+                offset = find_ncon_offset()
+                if offset is None:
+                    why = "the place of mjData.ncon could not be verified"
+        except (AttributeError, TypeError, ValueError, OSError) as exc:  # bindings without _address, ...
+            why, offset = f"MuJoCo's bindings could not be checked for compiled code ({type(exc).__name__}: {exc})", None
         _state["why"], _state["offset"] = why, offset
     return _state["why"]
 
