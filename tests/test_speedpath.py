@@ -214,7 +214,7 @@ def test_compiled_path_matches_the_numpy_equations(design, name, fault):
     scenario = Scenario(controller=name, faults=FAULTS[fault], duration=DURATION)
     fast = Rollout(scenario)
     kernel = "quadsim.controllers.kernels:" + ("lqr_step" if name == "lqr" else "adaptive_command")
-    assert fast.loop_path() == ("compiled", kernel)
+    assert fast.loop_path() == ("compiled", f"{kernel}, fused loop")
     slow = Rollout(scenario)
     slow.controller = numpy_reference(name, slow.design)
     assert slow.loop_path()[0] == "generic"  # a user's own Python controller
@@ -268,7 +268,7 @@ def test_on_step_observer_sees_the_same_flight_on_both_loops():
 
 def test_stuck_rotors_fly_compiled_and_overridden_controllers_take_the_generic_path(design):
     ro = Rollout(Scenario(controller="l1", faults=("stuck:rotor=2@1-1.8",), duration=DURATION))
-    assert ro.loop_path() == ("compiled", "quadsim.controllers.kernels:adaptive_command + quadsim.faults.kernels:hold")
+    assert ro.loop_path() == ("compiled", "quadsim.controllers.kernels:adaptive_command + quadsim.faults.kernels:hold, fused loop")
     result = ro.run()
     assert result.u[1799, 1] == result.u[1000, 1]  # frozen from the onset to the end
     assert len(np.unique(result.u[1000:1800, 1])) == 1 and result.u[1800, 1] != result.u[1000, 1]
@@ -390,8 +390,12 @@ def test_bench_reports_every_entry_as_a_ratio():
     # that raises on purpose (quadsim bench --plugin F benches F's, tests/test_plugins.py).
     every = controllers.builtin()
     fig = measure(steps=200, rounds=1, rerun=False, campaign=False, batch_sizes=(1, 3), controller_names=every)
-    names = {*every, *(c + "+fault" for c in every), "mm-l1-11models", "l1-generic-loop", "mm-l1+realistic", "mm-l1+mocap+air"}
+    names = {*every, *(c + "+fault" for c in every), "mm-l1-11models", "l1-generic-loop", "mm-l1+realistic", "mm-l1+mocap+air",
+             "mm-l1-motor+realistic+mocap", "mm-l1+per-step-loop"}
     assert set(fig["ratios"]) == names
+    assert fig["loops"]["mm-l1"] == "fused" and fig["loops"]["mm-l1+per-step-loop"] == "per-step"
+    assert fig["loops"]["l1-generic-loop"] == "generic"
+    assert {"mm-l1 <= 1.15x floor (fused loop)", "mm-l1-motor+realistic+mocap <= 1.25x floor (fused loop)"} <= set(fig["targets"])
     for key in ("ratios", "us_per_step", "steps_per_second", "real_time_factor"):
         assert all(np.isfinite(v) and v > 0 for v in fig[key].values()), key
     assert fig["floor_us_per_step"] > 0 and fig["machine"]["cpus"] >= 1
