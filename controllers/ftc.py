@@ -68,16 +68,20 @@ DEFAULTS = {
     "latch": True,            # a degraded model, once chosen, stays (one fault per flight)
     "reverse_guard": 13.0,    # [V^2] below this delivered input a rotor is not braked further
     "state_filter": 40.0,     # [rad/s] low-pass of the velocities and rates the gains see
+    "delivered_feedback": 0.0,
+    "observer_hold": 0.0,
+    "yaw_priority": 1.0,
+    "residual_filter": 0.005,
 }
 
 FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv", "faulty", "params", "motor",
-          "z", "dhat", "yhat", "xf", "xprev", "rprev", "vm", "d", "cost", "mode", "cmd", "work")
+          "z", "dhat", "yhat", "xf", "xprev", "rprev", "vm", "d", "cost", "mode", "cmd", "work", "diag", "dfil")
 (F_KX, F_KZ, F_KM, F_MC, F_LIMITS, F_ZOH, F_GINV, F_BETA, F_BETA_INV, F_FAULTY, F_PARAMS, F_MOTOR,
- F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK) = range(len(FIELDS))
+ F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL) = range(len(FIELDS))
 PARAMS = ("dt", "decay", "dwell", "hysteresis", "warmup", "z_max", "d_max", "rho", "started", "cdecay",
-          "latch", "guard", "l1", "l2", "sf")
+          "latch", "guard", "l1", "l2", "sf", "msrc", "ohold", "yawp", "rf")
 (P_DT, P_DECAY, P_DWELL, P_HYST, P_WARMUP, P_ZMAX, P_DMAX, P_RHO, P_STARTED, P_CDECAY,
- P_LATCH, P_GUARD, P_L1, P_L2, P_SF) = range(len(PARAMS))
+ P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_MSRC, P_OHOLD, P_YAWP, P_RF) = range(len(PARAMS))
 #: mode: active model, time of the last switch [s].
 M_ACTIVE, M_LAST = 0, 1
 #: Columns of a recorded row: active model, |d_a| [V^2], dhat (4) [V^2], then J (M).
@@ -128,6 +132,9 @@ def ftc_command(t, x, r, c, unused):
             xf[j] = x[j]
         p[P_STARTED] = 1.0
     e, xerr = work[0], work[1]
+    floor = work[5, 4:8]
+    diagonal = kernels.field_vec(c, F_DIAG)
+    dfil = kernels.field_mat(c, F_DFIL, 4)
 
     # 1. residuals of every hypothesis, in input units; 2. switching costs.
     yaw = 0.0  # rotor-inertia yaw reaction over the last step [rad/s]: rho b_R . (s - s0)
@@ -149,7 +156,8 @@ def ftc_command(t, x, r, c, unused):
             for k in range(4):
                 s += ginv[j, k] * e[k]
             d[i, j] = s
-            d2 += s * s
+            dfil[i, j] += p[P_RF] * (s - dfil[i, j])
+            d2 += dfil[i, j] * dfil[i, j]
         cost[i] = p[P_DECAY] * cost[i] + dt * d2
     a = int(mode[M_ACTIVE])
     if m > 1 and t >= p[P_WARMUP] and t - mode[M_LAST] >= p[P_DWELL] and (a == 0 or p[P_LATCH] == 0.0):
@@ -186,8 +194,10 @@ def ftc_command(t, x, r, c, unused):
         for k in range(4):
             s += ginv[j, k] * (x[2 + k] - yhat[k])
         eta[j] = s
+    hold = a != 0 and t - mode[M_LAST] < p[P_OHOLD]
     for j in range(4):
-        dhat[j] = _clip(dhat[j] + p[P_L2] * eta[j], -p[P_DMAX], p[P_DMAX])
+        if not (hold and faulty[a, j] > 0.0):
+            dhat[j] = _clip(dhat[j] + p[P_L2] * eta[j], -p[P_DMAX], p[P_DMAX])
 
     # 4. LQI on the error from the reference state.
     # Velocities and rates through a first-order low-pass (w_s) before the gains: a measured
@@ -235,8 +245,38 @@ def ftc_command(t, x, r, c, unused):
         s = 0.0
         for k in range(4):
             s += beta_inv[a, j, k] * mot[MT_M + k]
+        floor[j] = 1.0 if s < p[P_GUARD] else 0.0
         if s < p[P_GUARD] and udes[j] < 0.0:
             udes[j] = 0.0
+    # 5b. yaw gives way: when a rotor's command is beyond its range (or below the guard's floor),
+    # shift the command along the input direction that changes only R (column 3 of ginv) so that
+    # every rotor fits, or the violations balance; thrust, roll and pitch keep their share.
+    if p[P_YAWP] > 0.0 and diagonal[a] > 0.0:
+        alo, ahi = -1e300, 1e300
+        for j in range(4):
+            bj = beta[a, j, j]
+            lo_j = limits[1, j] * bj if bj > 0 else limits[2, j] * bj
+            hi_j = limits[2, j] * bj if bj > 0 else limits[1, j] * bj
+            if floor[j] > 0.0:
+                lo_j = 0.0
+            ej = ginv[j, 3]
+            if abs(ej) > 1e-12:
+                q1, q2 = (lo_j - udes[j]) / ej, (hi_j - udes[j]) / ej
+                if q1 > q2:
+                    q1, q2 = q2, q1
+                if q1 > alo:
+                    alo = q1
+                if q2 < ahi:
+                    ahi = q2
+        if alo <= ahi:
+            alpha = 0.0 if alo <= 0.0 <= ahi else (alo if alo > 0.0 else ahi)
+        else:
+            alpha = 0.5 * (alo + ahi)
+        if alpha != 0.0:
+            for j in range(4):
+                udes[j] += alpha * ginv[j, 3]
+                if floor[j] > 0.0 and udes[j] < 0.0:
+                    udes[j] = 0.0
     # 6. the command, the internal motor, every hypothesis's delivered input.
     for j in range(4):
         s = 0.0
@@ -256,6 +296,10 @@ def ftc_command(t, x, r, c, unused):
             for k in range(4):
                 s += beta_inv[i, j, k] * mot[MT_M + k]
             vm[i, j] = s - limits[0, j]
+    if p[P_MSRC] > 0.0:
+        w = p[P_MSRC]
+        for j in range(4):
+            mc[j] = (1.0 - w) * mc[j] + w * vm[a, j]
     # The observer's prediction of the next W, P, Q, R.
     yaw = 0.0
     for k in range(4):
@@ -298,7 +342,7 @@ def ftc_record(row, c, unused):
 
 
 def lqi_gains(design: Design, q_integral: float, lag: float, q_attitude: float = 10.0, q_yaw: float = 10.0,
-              r_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              r_scale: float = 1.0, q_position: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """K_x (4, 12), K_z (4, 4), K_m (4, 4): the LQR of the rigid body's hover linearisation
     augmented with the integrals z' = C x (C selects X, Y, Z, psi) and a first-order lag
     m' = (u - m) / lag [s] between the command and the delivered input (u, m: deviations from
@@ -317,6 +361,8 @@ def lqi_gains(design: Design, q_integral: float, lag: float, q_attitude: float =
     qx = LQR_Q.copy()
     qx[9, 9] = qx[10, 10] = q_attitude
     qx[11, 11] = q_yaw
+    if q_position is not None:
+        qx[6, 6] = qx[7, 7] = q_position
     q = scipy.linalg.block_diag(qx, q_integral * np.eye(4), np.zeros((4, 4)))
     scale = (float(np.max(np.abs(design.b))) / LQR_R_B_MAX) ** 2
     r = (LQR_R if abs(scale - 1.0) < 1e-9 else LQR_R * scale) * r_scale
@@ -340,13 +386,18 @@ class FaultTolerant(Controller):
                  r_scale: float = DEFAULTS["r_scale"], latch: bool = DEFAULTS["latch"],
                  reverse_guard: float = DEFAULTS["reverse_guard"],
                  state_filter: float = DEFAULTS["state_filter"],
+                 delivered_feedback: float = DEFAULTS["delivered_feedback"],
+                 observer_hold: float = DEFAULTS["observer_hold"],
+                 yaw_priority: float = DEFAULTS["yaw_priority"],
+                 q_position: float | None = None,
+                 residual_filter: float = DEFAULTS["residual_filter"],
                  motor_tau_up: float = DEFAULT_TAU_UP, motor_tau_down: float = DEFAULT_TAU_DOWN,
                  motor_delay: float = DEFAULT_DELAY, rotor_inertia_ratio: float = DEFAULT_INERTIA_RATIO):
         super().__init__(design)
         opts = {"q_integral": q_integral, "observer_bandwidth": observer_bandwidth, "switch_c3": switch_c3,
                 "dwell": dwell, "warmup": warmup, "compensator_lag": compensator_lag,
                 "q_attitude": q_attitude, "q_yaw": q_yaw, "r_scale": r_scale, "reverse_guard": reverse_guard,
-                "state_filter": state_filter,
+                "state_filter": state_filter, "delivered_feedback": delivered_feedback, "observer_hold": observer_hold, "yaw_priority": yaw_priority, "residual_filter": residual_filter,
                 "motor_tau_up": motor_tau_up,
                 "motor_tau_down": motor_tau_down, "motor_delay": motor_delay,
                 "rotor_inertia_ratio": rotor_inertia_ratio}
@@ -370,12 +421,13 @@ class FaultTolerant(Controller):
                   "ginv": (4, 4), "beta": (m, 4, 4), "beta_inv": (m, 4, 4), "faulty": (m, 4),
                   "params": (len(PARAMS),), "motor": (motor_field_size(steps),), "z": (4,), "dhat": (4,),
                   "yhat": (4,), "xf": (6,), "xprev": (12,), "rprev": (4,), "vm": (m, 4), "d": (m, 4), "cost": (m,),
-                  "mode": (2,), "cmd": (4,), "work": (6, 12)}
+                  "mode": (2,), "cmd": (4,), "work": (6, 12), "diag": (m,), "dfil": (m, 4)}
         assert tuple(shapes) == FIELDS
         self.packed = kernels.PackedArrays(shapes)
         f = self.packed.views
         f["k_x"][:], f["k_z"][:], f["k_m"][:] = lqi_gains(
-            design, float(q_integral), float(compensator_lag), float(q_attitude), float(q_yaw), float(r_scale))
+            design, float(q_integral), float(compensator_lag), float(q_attitude), float(q_yaw), float(r_scale),
+            None if q_position is None else float(q_position))
         f["limits"][:] = [design.u_eq, design.u_min, design.u_max]
         # Open-loop zero-order hold of the rigid body over dt, rows W, P, Q, R.
         aug = np.zeros((16, 16))
@@ -390,6 +442,7 @@ class FaultTolerant(Controller):
             f["beta"][i] = h.beta
             f["beta_inv"][i] = np.linalg.inv(h.beta)
             diag = np.diag(h.beta)
+            f["diag"][i] = float(np.allclose(h.beta, np.diag(diag)))
             f["faulty"][i] = (diag < 0) if np.allclose(h.beta, np.diag(diag)) else 1.0  # not diagonal: reset all
         prm = f["params"]
         prm[P_DT] = dt
@@ -404,6 +457,10 @@ class FaultTolerant(Controller):
         prm[P_LATCH] = float(latch)
         prm[P_GUARD] = float(reverse_guard)
         prm[P_SF] = 1.0 - math.exp(-float(state_filter) * dt)
+        prm[P_MSRC] = float(delivered_feedback)
+        prm[P_OHOLD] = float(observer_hold)
+        prm[P_YAWP] = float(yaw_priority)
+        prm[P_RF] = 1.0 - math.exp(-dt / float(residual_filter)) if residual_filter > 0 else 1.0
         mot = f["motor"]
         mot[MT_N] = steps
         mot[MT_UP:MT_UP + 4] = float(motor_tau_up)
@@ -416,7 +473,7 @@ class FaultTolerant(Controller):
         the trim (as the plant's motors start)."""
         f = self.packed.views
         u_eq = self.design.u_eq
-        for key in ("z", "dhat", "cost", "d", "cmd", "mc"):
+        for key in ("z", "dhat", "cost", "d", "cmd", "mc", "dfil"):
             f[key][...] = 0.0
         f["mode"][M_ACTIVE] = 0.0
         f["mode"][M_LAST] = -math.inf
