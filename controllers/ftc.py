@@ -72,16 +72,17 @@ DEFAULTS = {
     "observer_hold": 0.0,
     "yaw_priority": 1.0,
     "residual_filter": 0.005,
+    "wind_observer": 0.0,
 }
 
 FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv", "faulty", "params", "motor",
-          "z", "dhat", "yhat", "xf", "xprev", "rprev", "vm", "d", "cost", "mode", "cmd", "work", "diag", "dfil")
+          "z", "dhat", "yhat", "xf", "xprev", "rprev", "vm", "d", "cost", "mode", "cmd", "work", "diag", "dfil", "adist")
 (F_KX, F_KZ, F_KM, F_MC, F_LIMITS, F_ZOH, F_GINV, F_BETA, F_BETA_INV, F_FAULTY, F_PARAMS, F_MOTOR,
- F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL) = range(len(FIELDS))
+ F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL, F_ADIST) = range(len(FIELDS))
 PARAMS = ("dt", "decay", "dwell", "hysteresis", "warmup", "z_max", "d_max", "rho", "started", "cdecay",
-          "latch", "guard", "l1", "l2", "sf", "msrc", "ohold", "yawp", "rf")
+          "latch", "guard", "l1", "l2", "sf", "msrc", "ohold", "yawp", "rf", "ww", "g")
 (P_DT, P_DECAY, P_DWELL, P_HYST, P_WARMUP, P_ZMAX, P_DMAX, P_RHO, P_STARTED, P_CDECAY,
- P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_MSRC, P_OHOLD, P_YAWP, P_RF) = range(len(PARAMS))
+ P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_MSRC, P_OHOLD, P_YAWP, P_RF, P_WW, P_G) = range(len(PARAMS))
 #: mode: active model, time of the last switch [s].
 M_ACTIVE, M_LAST = 0, 1
 #: Columns of a recorded row: active model, |d_a| [V^2], dhat (4) [V^2], then J (M).
@@ -135,6 +136,7 @@ def ftc_command(t, x, r, c, unused):
     floor = work[5, 4:8]
     diagonal = kernels.field_vec(c, F_DIAG)
     dfil = kernels.field_mat(c, F_DFIL, 4)
+    adist = kernels.field_vec(c, F_ADIST)
 
     # 1. residuals of every hypothesis, in input units; 2. switching costs.
     yaw = 0.0  # rotor-inertia yaw reaction over the last step [rad/s]: rho b_R . (s - s0)
@@ -206,6 +208,16 @@ def ftc_command(t, x, r, c, unused):
         xf[j] += p[P_SF] * (x[j] - xf[j])
     for j in range(12):
         xerr[j] = xf[j] if j < 6 else x[j]
+    # Horizontal disturbance (wind, drag): the U, V rows' one-step residual of the hover model
+    # (U' = -g theta, V' = g phi, body FRD) low-passed at w_w, cancelled by the tilt that holds it.
+    if p[P_WW] > 0.0:
+        g = p[P_G]
+        au = (x[0] - xprev[0]) / dt + g * xprev[10]
+        av = (x[1] - xprev[1]) / dt - g * xprev[9]
+        adist[0] = _clip(adist[0] + p[P_WW] * (au - adist[0]), -0.3 * g, 0.3 * g)
+        adist[1] = _clip(adist[1] + p[P_WW] * (av - adist[1]), -0.3 * g, 0.3 * g)
+        xerr[10] -= adist[0] / g
+        xerr[9] += adist[1] / g
     vx, vy, vz = (r[0] - rprev[0]) / dt, (r[1] - rprev[1]) / dt, (r[2] - rprev[2]) / dt
     cp, sp = math.cos(x[11]), math.sin(x[11])
     xerr[0] -= cp * vx + sp * vy
@@ -391,13 +403,14 @@ class FaultTolerant(Controller):
                  yaw_priority: float = DEFAULTS["yaw_priority"],
                  q_position: float | None = None,
                  residual_filter: float = DEFAULTS["residual_filter"],
+                 wind_observer: float = DEFAULTS["wind_observer"],
                  motor_tau_up: float = DEFAULT_TAU_UP, motor_tau_down: float = DEFAULT_TAU_DOWN,
                  motor_delay: float = DEFAULT_DELAY, rotor_inertia_ratio: float = DEFAULT_INERTIA_RATIO):
         super().__init__(design)
         opts = {"q_integral": q_integral, "observer_bandwidth": observer_bandwidth, "switch_c3": switch_c3,
                 "dwell": dwell, "warmup": warmup, "compensator_lag": compensator_lag,
                 "q_attitude": q_attitude, "q_yaw": q_yaw, "r_scale": r_scale, "reverse_guard": reverse_guard,
-                "state_filter": state_filter, "delivered_feedback": delivered_feedback, "observer_hold": observer_hold, "yaw_priority": yaw_priority, "residual_filter": residual_filter,
+                "state_filter": state_filter, "delivered_feedback": delivered_feedback, "observer_hold": observer_hold, "yaw_priority": yaw_priority, "residual_filter": residual_filter, "wind_observer": wind_observer,
                 "motor_tau_up": motor_tau_up,
                 "motor_tau_down": motor_tau_down, "motor_delay": motor_delay,
                 "rotor_inertia_ratio": rotor_inertia_ratio}
@@ -421,7 +434,7 @@ class FaultTolerant(Controller):
                   "ginv": (4, 4), "beta": (m, 4, 4), "beta_inv": (m, 4, 4), "faulty": (m, 4),
                   "params": (len(PARAMS),), "motor": (motor_field_size(steps),), "z": (4,), "dhat": (4,),
                   "yhat": (4,), "xf": (6,), "xprev": (12,), "rprev": (4,), "vm": (m, 4), "d": (m, 4), "cost": (m,),
-                  "mode": (2,), "cmd": (4,), "work": (6, 12), "diag": (m,), "dfil": (m, 4)}
+                  "mode": (2,), "cmd": (4,), "work": (6, 12), "diag": (m,), "dfil": (m, 4), "adist": (2,)}
         assert tuple(shapes) == FIELDS
         self.packed = kernels.PackedArrays(shapes)
         f = self.packed.views
@@ -460,6 +473,8 @@ class FaultTolerant(Controller):
         prm[P_MSRC] = float(delivered_feedback)
         prm[P_OHOLD] = float(observer_hold)
         prm[P_YAWP] = float(yaw_priority)
+        prm[P_WW] = 1.0 - math.exp(-float(wind_observer) * dt)
+        prm[P_G] = float(-design.a[0, 10])
         prm[P_RF] = 1.0 - math.exp(-dt / float(residual_filter)) if residual_filter > 0 else 1.0
         mot = f["motor"]
         mot[MT_N] = steps
@@ -473,7 +488,7 @@ class FaultTolerant(Controller):
         the trim (as the plant's motors start)."""
         f = self.packed.views
         u_eq = self.design.u_eq
-        for key in ("z", "dhat", "cost", "d", "cmd", "mc", "dfil"):
+        for key in ("z", "dhat", "cost", "d", "cmd", "mc", "dfil", "adist"):
             f[key][...] = 0.0
         f["mode"][M_ACTIVE] = 0.0
         f["mode"][M_LAST] = -math.inf

@@ -21,21 +21,25 @@ from quadsim.vehicle.analytic import AnalyticModel
 from quadsim.vehicle.model import load_vehicle
 
 INVERSION = "invert:rotor=1,factor=0.5@1"
+#: Rotor 1 at 0.3 of its thrust, reversed: it must deliver 1/0.3 of its hover command backwards,
+#: 175 of its 219 V^2, and it saturates through the reversal.
+WEAK_INVERSION = "invert:rotor=1,factor=0.3@1"
 #: A 3 cm forward shift of the centre of mass half a second in: a constant pitch moment that a
 #: state feedback without integral action leaves as a 9 cm offset (tests/test_controllers.py).
 COM = "com:dx=0.03@0.5"
 
 
-def _scenario(controller: str, plant: str | None, fault: str | None, duration: float) -> Scenario:
+def _scenario(controller: str, plant: str | None, fault: str | None, duration: float, sensors: str = "ideal",
+              **options) -> Scenario:
     return Scenario(controller=controller, plant=plant, faults=(fault,) if fault else (), duration=duration,
-                    climb=0.0)
+                    climb=0.0, sensors=sensors, controller_params=tuple(sorted(options.items())))
 
 
 @pytest.fixture(scope="module")
 def flights():
     """(controller, plant, fault) -> (summary, result) of the module's flights, flown once."""
     cases = {("ftc", None, COM, 3.0), ("ftc", "realistic", COM, 3.0), ("ftc", "realistic", INVERSION, 4.0),
-             ("mm-l1", "realistic", INVERSION, 4.0)}
+             ("mm-l1", "realistic", INVERSION, 4.0), ("ftc", "realistic", WEAK_INVERSION, 4.0)}
     out = {}
     for controller, plant, fault, duration in sorted(cases, key=str):
         res = Rollout(_scenario(controller, plant, fault, duration)).run()
@@ -93,3 +97,42 @@ def test_ftc_is_registered_with_its_options_and_checks_them():
     # Its linear loop about hover is stable sampled at the control rate, for design-check.
     ctrl = controllers.make("ftc", design)
     assert ctrl.sampled_loops([np.zeros(12)])["linear"] < 1.0
+
+
+def test_yaw_gives_way_so_a_saturated_inverted_rotor_is_recovered(flights):
+    """Rotor 1 reversed at 0.3 of its thrust saturates at its full reverse command through the
+    reversal (it needs u_eq / 0.3 = 175 of its 219 V^2 at hover). With yaw giving way (the
+    default) ftc picks model 1, holds the vehicle and ends at the hover LP's command
+    -u_eq / 0.3 on rotor 1; the same design with yaw weighed like thrust, roll and pitch
+    (``yaw_priority = 0``) loses the vehicle or errs by more than twice as much."""
+    s, res = flights["ftc", "realistic", WEAK_INVERSION]
+    params = load_vehicle(None).params
+    u_eq = params.mass * params.gravity / (4 * params.thrust_coefficients[0])
+    assert not s["diverged"] and s["final_model"] == 1 and s["switch_count"] == 1
+    assert s["first_switch_delay"] <= 0.05
+    design = make_design(AnalyticModel(params), 1e-3)
+    assert np.min(res.u[:, 0]) == design.u_min[0]  # saturated at the full reverse command
+    assert res.u[-1, 0] == pytest.approx(-u_eq / 0.3, rel=0.05)
+    np.testing.assert_allclose(res.thrust[-100:].sum(axis=1), params.mass * params.gravity, rtol=2e-2)
+    rigid = summarise(Rollout(_scenario("ftc", "realistic", WEAK_INVERSION, 4.0, yaw_priority=0.0)).run())
+    assert rigid["diverged"] or rigid["max_position_error_after_fault"] > 2.0 * s["max_position_error_after_fault"]
+
+
+@pytest.fixture(scope="module")
+def mocap_flights():
+    """ftc on the realistic plant with motion capture (an IMU at the control rate): no fault, and
+    the inversion of rotor 1 one second in."""
+    return {fault: summarise(Rollout(_scenario("ftc", "realistic", fault, 2.5, sensors="mocap")).run())
+            for fault in (None, INVERSION)}
+
+
+def test_ftc_switches_right_and_only_on_a_fault_with_noisy_sensing(mocap_flights):
+    """With the estimate's noise in every residual, the low-passed residuals still pick rotor 1
+    within 40 ms of the inversion (the unfiltered one-step residuals took 85 ms: their noise is
+    the differenced sensor noise, which the 5 ms filter removes), and never switch without a
+    fault."""
+    clean, fault = mocap_flights[None], mocap_flights[INVERSION]
+    assert not clean["diverged"] and clean["switch_count"] == 0 and clean["final_model"] == 0
+    assert not fault["diverged"] and fault["final_model"] == 1 and fault["switch_count"] == 1
+    assert fault["first_switch_delay"] <= 0.04
+    assert fault["max_position_error_after_fault"] < 0.5

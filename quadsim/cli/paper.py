@@ -23,7 +23,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="fly every run (but the one-way inversion) with reversible motors or u >= 0 only "
                              "(default: as the model file's limits); recorded in summary.json and REPORT.md")
     parser.add_argument("--robustness", action="store_true",
-                        help="also score mm-l1 and mm-l1-motor on the quick robustness grid (about a minute "
+                        help="also score ftc, mm-l1 and mm-l1-motor on the quick robustness grid (under a minute "
                              "each; docs/robustness.md)")
     parser.add_argument("--quiet", action="store_true",
                         help="no progress on stderr (by default a bar per stage on a terminal, otherwise a "

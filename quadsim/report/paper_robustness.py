@@ -1,9 +1,10 @@
 """``quadsim paper --robustness``: the robustness scores of the built-in fault-tolerant designs
 (issue 24), on the quick grid (:mod:`quadsim.robustness`), as a section of REPORT.md and the
-``robustness`` key of summary.json.
+``robustness`` key of summary.json: the project's own ``ftc`` beside the paper's ``mm-l1`` and
+the motor-aware ``mm-l1-motor``, on the same cells.
 
-Opt-in: the quick grid takes about a minute per design with warm kernels (minutes more with a
-cold numba cache), and the README's main command has a few minutes in all. The standard grid's
+Opt-in: the quick grid takes 20-60 s per design with warm kernels (minutes more with a cold
+numba cache), and the README's main command has a few minutes in all. The standard grid's
 scores come from ``quadsim robustness --controller NAME`` (docs/robustness.md).
 """
 
@@ -13,8 +14,9 @@ import shutil
 import tempfile
 from typing import Any
 
-#: The designs scored: the paper's MM-L1 and the motor-aware one.
-DESIGNS = ("mm-l1", "mm-l1-motor")
+#: The designs scored, in the section's order: the project's fault-tolerant design, then the
+#: paper's MM-L1 and the motor-aware one it is compared against.
+DESIGNS = ("ftc", "mm-l1", "mm-l1-motor")
 GRID = "quick"
 
 
