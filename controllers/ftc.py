@@ -72,7 +72,11 @@ DEFAULTS = {
     "observer_hold": 0.0,
     "yaw_priority": 1.0,
     "residual_filter": 0.005,
-    "wind_observer": 0.0,
+    "wind_observer": 10.0,
+    "q_position": 40.0,
+    "yaw_rate_limit": 100.0,
+    "wind_hold": 1.0,
+    "wind_max": 1.5,
 }
 
 FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv", "faulty", "params", "motor",
@@ -80,9 +84,9 @@ FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv"
 (F_KX, F_KZ, F_KM, F_MC, F_LIMITS, F_ZOH, F_GINV, F_BETA, F_BETA_INV, F_FAULTY, F_PARAMS, F_MOTOR,
  F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL, F_ADIST) = range(len(FIELDS))
 PARAMS = ("dt", "decay", "dwell", "hysteresis", "warmup", "z_max", "d_max", "rho", "started", "cdecay",
-          "latch", "guard", "l1", "l2", "sf", "msrc", "ohold", "yawp", "rf", "ww", "g")
+          "latch", "guard", "l1", "l2", "sf", "msrc", "ohold", "yawp", "rf", "ww", "g", "rmax", "whold", "wmax")
 (P_DT, P_DECAY, P_DWELL, P_HYST, P_WARMUP, P_ZMAX, P_DMAX, P_RHO, P_STARTED, P_CDECAY,
- P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_MSRC, P_OHOLD, P_YAWP, P_RF, P_WW, P_G) = range(len(PARAMS))
+ P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_MSRC, P_OHOLD, P_YAWP, P_RF, P_WW, P_G, P_RMAX, P_WHOLD, P_WMAX) = range(len(PARAMS))
 #: mode: active model, time of the last switch [s].
 M_ACTIVE, M_LAST = 0, 1
 #: Columns of a recorded row: active model, |d_a| [V^2], dhat (4) [V^2], then J (M).
@@ -204,6 +208,8 @@ def ftc_command(t, x, r, c, unused):
     # 4. LQI on the error from the reference state.
     # Velocities and rates through a first-order low-pass (w_s) before the gains: a measured
     # velocity is noisy step to step, and the gains would pass that noise to the rotors.
+    du_f = p[P_SF] * (x[0] - xf[0])  # the filtered U, V's change over this step [m/s]
+    dv_f = p[P_SF] * (x[1] - xf[1])
     for j in range(6):
         xf[j] += p[P_SF] * (x[j] - xf[j])
     for j in range(12):
@@ -212,10 +218,11 @@ def ftc_command(t, x, r, c, unused):
     # (U' = -g theta, V' = g phi, body FRD) low-passed at w_w, cancelled by the tilt that holds it.
     if p[P_WW] > 0.0:
         g = p[P_G]
-        au = (x[0] - xprev[0]) / dt + g * xprev[10]
-        av = (x[1] - xprev[1]) / dt - g * xprev[9]
-        adist[0] = _clip(adist[0] + p[P_WW] * (au - adist[0]), -0.3 * g, 0.3 * g)
-        adist[1] = _clip(adist[1] + p[P_WW] * (av - adist[1]), -0.3 * g, 0.3 * g)
+        au = du_f / dt + g * xprev[10]
+        av = dv_f / dt - g * xprev[9]
+        if not (a != 0 and t - mode[M_LAST] < p[P_WHOLD]):
+            adist[0] = _clip(adist[0] + p[P_WW] * (au - adist[0]), -p[P_WMAX], p[P_WMAX])
+            adist[1] = _clip(adist[1] + p[P_WW] * (av - adist[1]), -p[P_WMAX], p[P_WMAX])
         xerr[10] -= adist[0] / g
         xerr[9] += adist[1] / g
     vx, vy, vz = (r[0] - rprev[0]) / dt, (r[1] - rprev[1]) / dt, (r[2] - rprev[2]) / dt
@@ -284,6 +291,10 @@ def ftc_command(t, x, r, c, unused):
             alpha = 0.0 if alo <= 0.0 <= ahi else (alo if alo > 0.0 else ahi)
         else:
             alpha = 0.5 * (alo + ahi)
+        # ... but not so far that the vehicle spins up: beyond the yaw-rate limit, yaw gives no
+        # more way in the sense of the rate (the hover design does not hold a spinning vehicle).
+        if (x[5] > p[P_RMAX] and alpha > 0.0) or (x[5] < -p[P_RMAX] and alpha < 0.0):
+            alpha = 0.0
         if alpha != 0.0:
             for j in range(4):
                 udes[j] += alpha * ginv[j, 3]
@@ -401,7 +412,9 @@ class FaultTolerant(Controller):
                  delivered_feedback: float = DEFAULTS["delivered_feedback"],
                  observer_hold: float = DEFAULTS["observer_hold"],
                  yaw_priority: float = DEFAULTS["yaw_priority"],
-                 q_position: float | None = None,
+                 q_position: float = DEFAULTS["q_position"],
+                 yaw_rate_limit: float = DEFAULTS["yaw_rate_limit"],
+                 wind_hold: float = DEFAULTS["wind_hold"], wind_max: float = DEFAULTS["wind_max"],
                  residual_filter: float = DEFAULTS["residual_filter"],
                  wind_observer: float = DEFAULTS["wind_observer"],
                  motor_tau_up: float = DEFAULT_TAU_UP, motor_tau_down: float = DEFAULT_TAU_DOWN,
@@ -410,7 +423,8 @@ class FaultTolerant(Controller):
         opts = {"q_integral": q_integral, "observer_bandwidth": observer_bandwidth, "switch_c3": switch_c3,
                 "dwell": dwell, "warmup": warmup, "compensator_lag": compensator_lag,
                 "q_attitude": q_attitude, "q_yaw": q_yaw, "r_scale": r_scale, "reverse_guard": reverse_guard,
-                "state_filter": state_filter, "delivered_feedback": delivered_feedback, "observer_hold": observer_hold, "yaw_priority": yaw_priority, "residual_filter": residual_filter, "wind_observer": wind_observer,
+                "state_filter": state_filter, "delivered_feedback": delivered_feedback, "observer_hold": observer_hold, "yaw_priority": yaw_priority, "residual_filter": residual_filter, "wind_observer": wind_observer, "q_position": q_position,
+                "yaw_rate_limit": yaw_rate_limit, "wind_hold": wind_hold, "wind_max": wind_max,
                 "motor_tau_up": motor_tau_up,
                 "motor_tau_down": motor_tau_down, "motor_delay": motor_delay,
                 "rotor_inertia_ratio": rotor_inertia_ratio}
@@ -475,6 +489,8 @@ class FaultTolerant(Controller):
         prm[P_YAWP] = float(yaw_priority)
         prm[P_WW] = 1.0 - math.exp(-float(wind_observer) * dt)
         prm[P_G] = float(-design.a[0, 10])
+        prm[P_RMAX] = float(yaw_rate_limit)
+        prm[P_WHOLD], prm[P_WMAX] = float(wind_hold), float(wind_max)
         prm[P_RF] = 1.0 - math.exp(-dt / float(residual_filter)) if residual_filter > 0 else 1.0
         mot = f["motor"]
         mot[MT_N] = steps
