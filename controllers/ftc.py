@@ -51,6 +51,10 @@ from quadsim.errors import ConfigError
 
 JIT = {"cache": False, "nogil": True, "error_model": "numpy"}
 
+#: [s] the internal motor's spin-down time constant: 1.5 x the nominal X-pro's 120 ms
+#: (docs/controllers.md: an internal motor faster than the rotor winds the observer up through
+#: a slow reversal; one slower by the same factor costs less).
+INTERNAL_TAU_DOWN = 1.5 * DEFAULT_TAU_DOWN
 #: Rows W, P, Q, R of the paper state: the rows the rotors act on directly.
 ROWS = (2, 3, 4, 5)
 #: Default options (docs/controllers.md says why each): the same in every flight.
@@ -68,15 +72,12 @@ DEFAULTS = {
     "latch": True,            # a degraded model, once chosen, stays (one fault per flight)
     "reverse_guard": 13.0,    # [V^2] below this delivered input a rotor is not braked further
     "state_filter": 40.0,     # [rad/s] low-pass of the velocities and rates the gains see
-    "delivered_feedback": 0.0,
-    "observer_hold": 0.0,
-    "yaw_priority": 1.0,
-    "residual_filter": 0.005,
-    "wind_observer": 10.0,
-    "q_position": 40.0,
-    "yaw_rate_limit": 100.0,
-    "wind_hold": 1.0,
-    "wind_max": 1.5,
+    "yaw_priority": True,     # yaw gives way when a rotor is beyond its range
+    "residual_filter": 0.005,  # [s] low-pass of the switching residuals before they are squared
+    "wind_observer": 10.0,    # w_w [rad/s] of the horizontal disturbance observer (0: off)
+    "wind_hold": 1.0,         # [s] it holds its estimate this long after a switch
+    "wind_max": 1.5,          # [m/s^2] its estimate's bound (a tilt of 0.15 rad)
+    "q_position": 40.0,       # LQR weight on the horizontal position [1/m^2] (the baseline: 10)
 }
 
 FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv", "faulty", "params", "motor",
@@ -84,9 +85,9 @@ FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv"
 (F_KX, F_KZ, F_KM, F_MC, F_LIMITS, F_ZOH, F_GINV, F_BETA, F_BETA_INV, F_FAULTY, F_PARAMS, F_MOTOR,
  F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL, F_ADIST) = range(len(FIELDS))
 PARAMS = ("dt", "decay", "dwell", "hysteresis", "warmup", "z_max", "d_max", "rho", "started", "cdecay",
-          "latch", "guard", "l1", "l2", "sf", "msrc", "ohold", "yawp", "rf", "ww", "g", "rmax", "whold", "wmax")
+          "latch", "guard", "l1", "l2", "sf", "yawp", "rf", "ww", "g", "whold", "wmax")
 (P_DT, P_DECAY, P_DWELL, P_HYST, P_WARMUP, P_ZMAX, P_DMAX, P_RHO, P_STARTED, P_CDECAY,
- P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_MSRC, P_OHOLD, P_YAWP, P_RF, P_WW, P_G, P_RMAX, P_WHOLD, P_WMAX) = range(len(PARAMS))
+ P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_YAWP, P_RF, P_WW, P_G, P_WHOLD, P_WMAX) = range(len(PARAMS))
 #: mode: active model, time of the last switch [s].
 M_ACTIVE, M_LAST = 0, 1
 #: Columns of a recorded row: active model, |d_a| [V^2], dhat (4) [V^2], then J (M).
@@ -200,10 +201,8 @@ def ftc_command(t, x, r, c, unused):
         for k in range(4):
             s += ginv[j, k] * (x[2 + k] - yhat[k])
         eta[j] = s
-    hold = a != 0 and t - mode[M_LAST] < p[P_OHOLD]
     for j in range(4):
-        if not (hold and faulty[a, j] > 0.0):
-            dhat[j] = _clip(dhat[j] + p[P_L2] * eta[j], -p[P_DMAX], p[P_DMAX])
+        dhat[j] = _clip(dhat[j] + p[P_L2] * eta[j], -p[P_DMAX], p[P_DMAX])
 
     # 4. LQI on the error from the reference state.
     # Velocities and rates through a first-order low-pass (w_s) before the gains: a measured
@@ -218,8 +217,10 @@ def ftc_command(t, x, r, c, unused):
     # (U' = -g theta, V' = g phi, body FRD) low-passed at w_w, cancelled by the tilt that holds it.
     if p[P_WW] > 0.0:
         g = p[P_G]
-        au = du_f / dt + g * xprev[10]
-        av = dv_f / dt - g * xprev[9]
+        # Body FRD: U' = r V - q W - g sin(theta) + a_u, V' = p W - r U + g cos(theta) sin(phi) + a_v
+        # (the rigid body's own terms taken out, so a spinning, tilted vehicle is no "wind").
+        au = du_f / dt - (xprev[5] * xprev[1] - xprev[4] * xprev[2]) + g * math.sin(xprev[10])
+        av = dv_f / dt - (xprev[3] * xprev[2] - xprev[5] * xprev[0]) - g * math.cos(xprev[10]) * math.sin(xprev[9])
         if not (a != 0 and t - mode[M_LAST] < p[P_WHOLD]):
             adist[0] = _clip(adist[0] + p[P_WW] * (au - adist[0]), -p[P_WMAX], p[P_WMAX])
             adist[1] = _clip(adist[1] + p[P_WW] * (av - adist[1]), -p[P_WMAX], p[P_WMAX])
@@ -291,10 +292,6 @@ def ftc_command(t, x, r, c, unused):
             alpha = 0.0 if alo <= 0.0 <= ahi else (alo if alo > 0.0 else ahi)
         else:
             alpha = 0.5 * (alo + ahi)
-        # ... but not so far that the vehicle spins up: beyond the yaw-rate limit, yaw gives no
-        # more way in the sense of the rate (the hover design does not hold a spinning vehicle).
-        if (x[5] > p[P_RMAX] and alpha > 0.0) or (x[5] < -p[P_RMAX] and alpha < 0.0):
-            alpha = 0.0
         if alpha != 0.0:
             for j in range(4):
                 udes[j] += alpha * ginv[j, 3]
@@ -319,10 +316,6 @@ def ftc_command(t, x, r, c, unused):
             for k in range(4):
                 s += beta_inv[i, j, k] * mot[MT_M + k]
             vm[i, j] = s - limits[0, j]
-    if p[P_MSRC] > 0.0:
-        w = p[P_MSRC]
-        for j in range(4):
-            mc[j] = (1.0 - w) * mc[j] + w * vm[a, j]
     # The observer's prediction of the next W, P, Q, R.
     yaw = 0.0
     for k in range(4):
@@ -409,22 +402,19 @@ class FaultTolerant(Controller):
                  r_scale: float = DEFAULTS["r_scale"], latch: bool = DEFAULTS["latch"],
                  reverse_guard: float = DEFAULTS["reverse_guard"],
                  state_filter: float = DEFAULTS["state_filter"],
-                 delivered_feedback: float = DEFAULTS["delivered_feedback"],
-                 observer_hold: float = DEFAULTS["observer_hold"],
-                 yaw_priority: float = DEFAULTS["yaw_priority"],
+                 yaw_priority: bool = DEFAULTS["yaw_priority"],
                  q_position: float = DEFAULTS["q_position"],
-                 yaw_rate_limit: float = DEFAULTS["yaw_rate_limit"],
                  wind_hold: float = DEFAULTS["wind_hold"], wind_max: float = DEFAULTS["wind_max"],
                  residual_filter: float = DEFAULTS["residual_filter"],
                  wind_observer: float = DEFAULTS["wind_observer"],
-                 motor_tau_up: float = DEFAULT_TAU_UP, motor_tau_down: float = DEFAULT_TAU_DOWN,
+                 motor_tau_up: float = DEFAULT_TAU_UP, motor_tau_down: float = INTERNAL_TAU_DOWN,
                  motor_delay: float = DEFAULT_DELAY, rotor_inertia_ratio: float = DEFAULT_INERTIA_RATIO):
         super().__init__(design)
         opts = {"q_integral": q_integral, "observer_bandwidth": observer_bandwidth, "switch_c3": switch_c3,
                 "dwell": dwell, "warmup": warmup, "compensator_lag": compensator_lag,
                 "q_attitude": q_attitude, "q_yaw": q_yaw, "r_scale": r_scale, "reverse_guard": reverse_guard,
-                "state_filter": state_filter, "delivered_feedback": delivered_feedback, "observer_hold": observer_hold, "yaw_priority": yaw_priority, "residual_filter": residual_filter, "wind_observer": wind_observer, "q_position": q_position,
-                "yaw_rate_limit": yaw_rate_limit, "wind_hold": wind_hold, "wind_max": wind_max,
+                "state_filter": state_filter, "residual_filter": residual_filter, "wind_observer": wind_observer,
+                "q_position": q_position, "wind_hold": wind_hold, "wind_max": wind_max,
                 "motor_tau_up": motor_tau_up,
                 "motor_tau_down": motor_tau_down, "motor_delay": motor_delay,
                 "rotor_inertia_ratio": rotor_inertia_ratio}
@@ -433,13 +423,14 @@ class FaultTolerant(Controller):
                 raise ConfigError(f"ftc option {key} must be a finite number >= 0, got {value!r}")
         if compensator_lag <= 0:
             raise ConfigError(f"ftc option compensator_lag must be > 0 [s], got {compensator_lag!r}")
-        for key, flag in (("latch", latch),):
+        for key, flag in (("latch", latch), ("yaw_priority", yaw_priority)):
             if not isinstance(flag, bool):
                 raise ConfigError(f"ftc option {key} must be true or false, got {flag!r}")
         if not isinstance(hysteresis, (int, float)) or not 0 < hysteresis <= 1:
             raise ConfigError(f"ftc option hysteresis must be in (0, 1], got {hysteresis!r}")
         self.models = list(models) if models else paper_set()
-        self.options = {**opts, "hysteresis": float(hysteresis), "latch": bool(latch)}
+        self.options = {**opts, "hysteresis": float(hysteresis), "latch": bool(latch),
+                        "yaw_priority": bool(yaw_priority)}
         m = len(self.models)
         dt = design.dt
         steps = int(round(motor_delay / dt))
@@ -484,12 +475,9 @@ class FaultTolerant(Controller):
         prm[P_LATCH] = float(latch)
         prm[P_GUARD] = float(reverse_guard)
         prm[P_SF] = 1.0 - math.exp(-float(state_filter) * dt)
-        prm[P_MSRC] = float(delivered_feedback)
-        prm[P_OHOLD] = float(observer_hold)
-        prm[P_YAWP] = float(yaw_priority)
+        prm[P_YAWP] = float(bool(yaw_priority))
         prm[P_WW] = 1.0 - math.exp(-float(wind_observer) * dt)
         prm[P_G] = float(-design.a[0, 10])
-        prm[P_RMAX] = float(yaw_rate_limit)
         prm[P_WHOLD], prm[P_WMAX] = float(wind_hold), float(wind_max)
         prm[P_RF] = 1.0 - math.exp(-dt / float(residual_filter)) if residual_filter > 0 else 1.0
         mot = f["motor"]
