@@ -74,9 +74,9 @@ DEFAULTS = {
     "state_filter": 40.0,     # [rad/s] low-pass of the velocities and rates the gains see
     "yaw_priority": True,     # yaw gives way when a rotor is beyond its range
     "residual_filter": 0.005,  # [s] low-pass of the switching residuals before they are squared
-    "wind_observer": 10.0,    # w_w [rad/s] of the horizontal disturbance observer (0: off)
+    "wind_observer": 13.0,    # w_w [rad/s] of the horizontal disturbance observer (0: off)
     "wind_hold": 1.0,         # [s] it holds its estimate this long after a switch
-    "wind_max": 1.5,          # [m/s^2] its estimate's bound (a tilt of 0.15 rad)
+    "wind_max": 3.0,          # [m/s^2] its estimate's bound (a tilt of 0.3 rad)
     "q_position": 40.0,       # LQR weight on the horizontal position [1/m^2] (the baseline: 10)
 }
 
