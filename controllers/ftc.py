@@ -1,7 +1,8 @@
 """``ftc``: a fault-tolerant controller meant to hold over the robustness grid, not at one plant.
 
 Registered name: ``ftc``. Designed on the analytic hover linearisation (never MuJoCo) and on the
-nominal X-pro motor (the realistic preset's values, the defaults of ``mm-l1-motor`` too), with
+nominal X-pro motor (the realistic preset's values, the defaults of ``mm-l1-motor`` too; the
+internal spin-down 1.5 x slower, see :data:`INTERNAL_TAU_DOWN`), with
 fixed default options, the same in every flight. docs/controllers.md (section ``ftc``) gives the
 equations, the reason for each choice and the measured pass table. Frames: x is the paper state
 (12,) (body FRD velocities [m/s] and rates [rad/s], NED position [m], ZYX Euler angles [rad]);
@@ -13,11 +14,12 @@ One control step (:func:`ftc_command`):
    hypothesis i (input map beta_i, the paper's model set) the one-step residual of the rows
    W, P, Q, R, e_i = x_k - Phi x_{k-1} - Gamma_d B (beta_i^-1 m_hat_{k-1} - u_eq) - yaw reaction,
    with m_hat what an internal copy of the motor law (:func:`quadsim.plant.motor.motor_step`,
-   nominal 60/120 ms, 2 ms) says the rotors delivered, in input units d_i = (Gamma_d B)^-1 e_i
-   [V^2 per rotor].
-2. **Switching** on J_i = int exp(-c3 (t - s)) |d_i|^2 ds (c3 = 100 1/s): the lowest J after the
-   warm-up and dwell, beating the active one by the hysteresis factor; a degraded model, once
-   chosen, stays (``latch``).
+   60 ms up, 180 ms down (1.5 x the nominal 120 ms), 2 ms) says the rotors delivered, in input
+   units d_i = (Gamma_d B)^-1 e_i [V^2 per rotor].
+2. **Switching** on J_i = int exp(-c3 (t - s)) |dbar_i|^2 ds (c3 = 100 1/s), dbar_i = d_i through a
+   5 ms low-pass (``residual_filter``: a measured state's one-step residual is differenced
+   sensor noise): the lowest J after the warm-up and dwell, beating the active one by the
+   hysteresis factor; a degraded model, once chosen, stays (``latch``).
 3. **Disturbance observer** of the active model's deficit dhat [V^2]: a second-order observer
    of W, P, Q, R with a double pole at w_d (25 rad/s), driven by the model's delivered input.
    It takes up the inverted rotor's lost effectiveness (factor < 1) and every other matched error.
@@ -26,8 +28,15 @@ One control step (:func:`ftc_command`):
    a first-order lag of ``compensator_lag`` (100 ms); m_c is that lag run on the applied command.
    x_f has the velocities and rates low-passed (40 rad/s); the horizontal errors and integrals are
    used in the heading frame; x_ref holds r and its finite-difference velocity.
-5. **No reversal back through zero**: in the active model's coordinates a rotor that delivers less
-   than ``reverse_guard`` is not commanded below 0.
+4b. **Horizontal disturbance observer** (``wind_observer``, 13 rad/s): the U, V rows' residual
+   a = (U', V')_f - (r V - q W, p W - r U) + g (sin theta, -cos theta sin phi) [m/s^2, body FRD],
+   low-passed, bounded (``wind_max``) and held for ``wind_hold`` after a switch, cancelled by the
+   tilt that holds it: the roll and pitch the LQI steers to are shifted by (-a_v, a_u) / g.
+5. **No reversal back through zero**: in the active model's coordinates a rotor that delivers
+   less than ``reverse_guard`` is not commanded below 0.
+5b. **Yaw gives way** (``yaw_priority``): a command beyond a rotor's range (or the guard's floor)
+   is shifted along (Gamma_d B)^-1 e_R, the input direction that changes only R, until every
+   rotor fits (or the violations balance); thrust, roll and pitch keep theirs.
 6. u_cmd = clip(beta_a u_des); the compensator, the internal motor and the observer advance.
 """
 
