@@ -86,6 +86,7 @@ DEFAULTS = {
     "wind_observer": 13.0,    # w_w [rad/s] of the horizontal disturbance observer (0: off)
     "wind_hold": 1.0,         # [s] it holds its estimate this long after a switch
     "wind_max": 3.0,          # [m/s^2] its estimate's bound (a tilt of 0.3 rad)
+    "yaw_rate_limit": 2.0,    # [rad/s] beyond this yaw rate, yaw gives no more way in its sense
     "q_position": 40.0,       # LQR weight on the horizontal position [1/m^2] (the baseline: 10)
 }
 
@@ -94,9 +95,9 @@ FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv"
 (F_KX, F_KZ, F_KM, F_MC, F_LIMITS, F_ZOH, F_GINV, F_BETA, F_BETA_INV, F_FAULTY, F_PARAMS, F_MOTOR,
  F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL, F_ADIST) = range(len(FIELDS))
 PARAMS = ("dt", "decay", "dwell", "hysteresis", "warmup", "z_max", "d_max", "rho", "started", "cdecay",
-          "latch", "guard", "l1", "l2", "sf", "yawp", "rf", "ww", "g", "whold", "wmax")
+          "latch", "guard", "l1", "l2", "sf", "yawp", "rf", "ww", "g", "whold", "wmax", "rmax")
 (P_DT, P_DECAY, P_DWELL, P_HYST, P_WARMUP, P_ZMAX, P_DMAX, P_RHO, P_STARTED, P_CDECAY,
- P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_YAWP, P_RF, P_WW, P_G, P_WHOLD, P_WMAX) = range(len(PARAMS))
+ P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_YAWP, P_RF, P_WW, P_G, P_WHOLD, P_WMAX, P_RMAX) = range(len(PARAMS))
 #: mode: active model, time of the last switch [s].
 M_ACTIVE, M_LAST = 0, 1
 #: Columns of a recorded row: active model, |d_a| [V^2], dhat (4) [V^2], then J (M).
@@ -301,6 +302,8 @@ def ftc_command(t, x, r, c, unused):
             alpha = 0.0 if alo <= 0.0 <= ahi else (alo if alo > 0.0 else ahi)
         else:
             alpha = 0.5 * (alo + ahi)
+        if (x[5] > p[P_RMAX] and alpha > 0.0) or (x[5] < -p[P_RMAX] and alpha < 0.0):
+            alpha = 0.0
         if alpha != 0.0:
             for j in range(4):
                 udes[j] += alpha * ginv[j, 3]
@@ -413,6 +416,7 @@ class FaultTolerant(Controller):
                  state_filter: float = DEFAULTS["state_filter"],
                  yaw_priority: bool = DEFAULTS["yaw_priority"],
                  q_position: float = DEFAULTS["q_position"],
+                 yaw_rate_limit: float = DEFAULTS["yaw_rate_limit"],
                  wind_hold: float = DEFAULTS["wind_hold"], wind_max: float = DEFAULTS["wind_max"],
                  residual_filter: float = DEFAULTS["residual_filter"],
                  wind_observer: float = DEFAULTS["wind_observer"],
@@ -423,7 +427,7 @@ class FaultTolerant(Controller):
                 "dwell": dwell, "warmup": warmup, "compensator_lag": compensator_lag,
                 "q_attitude": q_attitude, "q_yaw": q_yaw, "r_scale": r_scale, "reverse_guard": reverse_guard,
                 "state_filter": state_filter, "residual_filter": residual_filter, "wind_observer": wind_observer,
-                "q_position": q_position, "wind_hold": wind_hold, "wind_max": wind_max,
+                "q_position": q_position, "wind_hold": wind_hold, "wind_max": wind_max, "yaw_rate_limit": yaw_rate_limit,
                 "motor_tau_up": motor_tau_up,
                 "motor_tau_down": motor_tau_down, "motor_delay": motor_delay,
                 "rotor_inertia_ratio": rotor_inertia_ratio}
@@ -488,6 +492,7 @@ class FaultTolerant(Controller):
         prm[P_WW] = 1.0 - math.exp(-float(wind_observer) * dt)
         prm[P_G] = float(-design.a[0, 10])
         prm[P_WHOLD], prm[P_WMAX] = float(wind_hold), float(wind_max)
+        prm[P_RMAX] = float(yaw_rate_limit)
         prm[P_RF] = 1.0 - math.exp(-dt / float(residual_filter)) if residual_filter > 0 else 1.0
         mot = f["motor"]
         mot[MT_N] = steps
