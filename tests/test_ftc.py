@@ -21,25 +21,25 @@ from quadsim.vehicle.analytic import AnalyticModel
 from quadsim.vehicle.model import load_vehicle
 
 INVERSION = "invert:rotor=1,factor=0.5@1"
-#: Rotor 1 at 0.3 of its thrust, reversed: it must deliver 1/0.3 of its hover command backwards,
-#: 175 of its 219 V^2, and it saturates through the reversal.
-WEAK_INVERSION = "invert:rotor=1,factor=0.3@1"
 #: A 3 cm forward shift of the centre of mass half a second in: a constant pitch moment that a
 #: state feedback without integral action leaves as a 9 cm offset (tests/test_controllers.py).
 COM = "com:dx=0.03@0.5"
+#: The grid's slow motor point (issue 24: tau_up x1.5 of the X-pro's 60 ms, tau_down = 2 tau_up).
+SLOW_MOTOR = (("motor_tau_down", 0.18), ("motor_tau_up", 0.09))
 
 
 def _scenario(controller: str, plant: str | None, fault: str | None, duration: float, sensors: str = "ideal",
-              **options) -> Scenario:
+              plant_params: tuple = (), **options) -> Scenario:
     return Scenario(controller=controller, plant=plant, faults=(fault,) if fault else (), duration=duration,
-                    climb=0.0, sensors=sensors, controller_params=tuple(sorted(options.items())))
+                    climb=0.0, sensors=sensors, plant_params=plant_params,
+                    controller_params=tuple(sorted(options.items())))
 
 
 @pytest.fixture(scope="module")
 def flights():
     """(controller, plant, fault) -> (summary, result) of the module's flights, flown once."""
     cases = {("ftc", None, COM, 3.0), ("ftc", "realistic", COM, 3.0), ("ftc", "realistic", INVERSION, 4.0),
-             ("mm-l1", "realistic", INVERSION, 4.0), ("ftc", "realistic", WEAK_INVERSION, 4.0)}
+             ("mm-l1", "realistic", INVERSION, 4.0)}
     out = {}
     for controller, plant, fault, duration in sorted(cases, key=str):
         res = Rollout(_scenario(controller, plant, fault, duration)).run()
@@ -99,23 +99,26 @@ def test_ftc_is_registered_with_its_options_and_checks_them():
     assert ctrl.sampled_loops([np.zeros(12)])["linear"] < 1.0
 
 
-def test_yaw_gives_way_so_a_saturated_inverted_rotor_is_recovered(flights):
-    """Rotor 1 reversed at 0.3 of its thrust saturates at its full reverse command through the
-    reversal (it needs u_eq / 0.3 = 175 of its 219 V^2 at hover). With yaw giving way (the
-    default) ftc picks model 1, holds the vehicle and ends at the hover LP's command
-    -u_eq / 0.3 on rotor 1; the same design with yaw weighed like thrust, roll and pitch
-    (``yaw_priority = 0``) loses the vehicle or errs by more than twice as much."""
-    s, res = flights["ftc", "realistic", WEAK_INVERSION]
-    params = load_vehicle(None).params
-    u_eq = params.mass * params.gravity / (4 * params.thrust_coefficients[0])
-    assert not s["diverged"] and s["final_model"] == 1 and s["switch_count"] == 1
-    assert s["first_switch_delay"] <= 0.05
-    design = make_design(AnalyticModel(params), 1e-3)
-    assert np.min(res.u[:, 0]) == design.u_min[0]  # saturated at the full reverse command
-    assert res.u[-1, 0] == pytest.approx(-u_eq / 0.3, rel=0.05)
-    np.testing.assert_allclose(res.thrust[-100:].sum(axis=1), params.mass * params.gravity, rtol=2e-2)
-    rigid = summarise(Rollout(_scenario("ftc", "realistic", WEAK_INVERSION, 4.0, yaw_priority=0.0)).run())
-    assert rigid["diverged"] or rigid["max_position_error_after_fault"] > 2.0 * s["max_position_error_after_fault"]
+def test_yaw_gives_way_when_the_reversal_saturates_the_rotors():
+    """On the slow motor (90 / 180 ms) the reversal drives rotors to their limits. With yaw giving
+    way (the default) the command is moved along the input direction that changes only the yaw
+    rate, so thrust, roll and pitch get what they ask: the worst error stays within issue 24's
+    0.5 m, and the same design with yaw weighed like the rest (``yaw_priority = false``) errs by
+    more; both pick rotor 1, and the limits were reached in both (the shift acts only there)."""
+    design = make_design(AnalyticModel(load_vehicle(None).params), 1e-3)
+    out = {}
+    for flag in (True, False):
+        res = Rollout(_scenario("ftc", "realistic", INVERSION, 4.0, plant_params=SLOW_MOTOR,
+                                yaw_priority=flag)).run()
+        out[flag] = (summarise(res), res)
+    (gives, res_gives), (rigid, res_rigid) = out[True], out[False]
+    for s, res in out.values():
+        assert not s["diverged"] and s["final_model"] == 1 and s["switch_count"] == 1
+        assert np.any(res.u == design.u_min[None, :]) or np.any(res.u == design.u_max[None, :])
+    assert gives["max_position_error_after_fault"] < 0.5 < rigid["max_position_error_after_fault"]
+    # Before the onset the two flights are the same bytes: the shift only acts at the limits.
+    before = res_gives.t < 1.0
+    np.testing.assert_array_equal(res_gives.u[before], res_rigid.u[before])
 
 
 @pytest.fixture(scope="module")
