@@ -1,4 +1,4 @@
-"""The coarse robustness grid of docs/controllers.md's ``ftc`` table: flies it and prints the verdicts.
+"""The coarse robustness grid the first ``ftc`` design was tuned on: flies it and prints the verdicts.
 
     python examples/ftc_grid.py [CONTROLLER] [--jobs N]
 
@@ -6,8 +6,9 @@
 tau_down/tau_up 1/2/4 x delay 0/5/10 ms, each without a fault and with rotor 1 inverted at factor
 0.5 at 3.7 s), the fault axis (every rotor, factors 0.3/0.5/1, onsets 3.7 s in the climb and 6 s in
 hover), rotor inertia x0.5 and x1.5, and sensing (ideal, mocap, gnss) x air (still, 3 m/s wind with
-moderate Dryden turbulence). The pass criteria are stated in :func:`verdict`. Until issue 24's
-``quadsim robustness`` exists, this is the grid the ``ftc`` table was measured on.
+moderate Dryden turbulence). The pass criteria are stated in :func:`verdict`. The design is now
+scored on issue 24's standard grid (``quadsim robustness --controller ftc``; docs/controllers.md,
+docs/robustness.md); this quicker, coarser grid stays for exploring a change.
 """
 
 from __future__ import annotations
