@@ -293,3 +293,30 @@ def test_a_plugin_controller_is_scored_like_a_built_in(tmp_path):
     assert all(c["metrics"]["switch_count"] == 0 for c in s["cells"])
     # it describes no linear loop: the check says so instead of predicting
     assert s["margins_check"]["axes"] == [] and "no linear model" in s["margins_check"]["note"]
+
+
+def test_paper_robustness_scores_ftc_beside_the_papers_designs_on_the_same_grid(monkeypatch):
+    """``quadsim paper --robustness`` (quadsim.report.paper_robustness) scores the project's
+    ``ftc`` and the paper's ``mm-l1`` and ``mm-l1-motor`` on the one grid, and its section has a
+    row for each with its own score and first reasons (``score`` stubbed: the flights are the
+    robustness command's, tested above)."""
+    import quadsim.robustness as R
+    from quadsim.report import paper_robustness
+
+    asked = []
+
+    def fake_score(name, grid, out, **kw):
+        asked.append((name, grid))
+        passed = {"ftc": 19, "mm-l1": 0, "mm-l1-motor": 11}[name]
+        cells = [{"verdict": "fail", "failures": ["worst error 0.6 m > 0.5 m"]}] * (21 - passed)
+        return {"score": passed / 21, "passed": passed, "failed": 21 - passed, "infeasible": 0, "feasible": 21,
+                "grid_size": 21, "wall_time_s": 1.0, "cells": cells}
+
+    monkeypatch.setattr(R, "score", fake_score)
+    result = paper_robustness.fly(1)
+    assert asked == [("ftc", "quick"), ("mm-l1", "quick"), ("mm-l1-motor", "quick")]
+    text = paper_robustness.render_section(result)
+    rows = [line for line in text.splitlines() if line.startswith("| `")]
+    assert [r.split("`")[1] for r in rows] == ["ftc", "mm-l1", "mm-l1-motor"]
+    assert "90 % (19/21)" in rows[0] and "0 % (0/21)" in rows[1] and "worst 2" in rows[0]
+    assert paper_robustness.render_section(None) == "" and paper_robustness.summary_keys(None) == {}
