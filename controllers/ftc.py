@@ -91,9 +91,11 @@ DEFAULTS = {
 }
 
 FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv", "faulty", "params", "motor",
-          "z", "dhat", "yhat", "xf", "xprev", "rprev", "vm", "d", "cost", "mode", "cmd", "work", "diag", "dfil", "adist")
+          "z", "dhat", "yhat", "xf", "xprev", "rprev", "vm", "d", "cost", "mode", "cmd", "work", "diag",
+          "dfil", "adist")
 (F_KX, F_KZ, F_KM, F_MC, F_LIMITS, F_ZOH, F_GINV, F_BETA, F_BETA_INV, F_FAULTY, F_PARAMS, F_MOTOR,
- F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL, F_ADIST) = range(len(FIELDS))
+ F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL,
+ F_ADIST) = range(len(FIELDS))
 PARAMS = ("dt", "decay", "dwell", "hysteresis", "warmup", "z_max", "d_max", "rho", "started", "cdecay",
           "latch", "guard", "l1", "l2", "sf", "yawp", "rf", "ww", "g", "whold", "wmax", "rmax")
 (P_DT, P_DECAY, P_DWELL, P_HYST, P_WARMUP, P_ZMAX, P_DMAX, P_RHO, P_STARTED, P_CDECAY,
@@ -223,14 +225,15 @@ def ftc_command(t, x, r, c, unused):
         xf[j] += p[P_SF] * (x[j] - xf[j])
     for j in range(12):
         xerr[j] = xf[j] if j < 6 else x[j]
-    # Horizontal disturbance (wind, drag): the U, V rows' one-step residual of the hover model
-    # (U' = -g theta, V' = g phi, body FRD) low-passed at w_w, cancelled by the tilt that holds it.
+    # 4b. Horizontal disturbance (wind, drag): the U, V rows' one-step residual, low-passed at
+    # w_w, cancelled by the tilt that holds it.
     if p[P_WW] > 0.0:
         g = p[P_G]
         # Body FRD: U' = r V - q W - g sin(theta) + a_u, V' = p W - r U + g cos(theta) sin(phi) + a_v
         # (the rigid body's own terms taken out, so a spinning, tilted vehicle is no "wind").
         au = du_f / dt - (xprev[5] * xprev[1] - xprev[4] * xprev[2]) + g * math.sin(xprev[10])
-        av = dv_f / dt - (xprev[3] * xprev[2] - xprev[5] * xprev[0]) - g * math.cos(xprev[10]) * math.sin(xprev[9])
+        av = (dv_f / dt - (xprev[3] * xprev[2] - xprev[5] * xprev[0])
+              - g * math.cos(xprev[10]) * math.sin(xprev[9]))
         if not (a != 0 and t - mode[M_LAST] < p[P_WHOLD]):
             adist[0] = _clip(adist[0] + p[P_WW] * (au - adist[0]), -p[P_WMAX], p[P_WMAX])
             adist[1] = _clip(adist[1] + p[P_WW] * (av - adist[1]), -p[P_WMAX], p[P_WMAX])
@@ -370,7 +373,8 @@ def ftc_record(row, c, unused):
 
 
 def lqi_gains(design: Design, q_integral: float, lag: float, q_attitude: float = 10.0, q_yaw: float = 10.0,
-              r_scale: float = 1.0, q_position: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              r_scale: float = 1.0,
+              q_position: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """K_x (4, 12), K_z (4, 4), K_m (4, 4): the LQR of the rigid body's hover linearisation
     augmented with the integrals z' = C x (C selects X, Y, Z, psi) and a first-order lag
     m' = (u - m) / lag [s] between the command and the delivered input (u, m: deviations from
@@ -426,8 +430,10 @@ class FaultTolerant(Controller):
         opts = {"q_integral": q_integral, "observer_bandwidth": observer_bandwidth, "switch_c3": switch_c3,
                 "dwell": dwell, "warmup": warmup, "compensator_lag": compensator_lag,
                 "q_attitude": q_attitude, "q_yaw": q_yaw, "r_scale": r_scale, "reverse_guard": reverse_guard,
-                "state_filter": state_filter, "residual_filter": residual_filter, "wind_observer": wind_observer,
-                "q_position": q_position, "wind_hold": wind_hold, "wind_max": wind_max, "yaw_rate_limit": yaw_rate_limit,
+                "state_filter": state_filter, "residual_filter": residual_filter,
+                "wind_observer": wind_observer,
+                "q_position": q_position, "wind_hold": wind_hold, "wind_max": wind_max,
+                "yaw_rate_limit": yaw_rate_limit,
                 "motor_tau_up": motor_tau_up,
                 "motor_tau_down": motor_tau_down, "motor_delay": motor_delay,
                 "rotor_inertia_ratio": rotor_inertia_ratio}
