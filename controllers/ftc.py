@@ -1,7 +1,8 @@
 """``ftc``: a fault-tolerant controller meant to hold over the robustness grid, not at one plant.
 
 Registered name: ``ftc``. Designed on the analytic hover linearisation (never MuJoCo) and on the
-nominal X-pro motor (the realistic preset's values, the defaults of ``mm-l1-motor`` too), with
+nominal X-pro motor (the realistic preset's values, the defaults of ``mm-l1-motor`` too; the
+internal spin-down 1.5 x slower, see :data:`INTERNAL_TAU_DOWN`), with
 fixed default options, the same in every flight. docs/controllers.md (section ``ftc``) gives the
 equations, the reason for each choice and the measured pass table. Frames: x is the paper state
 (12,) (body FRD velocities [m/s] and rates [rad/s], NED position [m], ZYX Euler angles [rad]);
@@ -13,11 +14,12 @@ One control step (:func:`ftc_command`):
    hypothesis i (input map beta_i, the paper's model set) the one-step residual of the rows
    W, P, Q, R, e_i = x_k - Phi x_{k-1} - Gamma_d B (beta_i^-1 m_hat_{k-1} - u_eq) - yaw reaction,
    with m_hat what an internal copy of the motor law (:func:`quadsim.plant.motor.motor_step`,
-   nominal 60/120 ms, 2 ms) says the rotors delivered, in input units d_i = (Gamma_d B)^-1 e_i
-   [V^2 per rotor].
-2. **Switching** on J_i = int exp(-c3 (t - s)) |d_i|^2 ds (c3 = 100 1/s): the lowest J after the
-   warm-up and dwell, beating the active one by the hysteresis factor; a degraded model, once
-   chosen, stays (``latch``).
+   60 ms up, 180 ms down (1.5 x the nominal 120 ms), 2 ms) says the rotors delivered, in input
+   units d_i = (Gamma_d B)^-1 e_i [V^2 per rotor].
+2. **Switching** on J_i = int exp(-c3 (t - s)) |dbar_i|^2 ds (c3 = 100 1/s), dbar_i = d_i through a
+   5 ms low-pass (``residual_filter``: a measured state's one-step residual is differenced
+   sensor noise): the lowest J after the warm-up and dwell, beating the active one by the
+   hysteresis factor; a degraded model, once chosen, stays (``latch``).
 3. **Disturbance observer** of the active model's deficit dhat [V^2]: a second-order observer
    of W, P, Q, R with a double pole at w_d (25 rad/s), driven by the model's delivered input.
    It takes up the inverted rotor's lost effectiveness (factor < 1) and every other matched error.
@@ -26,8 +28,15 @@ One control step (:func:`ftc_command`):
    a first-order lag of ``compensator_lag`` (100 ms); m_c is that lag run on the applied command.
    x_f has the velocities and rates low-passed (40 rad/s); the horizontal errors and integrals are
    used in the heading frame; x_ref holds r and its finite-difference velocity.
-5. **No reversal back through zero**: in the active model's coordinates a rotor that delivers less
-   than ``reverse_guard`` is not commanded below 0.
+4b. **Horizontal disturbance observer** (``wind_observer``, 13 rad/s): the U, V rows' residual
+   a = (U', V')_f - (r V - q W, p W - r U) + g (sin theta, -cos theta sin phi) [m/s^2, body FRD],
+   low-passed, bounded (``wind_max``) and held for ``wind_hold`` after a switch, cancelled by the
+   tilt that holds it: the roll and pitch the LQI steers to are shifted by (-a_v, a_u) / g.
+5. **No reversal back through zero**: in the active model's coordinates a rotor that delivers
+   less than ``reverse_guard`` is not commanded below 0.
+5b. **Yaw gives way** (``yaw_priority``): a command beyond a rotor's range (or the guard's floor)
+   is shifted along (Gamma_d B)^-1 e_R, the input direction that changes only R, until every
+   rotor fits (or the violations balance); thrust, roll and pitch keep theirs.
 6. u_cmd = clip(beta_a u_des); the compensator, the internal motor and the observer advance.
 """
 
@@ -51,6 +60,10 @@ from quadsim.errors import ConfigError
 
 JIT = {"cache": False, "nogil": True, "error_model": "numpy"}
 
+#: [s] the internal motor's spin-down time constant: 1.5 x the nominal X-pro's 120 ms
+#: (docs/controllers.md: an internal motor faster than the rotor winds the observer up through
+#: a slow reversal; one slower by the same factor costs less).
+INTERNAL_TAU_DOWN = 1.5 * DEFAULT_TAU_DOWN
 #: Rows W, P, Q, R of the paper state: the rows the rotors act on directly.
 ROWS = (2, 3, 4, 5)
 #: Default options (docs/controllers.md says why each): the same in every flight.
@@ -68,16 +81,25 @@ DEFAULTS = {
     "latch": True,            # a degraded model, once chosen, stays (one fault per flight)
     "reverse_guard": 13.0,    # [V^2] below this delivered input a rotor is not braked further
     "state_filter": 40.0,     # [rad/s] low-pass of the velocities and rates the gains see
+    "yaw_priority": True,     # yaw gives way when a rotor is beyond its range
+    "residual_filter": 0.005,  # [s] low-pass of the switching residuals before they are squared
+    "wind_observer": 13.0,    # w_w [rad/s] of the horizontal disturbance observer (0: off)
+    "wind_hold": 1.0,         # [s] it holds its estimate this long after a switch
+    "wind_max": 3.0,          # [m/s^2] its estimate's bound (a tilt of 0.3 rad)
+    "yaw_rate_limit": 2.0,    # [rad/s] beyond this yaw rate, yaw gives no more way in its sense
+    "q_position": 40.0,       # LQR weight on the horizontal position [1/m^2] (the baseline: 10)
 }
 
 FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv", "faulty", "params", "motor",
-          "z", "dhat", "yhat", "xf", "xprev", "rprev", "vm", "d", "cost", "mode", "cmd", "work")
+          "z", "dhat", "yhat", "xf", "xprev", "rprev", "vm", "d", "cost", "mode", "cmd", "work", "diag",
+          "dfil", "adist")
 (F_KX, F_KZ, F_KM, F_MC, F_LIMITS, F_ZOH, F_GINV, F_BETA, F_BETA_INV, F_FAULTY, F_PARAMS, F_MOTOR,
- F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK) = range(len(FIELDS))
+ F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL,
+ F_ADIST) = range(len(FIELDS))
 PARAMS = ("dt", "decay", "dwell", "hysteresis", "warmup", "z_max", "d_max", "rho", "started", "cdecay",
-          "latch", "guard", "l1", "l2", "sf")
+          "latch", "guard", "l1", "l2", "sf", "yawp", "rf", "ww", "g", "whold", "wmax", "rmax")
 (P_DT, P_DECAY, P_DWELL, P_HYST, P_WARMUP, P_ZMAX, P_DMAX, P_RHO, P_STARTED, P_CDECAY,
- P_LATCH, P_GUARD, P_L1, P_L2, P_SF) = range(len(PARAMS))
+ P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_YAWP, P_RF, P_WW, P_G, P_WHOLD, P_WMAX, P_RMAX) = range(len(PARAMS))
 #: mode: active model, time of the last switch [s].
 M_ACTIVE, M_LAST = 0, 1
 #: Columns of a recorded row: active model, |d_a| [V^2], dhat (4) [V^2], then J (M).
@@ -128,6 +150,10 @@ def ftc_command(t, x, r, c, unused):
             xf[j] = x[j]
         p[P_STARTED] = 1.0
     e, xerr = work[0], work[1]
+    floor = work[5, 4:8]
+    diagonal = kernels.field_vec(c, F_DIAG)
+    dfil = kernels.field_mat(c, F_DFIL, 4)
+    adist = kernels.field_vec(c, F_ADIST)
 
     # 1. residuals of every hypothesis, in input units; 2. switching costs.
     yaw = 0.0  # rotor-inertia yaw reaction over the last step [rad/s]: rho b_R . (s - s0)
@@ -149,7 +175,8 @@ def ftc_command(t, x, r, c, unused):
             for k in range(4):
                 s += ginv[j, k] * e[k]
             d[i, j] = s
-            d2 += s * s
+            dfil[i, j] += p[P_RF] * (s - dfil[i, j])
+            d2 += dfil[i, j] * dfil[i, j]
         cost[i] = p[P_DECAY] * cost[i] + dt * d2
     a = int(mode[M_ACTIVE])
     if m > 1 and t >= p[P_WARMUP] and t - mode[M_LAST] >= p[P_DWELL] and (a == 0 or p[P_LATCH] == 0.0):
@@ -192,10 +219,26 @@ def ftc_command(t, x, r, c, unused):
     # 4. LQI on the error from the reference state.
     # Velocities and rates through a first-order low-pass (w_s) before the gains: a measured
     # velocity is noisy step to step, and the gains would pass that noise to the rotors.
+    du_f = p[P_SF] * (x[0] - xf[0])  # the filtered U, V's change over this step [m/s]
+    dv_f = p[P_SF] * (x[1] - xf[1])
     for j in range(6):
         xf[j] += p[P_SF] * (x[j] - xf[j])
     for j in range(12):
         xerr[j] = xf[j] if j < 6 else x[j]
+    # 4b. Horizontal disturbance (wind, drag): the U, V rows' one-step residual, low-passed at
+    # w_w, cancelled by the tilt that holds it.
+    if p[P_WW] > 0.0:
+        g = p[P_G]
+        # Body FRD: U' = r V - q W - g sin(theta) + a_u, V' = p W - r U + g cos(theta) sin(phi) + a_v
+        # (the rigid body's own terms taken out, so a spinning, tilted vehicle is no "wind").
+        au = du_f / dt - (xprev[5] * xprev[1] - xprev[4] * xprev[2]) + g * math.sin(xprev[10])
+        av = (dv_f / dt - (xprev[3] * xprev[2] - xprev[5] * xprev[0])
+              - g * math.cos(xprev[10]) * math.sin(xprev[9]))
+        if not (a != 0 and t - mode[M_LAST] < p[P_WHOLD]):
+            adist[0] = _clip(adist[0] + p[P_WW] * (au - adist[0]), -p[P_WMAX], p[P_WMAX])
+            adist[1] = _clip(adist[1] + p[P_WW] * (av - adist[1]), -p[P_WMAX], p[P_WMAX])
+        xerr[10] -= adist[0] / g
+        xerr[9] += adist[1] / g
     vx, vy, vz = (r[0] - rprev[0]) / dt, (r[1] - rprev[1]) / dt, (r[2] - rprev[2]) / dt
     cp, sp = math.cos(x[11]), math.sin(x[11])
     xerr[0] -= cp * vx + sp * vy
@@ -235,8 +278,40 @@ def ftc_command(t, x, r, c, unused):
         s = 0.0
         for k in range(4):
             s += beta_inv[a, j, k] * mot[MT_M + k]
+        floor[j] = 1.0 if s < p[P_GUARD] else 0.0
         if s < p[P_GUARD] and udes[j] < 0.0:
             udes[j] = 0.0
+    # 5b. yaw gives way: when a rotor's command is beyond its range (or below the guard's floor),
+    # shift the command along the input direction that changes only R (column 3 of ginv) so that
+    # every rotor fits, or the violations balance; thrust, roll and pitch keep their share.
+    if p[P_YAWP] > 0.0 and diagonal[a] > 0.0:
+        alo, ahi = -1e300, 1e300
+        for j in range(4):
+            bj = beta[a, j, j]
+            lo_j = limits[1, j] * bj if bj > 0 else limits[2, j] * bj
+            hi_j = limits[2, j] * bj if bj > 0 else limits[1, j] * bj
+            if floor[j] > 0.0:
+                lo_j = 0.0
+            ej = ginv[j, 3]
+            if abs(ej) > 1e-12:
+                q1, q2 = (lo_j - udes[j]) / ej, (hi_j - udes[j]) / ej
+                if q1 > q2:
+                    q1, q2 = q2, q1
+                if q1 > alo:
+                    alo = q1
+                if q2 < ahi:
+                    ahi = q2
+        if alo <= ahi:
+            alpha = 0.0 if alo <= 0.0 <= ahi else (alo if alo > 0.0 else ahi)
+        else:
+            alpha = 0.5 * (alo + ahi)
+        if (x[5] > p[P_RMAX] and alpha > 0.0) or (x[5] < -p[P_RMAX] and alpha < 0.0):
+            alpha = 0.0
+        if alpha != 0.0:
+            for j in range(4):
+                udes[j] += alpha * ginv[j, 3]
+                if floor[j] > 0.0 and udes[j] < 0.0:
+                    udes[j] = 0.0
     # 6. the command, the internal motor, every hypothesis's delivered input.
     for j in range(4):
         s = 0.0
@@ -298,7 +373,8 @@ def ftc_record(row, c, unused):
 
 
 def lqi_gains(design: Design, q_integral: float, lag: float, q_attitude: float = 10.0, q_yaw: float = 10.0,
-              r_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              r_scale: float = 1.0,
+              q_position: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """K_x (4, 12), K_z (4, 4), K_m (4, 4): the LQR of the rigid body's hover linearisation
     augmented with the integrals z' = C x (C selects X, Y, Z, psi) and a first-order lag
     m' = (u - m) / lag [s] between the command and the delivered input (u, m: deviations from
@@ -317,6 +393,8 @@ def lqi_gains(design: Design, q_integral: float, lag: float, q_attitude: float =
     qx = LQR_Q.copy()
     qx[9, 9] = qx[10, 10] = q_attitude
     qx[11, 11] = q_yaw
+    if q_position is not None:
+        qx[6, 6] = qx[7, 7] = q_position
     q = scipy.linalg.block_diag(qx, q_integral * np.eye(4), np.zeros((4, 4)))
     scale = (float(np.max(np.abs(design.b))) / LQR_R_B_MAX) ** 2
     r = (LQR_R if abs(scale - 1.0) < 1e-9 else LQR_R * scale) * r_scale
@@ -340,13 +418,22 @@ class FaultTolerant(Controller):
                  r_scale: float = DEFAULTS["r_scale"], latch: bool = DEFAULTS["latch"],
                  reverse_guard: float = DEFAULTS["reverse_guard"],
                  state_filter: float = DEFAULTS["state_filter"],
-                 motor_tau_up: float = DEFAULT_TAU_UP, motor_tau_down: float = DEFAULT_TAU_DOWN,
+                 yaw_priority: bool = DEFAULTS["yaw_priority"],
+                 q_position: float = DEFAULTS["q_position"],
+                 yaw_rate_limit: float = DEFAULTS["yaw_rate_limit"],
+                 wind_hold: float = DEFAULTS["wind_hold"], wind_max: float = DEFAULTS["wind_max"],
+                 residual_filter: float = DEFAULTS["residual_filter"],
+                 wind_observer: float = DEFAULTS["wind_observer"],
+                 motor_tau_up: float = DEFAULT_TAU_UP, motor_tau_down: float = INTERNAL_TAU_DOWN,
                  motor_delay: float = DEFAULT_DELAY, rotor_inertia_ratio: float = DEFAULT_INERTIA_RATIO):
         super().__init__(design)
         opts = {"q_integral": q_integral, "observer_bandwidth": observer_bandwidth, "switch_c3": switch_c3,
                 "dwell": dwell, "warmup": warmup, "compensator_lag": compensator_lag,
                 "q_attitude": q_attitude, "q_yaw": q_yaw, "r_scale": r_scale, "reverse_guard": reverse_guard,
-                "state_filter": state_filter,
+                "state_filter": state_filter, "residual_filter": residual_filter,
+                "wind_observer": wind_observer,
+                "q_position": q_position, "wind_hold": wind_hold, "wind_max": wind_max,
+                "yaw_rate_limit": yaw_rate_limit,
                 "motor_tau_up": motor_tau_up,
                 "motor_tau_down": motor_tau_down, "motor_delay": motor_delay,
                 "rotor_inertia_ratio": rotor_inertia_ratio}
@@ -355,13 +442,14 @@ class FaultTolerant(Controller):
                 raise ConfigError(f"ftc option {key} must be a finite number >= 0, got {value!r}")
         if compensator_lag <= 0:
             raise ConfigError(f"ftc option compensator_lag must be > 0 [s], got {compensator_lag!r}")
-        for key, flag in (("latch", latch),):
+        for key, flag in (("latch", latch), ("yaw_priority", yaw_priority)):
             if not isinstance(flag, bool):
                 raise ConfigError(f"ftc option {key} must be true or false, got {flag!r}")
         if not isinstance(hysteresis, (int, float)) or not 0 < hysteresis <= 1:
             raise ConfigError(f"ftc option hysteresis must be in (0, 1], got {hysteresis!r}")
         self.models = list(models) if models else paper_set()
-        self.options = {**opts, "hysteresis": float(hysteresis), "latch": bool(latch)}
+        self.options = {**opts, "hysteresis": float(hysteresis), "latch": bool(latch),
+                        "yaw_priority": bool(yaw_priority)}
         m = len(self.models)
         dt = design.dt
         steps = int(round(motor_delay / dt))
@@ -370,12 +458,13 @@ class FaultTolerant(Controller):
                   "ginv": (4, 4), "beta": (m, 4, 4), "beta_inv": (m, 4, 4), "faulty": (m, 4),
                   "params": (len(PARAMS),), "motor": (motor_field_size(steps),), "z": (4,), "dhat": (4,),
                   "yhat": (4,), "xf": (6,), "xprev": (12,), "rprev": (4,), "vm": (m, 4), "d": (m, 4), "cost": (m,),
-                  "mode": (2,), "cmd": (4,), "work": (6, 12)}
+                  "mode": (2,), "cmd": (4,), "work": (6, 12), "diag": (m,), "dfil": (m, 4), "adist": (2,)}
         assert tuple(shapes) == FIELDS
         self.packed = kernels.PackedArrays(shapes)
         f = self.packed.views
         f["k_x"][:], f["k_z"][:], f["k_m"][:] = lqi_gains(
-            design, float(q_integral), float(compensator_lag), float(q_attitude), float(q_yaw), float(r_scale))
+            design, float(q_integral), float(compensator_lag), float(q_attitude), float(q_yaw), float(r_scale),
+            None if q_position is None else float(q_position))
         f["limits"][:] = [design.u_eq, design.u_min, design.u_max]
         # Open-loop zero-order hold of the rigid body over dt, rows W, P, Q, R.
         aug = np.zeros((16, 16))
@@ -390,6 +479,7 @@ class FaultTolerant(Controller):
             f["beta"][i] = h.beta
             f["beta_inv"][i] = np.linalg.inv(h.beta)
             diag = np.diag(h.beta)
+            f["diag"][i] = float(np.allclose(h.beta, np.diag(diag)))
             f["faulty"][i] = (diag < 0) if np.allclose(h.beta, np.diag(diag)) else 1.0  # not diagonal: reset all
         prm = f["params"]
         prm[P_DT] = dt
@@ -404,6 +494,12 @@ class FaultTolerant(Controller):
         prm[P_LATCH] = float(latch)
         prm[P_GUARD] = float(reverse_guard)
         prm[P_SF] = 1.0 - math.exp(-float(state_filter) * dt)
+        prm[P_YAWP] = float(bool(yaw_priority))
+        prm[P_WW] = 1.0 - math.exp(-float(wind_observer) * dt)
+        prm[P_G] = float(-design.a[0, 10])
+        prm[P_WHOLD], prm[P_WMAX] = float(wind_hold), float(wind_max)
+        prm[P_RMAX] = float(yaw_rate_limit)
+        prm[P_RF] = 1.0 - math.exp(-dt / float(residual_filter)) if residual_filter > 0 else 1.0
         mot = f["motor"]
         mot[MT_N] = steps
         mot[MT_UP:MT_UP + 4] = float(motor_tau_up)
@@ -416,7 +512,7 @@ class FaultTolerant(Controller):
         the trim (as the plant's motors start)."""
         f = self.packed.views
         u_eq = self.design.u_eq
-        for key in ("z", "dhat", "cost", "d", "cmd", "mc"):
+        for key in ("z", "dhat", "cost", "d", "cmd", "mc", "dfil", "adist"):
             f[key][...] = 0.0
         f["mode"][M_ACTIVE] = 0.0
         f["mode"][M_LAST] = -math.inf

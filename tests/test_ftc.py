@@ -24,11 +24,15 @@ INVERSION = "invert:rotor=1,factor=0.5@1"
 #: A 3 cm forward shift of the centre of mass half a second in: a constant pitch moment that a
 #: state feedback without integral action leaves as a 9 cm offset (tests/test_controllers.py).
 COM = "com:dx=0.03@0.5"
+#: The grid's slow motor point (issue 24: tau_up x1.5 of the X-pro's 60 ms, tau_down = 2 tau_up).
+SLOW_MOTOR = (("motor_tau_down", 0.18), ("motor_tau_up", 0.09))
 
 
-def _scenario(controller: str, plant: str | None, fault: str | None, duration: float) -> Scenario:
+def _scenario(controller: str, plant: str | None, fault: str | None, duration: float, sensors: str = "ideal",
+              plant_params: tuple = (), **options) -> Scenario:
     return Scenario(controller=controller, plant=plant, faults=(fault,) if fault else (), duration=duration,
-                    climb=0.0)
+                    climb=0.0, sensors=sensors, plant_params=plant_params,
+                    controller_params=tuple(sorted(options.items())))
 
 
 @pytest.fixture(scope="module")
@@ -93,3 +97,45 @@ def test_ftc_is_registered_with_its_options_and_checks_them():
     # Its linear loop about hover is stable sampled at the control rate, for design-check.
     ctrl = controllers.make("ftc", design)
     assert ctrl.sampled_loops([np.zeros(12)])["linear"] < 1.0
+
+
+def test_yaw_gives_way_when_the_reversal_saturates_the_rotors():
+    """On the slow motor (90 / 180 ms) the reversal drives rotors to their limits. With yaw giving
+    way (the default) the command is moved along the input direction that changes only the yaw
+    rate, so thrust, roll and pitch get what they ask: the worst error stays within issue 24's
+    0.5 m, and the same design with yaw weighed like the rest (``yaw_priority = false``) errs by
+    more; both pick rotor 1, and the limits were reached in both (the shift acts only there)."""
+    design = make_design(AnalyticModel(load_vehicle(None).params), 1e-3)
+    out = {}
+    for flag in (True, False):
+        res = Rollout(_scenario("ftc", "realistic", INVERSION, 4.0, plant_params=SLOW_MOTOR,
+                                yaw_priority=flag)).run()
+        out[flag] = (summarise(res), res)
+    (gives, res_gives), (rigid, res_rigid) = out[True], out[False]
+    for s, res in out.values():
+        assert not s["diverged"] and s["final_model"] == 1 and s["switch_count"] == 1
+        assert np.any(res.u == design.u_min[None, :]) or np.any(res.u == design.u_max[None, :])
+    assert gives["max_position_error_after_fault"] < 0.5 < rigid["max_position_error_after_fault"]
+    # Before the onset the two flights are the same bytes: the shift only acts at the limits.
+    before = res_gives.t < 1.0
+    np.testing.assert_array_equal(res_gives.u[before], res_rigid.u[before])
+
+
+@pytest.fixture(scope="module")
+def mocap_flights():
+    """ftc on the realistic plant with motion capture (an IMU at the control rate): no fault, and
+    the inversion of rotor 1 one second in."""
+    return {fault: summarise(Rollout(_scenario("ftc", "realistic", fault, 2.5, sensors="mocap")).run())
+            for fault in (None, INVERSION)}
+
+
+def test_ftc_switches_right_and_only_on_a_fault_with_noisy_sensing(mocap_flights):
+    """With the estimate's noise in every residual, the low-passed residuals still pick rotor 1
+    within 40 ms of the inversion (the unfiltered one-step residuals took 85 ms: their noise is
+    the differenced sensor noise, which the 5 ms filter removes), and never switch without a
+    fault."""
+    clean, fault = mocap_flights[None], mocap_flights[INVERSION]
+    assert not clean["diverged"] and clean["switch_count"] == 0 and clean["final_model"] == 0
+    assert not fault["diverged"] and fault["final_model"] == 1 and fault["switch_count"] == 1
+    assert fault["first_switch_delay"] <= 0.04
+    assert fault["max_position_error_after_fault"] < 0.5

@@ -29,7 +29,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plugin", action="append", metavar="FILE.py",
                         help="load a plugin file (a reference kind for --reference); repeatable")
     parser.add_argument("--robustness", action="store_true",
-                        help="also score mm-l1 and mm-l1-motor on the quick robustness grid (about a minute "
+                        help="also score ftc, mm-l1 and mm-l1-motor on the quick robustness grid (under a minute "
                              "each; docs/robustness.md)")
     parser.add_argument("--quiet", action="store_true",
                         help="no progress on stderr (by default a bar per stage on a terminal, otherwise a "
