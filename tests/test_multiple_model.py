@@ -180,7 +180,7 @@ def test_switching_tables_from_a_scenario_file_are_checked(tmp_path, capsys):
 
     # A partial table replaces only its fields, of the controller's own default rule.
     assert SwitchingRule.of({"warmup": 0.5}) == SwitchingRule(warmup=0.5)
-    assert SwitchingRule.of((("dwell", 2),), MOTOR_SWITCHING) == SwitchingRule(c3=100.0, dwell=2.0)
+    assert SwitchingRule.of((("dwell", 2),), MOTOR_SWITCHING) == SwitchingRule(c3=100.0, dwell=2.0, settle=False)
     for table, words in (("{dwel = 0.5}", "no field 'dwel'"), ("3", "must be a table"),
                          ("{warmup = -1}", "warmup must be a finite number >= 0"),
                          ("{reset_predictor = 1}", "must be true or false")):
