@@ -201,9 +201,9 @@ def lqr_step(t, x, r, lq, unused):
 
 #: Fields of a PredictorBank's packed buffer: state, constants, scratch.
 BANK_FIELDS = ("xhat", "omega", "theta", "sigma", "sigma_u", "xtilde",
-               "zoh", "gradient", "params", "g", "xnew")
+               "zoh", "gradient", "params", "g", "xnew", "zoh_t")
 (B_XHAT, B_OMEGA, B_THETA, B_SIGMA, B_SIGMA_U, B_XTILDE,
- B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW) = range(len(BANK_FIELDS))
+ B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T) = range(len(BANK_FIELDS))
 #: Entries of the bank's ``params`` field.
 #: ``gamma_matched`` is the gain of theta and sigma (command per state unit, command): Gamma u_ref^2
 #: in ctrl units (u_ref = Design.command_unit), so the loop is the same in any command unit.
@@ -218,10 +218,12 @@ def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
 
     zoh (12, 24) = [Phi | Gamma_d B | Gamma_d B_u], the predictor's zero-order hold over dt;
     gradient (12, 12) = [B^T P; B_u^T P], the rows that turn xtilde into the adaptation gradients;
-    g (M, 4), xnew (12,): scratch.
+    g (M, 4), xnew (12,): scratch;
+    zoh_t (24, 12) = zoh transposed (exact copies of its entries), read as one contiguous vector
+    by :func:`advance`: column k of zoh is 12 adjacent numbers, so the 12 rows' sums run side by side.
     """
     shapes = [(m, 12), (m, 4), (m, 4, 12), (m, 4), (m, 8), (m, 12),
-              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,)]
+              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,), (24, 12)]
     return dict(zip(BANK_FIELDS, shapes))
 
 
@@ -291,55 +293,68 @@ def matched(x, theta, sigma, out):
 
 
 @njit(**JIT)
-def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh, drive, xnew):
+def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh_t, drive):
     """Advance every predictor by dt, Eq. (14)/(23) under a zero-order hold (exact for A_m):
 
         xhat_i <- Phi xhat_i + Gamma_d B (omega_i v_i + theta_i x + sigma_i) + Gamma_d B_u sigma_u_i
 
     with Phi = exp(A_m dt), Gamma_d = int_0^dt exp(A_m s) ds (``zoh`` = [Phi | Gamma_d B |
-    Gamma_d B_u]), using the estimates just adapted; ``drive`` (M, 4) and ``xnew`` are scratch.
+    Gamma_d B_u], passed as its transpose ``zoh_t``, flat), using the estimates just adapted;
+    ``drive`` (M, 4) is scratch.
     """
     matched(x, theta, sigma, drive)
-    advance(v, xhat, omega, sigma_u, zoh, drive, xnew)
+    advance(v, xhat, omega, sigma_u, zoh_t, drive)
+
+
+@njit(inline="always", **JIT)
+def columns12(t, row0, vec, i, n):
+    """The 12 sums sum_k t[row0 + k, j] * vec[i, k] over k = 0 .. n-1 (j = 0 .. 11), for the
+    flat (rows, 12) matrix t (the transpose of a 12-row matrix). Each sum starts at 0.0 and adds
+    its terms in the order k = 0, 1, ..., as a row-by-row product does, so the bits are the same;
+    the 12 sums are independent chains side by side (one chain at a time waits ~4 cycles an add)."""
+    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = a10 = a11 = 0.0
+    for k in range(n):
+        xk = vec[i, k]
+        o = 12 * (row0 + k)
+        a0 += t[o] * xk
+        a1 += t[o + 1] * xk
+        a2 += t[o + 2] * xk
+        a3 += t[o + 3] * xk
+        a4 += t[o + 4] * xk
+        a5 += t[o + 5] * xk
+        a6 += t[o + 6] * xk
+        a7 += t[o + 7] * xk
+        a8 += t[o + 8] * xk
+        a9 += t[o + 9] * xk
+        a10 += t[o + 10] * xk
+        a11 += t[o + 11] * xk
+    return a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11
 
 
 @njit(**JIT)
-def advance(v, xhat, omega, sigma_u, zoh, drive, xnew):
+def advance(v, xhat, omega, sigma_u, zoh_t, drive):
     """:func:`predict` with ``drive`` (M, 4) already holding theta_i x + sigma_i (:func:`matched`);
-    ``drive`` is overwritten."""
+    ``drive`` is overwritten. ``zoh_t`` is the bank's ``zoh_t`` field as one flat vector (24*12,)."""
     for i in range(xhat.shape[0]):
         for j in range(4):
             drive[i, j] = omega[i, j] * v[i, j] + drive[i, j]
-        # Four rows at a time: four independent sums in flight instead of one chain of additions;
-        # each sum still adds its terms in the order k = 0, 1, ..., so the bits are the same.
-        for j in range(0, 12, 4):
-            a0 = a1 = a2 = a3 = 0.0
-            for k in range(12):
-                xk = xhat[i, k]
-                a0 += zoh[j, k] * xk
-                a1 += zoh[j + 1, k] * xk
-                a2 += zoh[j + 2, k] * xk
-                a3 += zoh[j + 3, k] * xk
-            b0 = b1 = b2 = b3 = 0.0
-            for k in range(4):
-                dk = drive[i, k]
-                b0 += zoh[j, 12 + k] * dk
-                b1 += zoh[j + 1, 12 + k] * dk
-                b2 += zoh[j + 2, 12 + k] * dk
-                b3 += zoh[j + 3, 12 + k] * dk
-            c0 = c1 = c2 = c3 = 0.0
-            for k in range(8):
-                sk = sigma_u[i, k]
-                c0 += zoh[j, 16 + k] * sk
-                c1 += zoh[j + 1, 16 + k] * sk
-                c2 += zoh[j + 2, 16 + k] * sk
-                c3 += zoh[j + 3, 16 + k] * sk
-            xnew[j] = a0 + b0 + c0
-            xnew[j + 1] = a1 + b1 + c1
-            xnew[j + 2] = a2 + b2 + c2
-            xnew[j + 3] = a3 + b3 + c3
-        for j in range(12):
-            xhat[i, j] = xnew[j]
+        # Row j of xhat_new is (Phi xhat)_j + (Gamma_d B drive)_j + (Gamma_d B_u sigma_u)_j, each
+        # of the three summed over its own k in order from 0.0, then added left to right.
+        a = columns12(zoh_t, 0, xhat, i, 12)
+        b = columns12(zoh_t, 12, drive, i, 4)
+        c = columns12(zoh_t, 16, sigma_u, i, 8)
+        xhat[i, 0] = a[0] + b[0] + c[0]
+        xhat[i, 1] = a[1] + b[1] + c[1]
+        xhat[i, 2] = a[2] + b[2] + c[2]
+        xhat[i, 3] = a[3] + b[3] + c[3]
+        xhat[i, 4] = a[4] + b[4] + c[4]
+        xhat[i, 5] = a[5] + b[5] + c[5]
+        xhat[i, 6] = a[6] + b[6] + c[6]
+        xhat[i, 7] = a[7] + b[7] + c[7]
+        xhat[i, 8] = a[8] + b[8] + c[8]
+        xhat[i, 9] = a[9] + b[9] + c[9]
+        xhat[i, 10] = a[10] + b[10] + c[10]
+        xhat[i, 11] = a[11] + b[11] + c[11]
 
 
 @njit(**JIT)
@@ -375,8 +390,8 @@ def bank_matched(x, b, out):
 
 @njit(**JIT)
 def bank_predict(x, v, b):
-    xhat, omega, theta, sigma, sigma_u, _, zoh, _, _, g, xnew = bank_views(b)
-    predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh, g, xnew)
+    xhat, omega, theta, sigma, sigma_u, _, _, _, _, g, _ = bank_views(b)
+    predict(x, v, xhat, omega, theta, sigma, sigma_u, field_vec(b, B_ZOH_T), g)
 
 
 @njit(**JIT)
@@ -537,7 +552,7 @@ def adaptive_command(t, x, r, b, c):
             v[i, j] = s - base[j]
             if i != a:
                 u[i, j] = v[i, j]  # inactive filters follow their applied input
-    advance(v, xhat, omega, sigma_u, zoh, g, xnew)
+    advance(v, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g)
     return cmd
 
 
