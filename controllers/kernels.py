@@ -201,9 +201,9 @@ def lqr_step(t, x, r, lq, unused):
 
 #: Fields of a PredictorBank's packed buffer: state, constants, scratch.
 BANK_FIELDS = ("xhat", "omega", "theta", "sigma", "sigma_u", "xtilde",
-               "zoh", "gradient", "params", "g", "xnew", "zoh_t")
+               "zoh", "gradient", "params", "g", "xnew", "zoh_t", "gradient_t")
 (B_XHAT, B_OMEGA, B_THETA, B_SIGMA, B_SIGMA_U, B_XTILDE,
- B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T) = range(len(BANK_FIELDS))
+ B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T, B_GRADIENT_T) = range(len(BANK_FIELDS))
 #: Entries of the bank's ``params`` field.
 #: ``gamma_matched`` is the gain of theta and sigma (command per state unit, command): Gamma u_ref^2
 #: in ctrl units (u_ref = Design.command_unit), so the loop is the same in any command unit.
@@ -220,10 +220,11 @@ def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
     gradient (12, 12) = [B^T P; B_u^T P], the rows that turn xtilde into the adaptation gradients;
     g (M, 4), xnew (12,): scratch;
     zoh_t (24, 12) = zoh transposed (exact copies of its entries), read as one contiguous vector
-    by :func:`advance`: column k of zoh is 12 adjacent numbers, so the 12 rows' sums run side by side.
+    by :func:`advance`: column k of zoh is 12 adjacent numbers, so the 12 rows' sums run side by side;
+    gradient_t (12, 12) = gradient transposed, the same for :func:`adapt`.
     """
     shapes = [(m, 12), (m, 4), (m, 4, 12), (m, 4), (m, 8), (m, 12),
-              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,), (24, 12)]
+              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,), (24, 12), (12, 12)]
     return dict(zip(BANK_FIELDS, shapes))
 
 
@@ -245,7 +246,7 @@ def prediction_error(x, xhat, xtilde):
 
 
 @njit(**JIT)
-def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
+def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient_t, params, g):
     """One Euler step of the adaptation laws, Eq. (15)/(24), projected and clipped:
 
         omega_i   += dt Gamma Proj(omega_i,   -(B^T P xtilde_i) * v_i)     (diagonal omega)
@@ -254,7 +255,8 @@ def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
         sigma_u_i += dt Gamma Proj(sigma_u_i, -(B_u^T P xtilde_i))
 
     from the current xtilde and the inputs v_prev (M, 4) that drove the predictors to it; ``g``
-    receives B^T P xtilde_i. Gamma_m = Gamma u_ref^2 (``gamma_matched``; Gamma itself when the
+    receives B^T P xtilde_i. ``gradient_t`` is the bank's ``gradient_t`` field as one flat vector
+    (12*12,): [B^T P; B_u^T P] transposed. Gamma_m = Gamma u_ref^2 (``gamma_matched``; Gamma itself when the
     commands are in design units, u_ref = 1).
     """
     gam, dt, eps = params[BP_GAMMA], params[BP_DT], params[BP_EPS]
@@ -262,11 +264,12 @@ def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
     w_lo, w_hi = params[BP_OMEGA_LO], params[BP_OMEGA_HI]
     th, sg, su = params[BP_THETA], params[BP_SIGMA], params[BP_SIGMA_U]
     for i in range(xtilde.shape[0]):
-        for j in range(4):
-            s = 0.0
-            for k in range(12):
-                s += gradient[j, k] * xtilde[i, k]
-            g[i, j] = s
+        # The 12 gradient rows side by side (columns12: each sum in its own order, as before).
+        g0, g1, g2, g3, s0, s1, s2, s3, s4, s5, s6, s7 = columns12(gradient_t, 0, xtilde, i, 12)
+        g[i, 0] = g0
+        g[i, 1] = g1
+        g[i, 2] = g2
+        g[i, 3] = g3
         for j in range(4):
             ng = -gam * g[i, j]
             ngm = -gam_m * g[i, j]
@@ -274,11 +277,14 @@ def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
             for k in range(12):
                 theta[i, j, k] = bounded_update(theta[i, j, k], ngm * x[k], dt, -th, th, eps)
             sigma[i, j] = bounded_update(sigma[i, j], ngm, dt, -sg, sg, eps)
-        for j in range(8):
-            s = 0.0
-            for k in range(12):
-                s += gradient[4 + j, k] * xtilde[i, k]
-            sigma_u[i, j] = bounded_update(sigma_u[i, j], -gam * s, dt, -su, su, eps)
+        sigma_u[i, 0] = bounded_update(sigma_u[i, 0], -gam * s0, dt, -su, su, eps)
+        sigma_u[i, 1] = bounded_update(sigma_u[i, 1], -gam * s1, dt, -su, su, eps)
+        sigma_u[i, 2] = bounded_update(sigma_u[i, 2], -gam * s2, dt, -su, su, eps)
+        sigma_u[i, 3] = bounded_update(sigma_u[i, 3], -gam * s3, dt, -su, su, eps)
+        sigma_u[i, 4] = bounded_update(sigma_u[i, 4], -gam * s4, dt, -su, su, eps)
+        sigma_u[i, 5] = bounded_update(sigma_u[i, 5], -gam * s5, dt, -su, su, eps)
+        sigma_u[i, 6] = bounded_update(sigma_u[i, 6], -gam * s6, dt, -su, su, eps)
+        sigma_u[i, 7] = bounded_update(sigma_u[i, 7], -gam * s7, dt, -su, su, eps)
 
 
 @njit(**JIT)
@@ -377,8 +383,8 @@ def bank_error(x, b):
 
 @njit(**JIT)
 def bank_adapt(x, v_prev, b):
-    _, omega, theta, sigma, sigma_u, xtilde, _, gradient, params, g, _ = bank_views(b)
-    adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g)
+    _, omega, theta, sigma, sigma_u, xtilde, _, _, params, g, _ = bank_views(b)
+    adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, field_vec(b, B_GRADIENT_T), params, g)
 
 
 @njit(**JIT)
@@ -535,7 +541,7 @@ def adaptive_command(t, x, r, b, c):
     m = u.shape[0]
 
     prediction_error(x, xhat, xtilde)
-    adapt(x, v, xtilde, omega, theta, sigma, sigma_u, gradient, bparams, g)
+    adapt(x, v, xtilde, omega, theta, sigma, sigma_u, field_vec(b, B_GRADIENT_T), bparams, g)
     if m > 1:
         switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u)
     a = int(mode[M_ACTIVE])
