@@ -25,6 +25,12 @@ views into that buffer. An entry point (``bank_*``, ``adaptive_*``, ``lqr_comman
 alone, rebuilds the same views (:func:`bank_views`, :func:`controller_views`) and calls the maths
 with named arrays. Write into those attributes (``bank.xhat[i] = x``); never rebind them.
 
+Products by the constant matrices of the predictor and the adaptation (``zoh``, ``gradient``) read
+their transposed copies (``zoh_t``, ``gradient_t``, exact copies filled at design time), so the 12
+row sums of a product run side by side as independent chains (:func:`columns12`). Each sum still
+starts at 0.0 and adds its terms in the order k = 0, 1, ..., so the bits are those of the plain
+row-by-row loop.
+
 Compilation: ``cache=True`` keeps the machine code under ``__pycache__``; the first call in a fresh
 checkout compiles (see the README for how long), later processes load it. A cached kernel calls
 only kernels of its own file: numba checks the source file of the cached function alone, so a

@@ -198,6 +198,54 @@ def test_predictor_step_at_zero_error_is_the_exact_zero_order_hold(design):
     assert np.max(np.abs(euler - expected)) > 1e5 * 1e-12 * max(1.0, scale)
 
 
+def _row_sums(mat, vec):
+    """mat @ vec as the plain row-by-row loop: each row's sum from 0.0, its terms in the order
+    k = 0, 1, ... (Python floats: IEEE doubles, no fused multiply-add)."""
+    out = []
+    for row in mat.tolist():
+        s = 0.0
+        for a, b in zip(row, vec.tolist()):
+            s += a * b
+        out.append(s)
+    return out
+
+
+def test_predictor_and_gradient_sums_round_as_the_row_by_row_products(design):
+    """The kernels sum the 12 rows side by side from transposed copies of zoh and gradient; every
+    bit must be the plain row-by-row product's, non-finite inputs included (one model carries an
+    inf and a NaN: 0 * inf is NaN there as in the plain loop)."""
+    rng = np.random.default_rng(23)
+    m = 3
+    bank = PredictorBank(design, m, 1000.0, AdaptationBounds())
+    x = rng.normal(size=12) * 0.2
+    bank.reset(x)
+    bank.xhat[:] = x + rng.normal(size=(m, 12)) * 0.05
+    bank.xhat[2, 3], bank.xhat[2, 7] = np.inf, np.nan
+    bank.omega[:] = rng.uniform(0.25, 1.25, size=(m, 4))
+    bank.theta[:] = rng.uniform(-2.0, 2.0, size=(m, 4, 12))
+    bank.sigma[:] = rng.uniform(-5.0, 5.0, size=(m, 4))
+    bank.sigma_u[:] = rng.uniform(-5.0, 5.0, size=(m, 8))
+    zoh = bank.packed.views["zoh"]
+    gradient = bank.packed.views["gradient"]
+    xhat0, omega, theta, sigma, sigma_u = (a.copy() for a in (bank.xhat, bank.omega, bank.theta,
+                                                              bank.sigma, bank.sigma_u))
+    v = rng.normal(size=(m, 4)) * 20.0
+    bank.predict(x, v)
+    for i in range(m):
+        drive = np.array([omega[i, j] * v[i, j] + (_row_sums(theta[i], x)[j] + sigma[i, j])
+                          for j in range(4)])
+        a, b, c = (_row_sums(zoh[:, :12], xhat0[i]), _row_sums(zoh[:, 12:16], drive),
+                   _row_sums(zoh[:, 16:], sigma_u[i]))
+        expected = np.array([a[j] + b[j] + c[j] for j in range(12)])
+        assert bank.xhat[i].tobytes() == expected.tobytes(), i
+    # The adaptation gradients B^T P xtilde_i (the bank's g scratch after adapt), bit for bit.
+    xt = bank.error(x + 0.01).copy()
+    bank.adapt(x + 0.01, v)
+    g = bank.packed.views["g"]
+    for i in range(m):
+        assert g[i].tobytes() == np.array(_row_sums(gradient[:4], xt[i])).tobytes(), i
+
+
 def test_predictor_step_with_estimates_is_the_exact_hold_of_the_driven_predictor(design):
     """With any estimates the drive of Eq. (14) is omega v + theta x + sigma on B and sigma_u on
     B_u, held over dt; xhat need not equal x (theta multiplies the measured x)."""
