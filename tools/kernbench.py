@@ -15,6 +15,8 @@ CASES = {
     "mm-l1": dict(controller="mm-l1", duration=4.0),
     "mm-l1-real": dict(controller="mm-l1", plant="realistic", duration=4.0),
     "motor": dict(controller="mm-l1-motor", plant="realistic", sensors="mocap", duration=4.0),
+    "mm-l1-mocap": dict(controller="mm-l1", sensors="mocap", duration=4.0),
+    "motor-only": dict(controller="mm-l1-motor", plant="realistic", duration=4.0),
 }
 
 
