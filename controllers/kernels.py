@@ -25,6 +25,12 @@ views into that buffer. An entry point (``bank_*``, ``adaptive_*``, ``lqr_comman
 alone, rebuilds the same views (:func:`bank_views`, :func:`controller_views`) and calls the maths
 with named arrays. Write into those attributes (``bank.xhat[i] = x``); never rebind them.
 
+Products by the constant matrices of the predictor and the adaptation (``zoh``, ``gradient``) read
+their transposed copies (``zoh_t``, ``gradient_t``, exact copies filled at design time), so the 12
+row sums of a product run side by side as independent chains (:func:`columns12`). Each sum still
+starts at 0.0 and adds its terms in the order k = 0, 1, ..., so the bits are those of the plain
+row-by-row loop.
+
 Compilation: ``cache=True`` keeps the machine code under ``__pycache__``; the first call in a fresh
 checkout compiles (see the README for how long), later processes load it. A cached kernel calls
 only kernels of its own file: numba checks the source file of the cached function alone, so a
@@ -201,9 +207,9 @@ def lqr_step(t, x, r, lq, unused):
 
 #: Fields of a PredictorBank's packed buffer: state, constants, scratch.
 BANK_FIELDS = ("xhat", "omega", "theta", "sigma", "sigma_u", "xtilde",
-               "zoh", "gradient", "params", "g", "xnew")
+               "zoh", "gradient", "params", "g", "xnew", "zoh_t", "gradient_t")
 (B_XHAT, B_OMEGA, B_THETA, B_SIGMA, B_SIGMA_U, B_XTILDE,
- B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW) = range(len(BANK_FIELDS))
+ B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T, B_GRADIENT_T) = range(len(BANK_FIELDS))
 #: Entries of the bank's ``params`` field.
 #: ``gamma_matched`` is the gain of theta and sigma (command per state unit, command): Gamma u_ref^2
 #: in ctrl units (u_ref = Design.command_unit), so the loop is the same in any command unit.
@@ -218,10 +224,13 @@ def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
 
     zoh (12, 24) = [Phi | Gamma_d B | Gamma_d B_u], the predictor's zero-order hold over dt;
     gradient (12, 12) = [B^T P; B_u^T P], the rows that turn xtilde into the adaptation gradients;
-    g (M, 4), xnew (12,): scratch.
+    g (M, 4), xnew (12,): scratch;
+    zoh_t (24, 12) = zoh transposed (exact copies of its entries), read as one contiguous vector
+    by :func:`advance`: column k of zoh is 12 adjacent numbers, so the 12 rows' sums run side by side;
+    gradient_t (12, 12) = gradient transposed, the same for :func:`adapt`.
     """
     shapes = [(m, 12), (m, 4), (m, 4, 12), (m, 4), (m, 8), (m, 12),
-              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,)]
+              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,), (24, 12), (12, 12)]
     return dict(zip(BANK_FIELDS, shapes))
 
 
@@ -243,7 +252,7 @@ def prediction_error(x, xhat, xtilde):
 
 
 @njit(**JIT)
-def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
+def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient_t, params, g):
     """One Euler step of the adaptation laws, Eq. (15)/(24), projected and clipped:
 
         omega_i   += dt Gamma Proj(omega_i,   -(B^T P xtilde_i) * v_i)     (diagonal omega)
@@ -252,7 +261,8 @@ def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
         sigma_u_i += dt Gamma Proj(sigma_u_i, -(B_u^T P xtilde_i))
 
     from the current xtilde and the inputs v_prev (M, 4) that drove the predictors to it; ``g``
-    receives B^T P xtilde_i. Gamma_m = Gamma u_ref^2 (``gamma_matched``; Gamma itself when the
+    receives B^T P xtilde_i. ``gradient_t`` is the bank's ``gradient_t`` field as one flat vector
+    (12*12,): [B^T P; B_u^T P] transposed. Gamma_m = Gamma u_ref^2 (``gamma_matched``; Gamma itself when the
     commands are in design units, u_ref = 1).
     """
     gam, dt, eps = params[BP_GAMMA], params[BP_DT], params[BP_EPS]
@@ -260,11 +270,12 @@ def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
     w_lo, w_hi = params[BP_OMEGA_LO], params[BP_OMEGA_HI]
     th, sg, su = params[BP_THETA], params[BP_SIGMA], params[BP_SIGMA_U]
     for i in range(xtilde.shape[0]):
-        for j in range(4):
-            s = 0.0
-            for k in range(12):
-                s += gradient[j, k] * xtilde[i, k]
-            g[i, j] = s
+        # The 12 gradient rows side by side (columns12: each sum in its own order, as before).
+        g0, g1, g2, g3, s0, s1, s2, s3, s4, s5, s6, s7 = columns12(gradient_t, 0, xtilde, i, 12)
+        g[i, 0] = g0
+        g[i, 1] = g1
+        g[i, 2] = g2
+        g[i, 3] = g3
         for j in range(4):
             ng = -gam * g[i, j]
             ngm = -gam_m * g[i, j]
@@ -272,11 +283,14 @@ def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g):
             for k in range(12):
                 theta[i, j, k] = bounded_update(theta[i, j, k], ngm * x[k], dt, -th, th, eps)
             sigma[i, j] = bounded_update(sigma[i, j], ngm, dt, -sg, sg, eps)
-        for j in range(8):
-            s = 0.0
-            for k in range(12):
-                s += gradient[4 + j, k] * xtilde[i, k]
-            sigma_u[i, j] = bounded_update(sigma_u[i, j], -gam * s, dt, -su, su, eps)
+        sigma_u[i, 0] = bounded_update(sigma_u[i, 0], -gam * s0, dt, -su, su, eps)
+        sigma_u[i, 1] = bounded_update(sigma_u[i, 1], -gam * s1, dt, -su, su, eps)
+        sigma_u[i, 2] = bounded_update(sigma_u[i, 2], -gam * s2, dt, -su, su, eps)
+        sigma_u[i, 3] = bounded_update(sigma_u[i, 3], -gam * s3, dt, -su, su, eps)
+        sigma_u[i, 4] = bounded_update(sigma_u[i, 4], -gam * s4, dt, -su, su, eps)
+        sigma_u[i, 5] = bounded_update(sigma_u[i, 5], -gam * s5, dt, -su, su, eps)
+        sigma_u[i, 6] = bounded_update(sigma_u[i, 6], -gam * s6, dt, -su, su, eps)
+        sigma_u[i, 7] = bounded_update(sigma_u[i, 7], -gam * s7, dt, -su, su, eps)
 
 
 @njit(**JIT)
@@ -291,55 +305,68 @@ def matched(x, theta, sigma, out):
 
 
 @njit(**JIT)
-def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh, drive, xnew):
+def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh_t, drive):
     """Advance every predictor by dt, Eq. (14)/(23) under a zero-order hold (exact for A_m):
 
         xhat_i <- Phi xhat_i + Gamma_d B (omega_i v_i + theta_i x + sigma_i) + Gamma_d B_u sigma_u_i
 
     with Phi = exp(A_m dt), Gamma_d = int_0^dt exp(A_m s) ds (``zoh`` = [Phi | Gamma_d B |
-    Gamma_d B_u]), using the estimates just adapted; ``drive`` (M, 4) and ``xnew`` are scratch.
+    Gamma_d B_u], passed as its transpose ``zoh_t``, flat), using the estimates just adapted;
+    ``drive`` (M, 4) is scratch.
     """
     matched(x, theta, sigma, drive)
-    advance(v, xhat, omega, sigma_u, zoh, drive, xnew)
+    advance(v, xhat, omega, sigma_u, zoh_t, drive)
+
+
+@njit(inline="always", **JIT)
+def columns12(t, row0, vec, i, n):
+    """The 12 sums sum_k t[row0 + k, j] * vec[i, k] over k = 0 .. n-1 (j = 0 .. 11), for the
+    flat (rows, 12) matrix t (the transpose of a 12-row matrix). Each sum starts at 0.0 and adds
+    its terms in the order k = 0, 1, ..., as a row-by-row product does, so the bits are the same;
+    the 12 sums are independent chains side by side (one chain at a time waits ~4 cycles an add)."""
+    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = a10 = a11 = 0.0
+    for k in range(n):
+        xk = vec[i, k]
+        o = 12 * (row0 + k)
+        a0 += t[o] * xk
+        a1 += t[o + 1] * xk
+        a2 += t[o + 2] * xk
+        a3 += t[o + 3] * xk
+        a4 += t[o + 4] * xk
+        a5 += t[o + 5] * xk
+        a6 += t[o + 6] * xk
+        a7 += t[o + 7] * xk
+        a8 += t[o + 8] * xk
+        a9 += t[o + 9] * xk
+        a10 += t[o + 10] * xk
+        a11 += t[o + 11] * xk
+    return a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11
 
 
 @njit(**JIT)
-def advance(v, xhat, omega, sigma_u, zoh, drive, xnew):
+def advance(v, xhat, omega, sigma_u, zoh_t, drive):
     """:func:`predict` with ``drive`` (M, 4) already holding theta_i x + sigma_i (:func:`matched`);
-    ``drive`` is overwritten."""
+    ``drive`` is overwritten. ``zoh_t`` is the bank's ``zoh_t`` field as one flat vector (24*12,)."""
     for i in range(xhat.shape[0]):
         for j in range(4):
             drive[i, j] = omega[i, j] * v[i, j] + drive[i, j]
-        # Four rows at a time: four independent sums in flight instead of one chain of additions;
-        # each sum still adds its terms in the order k = 0, 1, ..., so the bits are the same.
-        for j in range(0, 12, 4):
-            a0 = a1 = a2 = a3 = 0.0
-            for k in range(12):
-                xk = xhat[i, k]
-                a0 += zoh[j, k] * xk
-                a1 += zoh[j + 1, k] * xk
-                a2 += zoh[j + 2, k] * xk
-                a3 += zoh[j + 3, k] * xk
-            b0 = b1 = b2 = b3 = 0.0
-            for k in range(4):
-                dk = drive[i, k]
-                b0 += zoh[j, 12 + k] * dk
-                b1 += zoh[j + 1, 12 + k] * dk
-                b2 += zoh[j + 2, 12 + k] * dk
-                b3 += zoh[j + 3, 12 + k] * dk
-            c0 = c1 = c2 = c3 = 0.0
-            for k in range(8):
-                sk = sigma_u[i, k]
-                c0 += zoh[j, 16 + k] * sk
-                c1 += zoh[j + 1, 16 + k] * sk
-                c2 += zoh[j + 2, 16 + k] * sk
-                c3 += zoh[j + 3, 16 + k] * sk
-            xnew[j] = a0 + b0 + c0
-            xnew[j + 1] = a1 + b1 + c1
-            xnew[j + 2] = a2 + b2 + c2
-            xnew[j + 3] = a3 + b3 + c3
-        for j in range(12):
-            xhat[i, j] = xnew[j]
+        # Row j of xhat_new is (Phi xhat)_j + (Gamma_d B drive)_j + (Gamma_d B_u sigma_u)_j, each
+        # of the three summed over its own k in order from 0.0, then added left to right.
+        a = columns12(zoh_t, 0, xhat, i, 12)
+        b = columns12(zoh_t, 12, drive, i, 4)
+        c = columns12(zoh_t, 16, sigma_u, i, 8)
+        xhat[i, 0] = a[0] + b[0] + c[0]
+        xhat[i, 1] = a[1] + b[1] + c[1]
+        xhat[i, 2] = a[2] + b[2] + c[2]
+        xhat[i, 3] = a[3] + b[3] + c[3]
+        xhat[i, 4] = a[4] + b[4] + c[4]
+        xhat[i, 5] = a[5] + b[5] + c[5]
+        xhat[i, 6] = a[6] + b[6] + c[6]
+        xhat[i, 7] = a[7] + b[7] + c[7]
+        xhat[i, 8] = a[8] + b[8] + c[8]
+        xhat[i, 9] = a[9] + b[9] + c[9]
+        xhat[i, 10] = a[10] + b[10] + c[10]
+        xhat[i, 11] = a[11] + b[11] + c[11]
 
 
 @njit(**JIT)
@@ -362,8 +389,8 @@ def bank_error(x, b):
 
 @njit(**JIT)
 def bank_adapt(x, v_prev, b):
-    _, omega, theta, sigma, sigma_u, xtilde, _, gradient, params, g, _ = bank_views(b)
-    adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient, params, g)
+    _, omega, theta, sigma, sigma_u, xtilde, _, _, params, g, _ = bank_views(b)
+    adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, field_vec(b, B_GRADIENT_T), params, g)
 
 
 @njit(**JIT)
@@ -375,8 +402,8 @@ def bank_matched(x, b, out):
 
 @njit(**JIT)
 def bank_predict(x, v, b):
-    xhat, omega, theta, sigma, sigma_u, _, zoh, _, _, g, xnew = bank_views(b)
-    predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh, g, xnew)
+    xhat, omega, theta, sigma, sigma_u, _, _, _, _, g, _ = bank_views(b)
+    predict(x, v, xhat, omega, theta, sigma, sigma_u, field_vec(b, B_ZOH_T), g)
 
 
 @njit(**JIT)
@@ -520,7 +547,7 @@ def adaptive_command(t, x, r, b, c):
     m = u.shape[0]
 
     prediction_error(x, xhat, xtilde)
-    adapt(x, v, xtilde, omega, theta, sigma, sigma_u, gradient, bparams, g)
+    adapt(x, v, xtilde, omega, theta, sigma, sigma_u, field_vec(b, B_GRADIENT_T), bparams, g)
     if m > 1:
         switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u)
     a = int(mode[M_ACTIVE])
@@ -537,7 +564,7 @@ def adaptive_command(t, x, r, b, c):
             v[i, j] = s - base[j]
             if i != a:
                 u[i, j] = v[i, j]  # inactive filters follow their applied input
-    advance(v, xhat, omega, sigma_u, zoh, g, xnew)
+    advance(v, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g)
     return cmd
 
 
