@@ -300,3 +300,31 @@ def test_a_campaign_spec_takes_a_fixed_reference_table_and_keeps_its_keys_withou
     assert "reference" not in base.config["scenario"]
     assert circle.config["scenario"]["reference"] == "circle"
     assert circle.config["scenario"]["reference_params"] == {"radius": 2.0} and circle.key != base.key
+
+
+def test_campaign_reference_flag_flies_the_rows_of_that_reference_table(tmp_path, capsys):
+    """``campaign --reference`` is the spec with that ``[reference]`` table, row for row (same keys,
+    same configurations); with a list for a scalar key it is an axis, as in the file; a spec that
+    sweeps its reference is refused with the flag, and so is a bad reference, one line each."""
+    from quadsim.campaign.spec import load_campaign
+
+    plain = tmp_path / "plain.toml"
+    plain.write_text('controllers = ["lqr", "l1"]\nduration = 0.5\n[reference]\nkind = "hover"\n')
+    table = tmp_path / "table.toml"
+    table.write_text('controllers = ["lqr", "l1"]\nduration = 0.5\n'
+                     '[reference]\nkind = "circle"\nradius = 2\nspeed = [0.5, 1]\n')
+    flagged = load_campaign(plain, reference="circle:radius=2,speed=[0.5,1]").configurations
+    written = load_campaign(table).configurations
+    assert len(flagged) == 4 and [c.key for c in flagged] == [c.key for c in written]
+    assert [c.config for c in flagged] == [c.config for c in written]
+    assert {c.config["scenario"]["reference_params"]["speed"] for c in flagged} == {0.5, 1}
+
+    swept = tmp_path / "swept.toml"
+    swept.write_text('controllers = ["lqr"]\nduration = 0.5\n[reference]\nkind = "circle"\n'
+                     '[axes.reference]\ncentre = [[0, 0, -2], [1, 0, -2]]\n')
+    for spec, flag, needle in ((swept, "hover", "sweeps it"), (plain, "circle:radius=-1", "radius must be > 0"),
+                               (plain, "circle:radius", "is not key=value")):
+        out = tmp_path / f"out{len(needle)}.sqlite"
+        assert main(["campaign", str(spec), "--out", str(out), "--reference", flag]) == 2
+        err = capsys.readouterr().err.strip()
+        assert needle in err and "\n" not in err and not out.exists()

@@ -657,11 +657,27 @@ def _check_reach(scenario, rollout) -> None:
                     float(x0[frames.PSI]), vehicle_label(rollout.vehicle))
 
 
-def load_campaign(path: str | Path, plugins: Iterable[str] = ()) -> CampaignSpec:
+def load_campaign(path: str | Path, plugins: Iterable[str] = (), reference: str | None = None) -> CampaignSpec:
     """Read and validate a campaign spec TOML file (SpecError with one line if malformed);
-    ``plugins`` (absolute paths, from ``--plugin``) join the spec's own ``plugins``."""
+    ``plugins`` (absolute paths, from ``--plugin``) join the spec's own ``plugins``.
+    ``reference`` (``--reference KIND[:key=value,...]``, the grammar of ``quadsim run``) replaces
+    the spec's ``[reference]`` table, as a table with those keys (so a list for a key that takes
+    one number is an axis, as in the file); a spec that sweeps its reference with
+    ``[axes.reference]`` or ``[reference.KIND]`` tables is refused with it (one or the other)."""
     path = Path(path)
     data = read_toml(path, "campaign spec")
+    if reference is not None:
+        from quadsim.references import parse_reference
+        from quadsim.references.base import thaw
+
+        kind, params = parse_reference(reference)
+        axes_table = data.get("axes")
+        old = data.get("reference")
+        if (isinstance(axes_table, dict) and "reference" in axes_table) or (
+                isinstance(old, dict) and any(isinstance(v, dict) for v in old.values())):
+            raise SpecError(f"{path}: --reference replaces the spec's [reference], but the spec sweeps it "
+                            "([axes.reference] or [reference.KIND]): give one or the other")
+        data["reference"] = {"kind": kind, **{k: thaw(v) for k, v in params}}
     if plugins:
         if not isinstance(data.get("plugins", []), list):
             raise SpecError(f"{path}: 'plugins' must be a list of .py file names")

@@ -30,6 +30,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--executor", metavar="ADDR", help="Dask scheduler address, e.g. tcp://host:8786")
     parser.add_argument("--plugin", action="append", metavar="FILE.py",
                         help="load a plugin file first, here and in every worker (repeatable)")
+    parser.add_argument("--reference", metavar="KIND[:key=value,...]",
+                        help="what every row tracks, as quadsim run --reference (replaces the spec's [reference]; "
+                             "docs/campaigns.md)")
     parser.add_argument("--export", metavar="FILE.csv", help="write every row of the database as CSV")
     parser.add_argument("--summary", metavar="RESULTS.sqlite",
                         help="only summarise an existing database (no spec, no rollouts)")
@@ -104,6 +107,8 @@ def main(args: argparse.Namespace) -> int:
             raise ConfigError(f"--save-rrd needs rerun-sdk, which does not import: {exc}") from None
     elif args.save_rrd_for is not None:
         raise ConfigError("--save-rrd-for needs --save-rrd DIR")
+    if args.reference is not None and args.summary is not None:
+        raise ConfigError("--reference sets what the rows fly; --summary flies none")
     report = None
     if args.summary is not None:
         if args.spec is not None or args.out is not None:
@@ -138,7 +143,7 @@ def main(args: argparse.Namespace) -> int:
             from quadsim.campaign.executors import start_forkserver
 
             start_forkserver()
-        spec = load_campaign(args.spec, plugins=args.plugin or ())  # everything is validated before the database or a pool exists
+        spec = load_campaign(args.spec, plugins=args.plugin or (), reference=args.reference)  # everything is validated before the database or a pool exists
         _check_pair(pair, _axes_of(c.axes for c in spec.configurations), args.spec)
         done = check_database(args.out, args.allow_other_tables)  # a file that is not a campaign's is refused
         if record_dir is not None:
