@@ -236,24 +236,33 @@ def preset(name: str) -> PlantSettings:
         raise ConfigError(f"unknown plant preset {name!r}; choose one of {', '.join(PRESETS)}") from None
 
 
-def file_settings(model: mujoco.MjModel) -> dict[str, float]:
-    """The plant settings a compiled model carries as ``<custom><numeric>`` entries, by key.
+def file_settings(model: mujoco.MjModel, prefix: str = "") -> dict[str, float]:
+    """The plant settings a compiled model carries as ``<custom><numeric>`` entries named
+    ``prefix + KEY``, by key (``prefix`` "realistic_": a per-vehicle preset's numerics,
+    :func:`quadsim.vehicle.motor_estimate.file_preset_numerics`).
 
     MuJoCo exposes custom numerics as ``model.numeric_adr``/``numeric_size`` into
-    ``model.numeric_data``, looked up by name (``mj_name2id(..., mjOBJ_NUMERIC, key)``). Each must
-    hold one value; ConfigError (one line, naming the key) otherwise or if it is not >= 0.
+    ``model.numeric_data``, looked up by name (``mj_name2id(..., mjOBJ_NUMERIC, name)``). Each must
+    hold one value; ConfigError (one line, naming the numeric) otherwise or if it is not a valid
+    setting (:func:`check_value`).
     """
     import mujoco  # here, not at the top: the controllers import this module's presets, never MuJoCo
 
     found: dict[str, float] = {}
     for key in KEYS:
-        i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, key)
+        numeric = prefix + key
+        i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, numeric)
         if i < 0:
             continue
         adr, size = int(model.numeric_adr[i]), int(model.numeric_size[i])
         if size != 1:
-            raise ConfigError(f"model numeric {key!r} must hold one value, it holds {size}")
-        found[key] = _check(key, float(model.numeric_data[adr]))
+            raise ConfigError(f"model numeric {numeric!r} must hold one value, it holds {size}")
+        try:
+            found[key] = _check(key, float(model.numeric_data[adr]))
+        except ConfigError as exc:
+            if not prefix:  # the message names the key, which is the numeric's name
+                raise
+            raise ConfigError(f"model numeric {numeric!r}: {exc}") from None
     return found
 
 

@@ -175,24 +175,9 @@ class PresetResolution:
 def file_preset_numerics(model, name: str) -> dict[str, float]:
     """The file's ``<custom>`` numerics ``NAME_KEY`` (KEY a plant setting, ``NAME_motor_tau``
     included), by plant-setting key; checked as plant settings (ConfigError naming the numeric)."""
-    import mujoco
+    from quadsim.plant.settings import file_settings
 
-    from quadsim.plant.settings import KEYS, check_value
-
-    found: dict[str, float] = {}
-    for key in KEYS:
-        numeric = f"{name}_{key}"
-        i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, numeric)
-        if i < 0:
-            continue
-        adr, size = int(model.numeric_adr[i]), int(model.numeric_size[i])
-        if size != 1:
-            raise ConfigError(f"model numeric {numeric!r} must hold one value, it holds {size}")
-        try:
-            found[key] = check_value(key, float(model.numeric_data[adr]))
-        except ConfigError as exc:
-            raise ConfigError(f"model numeric {numeric!r}: {exc}") from None
-    return found
+    return file_settings(model, prefix=f"{name}_")
 
 
 def resolve_preset(vehicle, name: str, timestep: float | None = None) -> PresetResolution:
