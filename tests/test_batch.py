@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import dataclasses
-
-import numpy as np
 import pytest
 
 from quadsim.batch import check_batch, fly, fly_scenarios, groups
 from quadsim.errors import ConfigError
 from quadsim.loop.hooks import Component
-from quadsim.loop.result import RolloutResult
 from quadsim.loop.rollout import Rollout
 from quadsim.scenario import Scenario
+
+from tests.helpers import differing, same
 
 #: Mixed flights, of controller x plant combinations the suite flies already (no new kernel to
 #: compile): three mm-l1 flights share a fused step (different faults, onsets, seeds, durations),
@@ -32,31 +30,6 @@ CASES = [
 ]
 
 
-def same(a, b) -> bool:
-    """Equal bit for bit: arrays by value and dtype (NaN equal to NaN), containers item by item."""
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        a, b = np.asarray(a), np.asarray(b)
-        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
-    if dataclasses.is_dataclass(a) and not isinstance(a, type):
-        return type(a) is type(b) and all(same(getattr(a, f.name), getattr(b, f.name))
-                                          for f in dataclasses.fields(a))
-    if isinstance(a, dict):
-        return isinstance(b, dict) and a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return type(a) is type(b) and len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
-    return a == b or (a != a and b != b)  # noqa: PLR0124 - NaN floats
-
-
-def same_result(a: RolloutResult, b: RolloutResult) -> list[str]:
-    """The fields in which two results differ (wall_time, a clock reading, aside)."""
-    def value(r, name):  # the fault objects are each rollout's own: compared by their specs
-        v = getattr(r, name)
-        return [f.spec() for f in v] if name == "faults" and v is not None else v
-
-    return [f.name for f in dataclasses.fields(a)
-            if f.name != "wall_time" and not same(value(a, f.name), value(b, f.name))]
-
-
 @pytest.fixture(scope="module")
 def flown():
     scenarios = [Scenario(**c) for c in CASES]
@@ -68,7 +41,7 @@ def flown():
 def test_each_batched_flight_is_its_rollout_run_bit_for_bit(flown):
     scenarios, alone, rollouts, batched = flown
     for case, a, b in zip(CASES, alone, batched, strict=True):
-        assert same_result(a, b) == [], case
+        assert differing(a, b) == [], case
     # What the batch covered: a flight lost mid-batch (the others flew on), flights of several
     # lengths, faults starting at several events, and shared fused steps.
     lost = [r.diverged_reason for r in batched]
@@ -82,7 +55,7 @@ def test_flying_again_gives_the_same_bytes_and_results_come_back_in_order(flown)
     scenarios, alone, rollouts, _ = flown
     again = fly(list(reversed(rollouts[:3])))  # the rollouts reset for a new flight, as run() does
     for a, b in zip(reversed(alone[:3]), again, strict=True):
-        assert same_result(a, b) == []
+        assert differing(a, b) == []
         assert b.scenario == a.scenario
 
 
@@ -101,7 +74,7 @@ def test_a_flight_without_a_compiled_form_flies_alone_in_its_place():
     by_step, alone = groups([plain, generic])
     assert alone == [1] and list(by_step.values()) == [[0]]
     a, b = fly([plain, generic])
-    assert same_result(a, Rollout(sc).run()) == [] and same_result(b, a) == []
+    assert differing(a, Rollout(sc).run()) == [] and differing(b, a) == []
 
 
 def test_observers_see_each_vehicles_steps_as_run_shows_them():

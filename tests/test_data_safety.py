@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
@@ -26,6 +25,8 @@ import pytest
 
 from quadsim.cli import app as cli
 from quadsim.errors import ConfigError, ModelError
+
+from tests.helpers import serial_local_pool
 
 ROOT = Path(__file__).resolve().parent.parent
 MINE = b"my own notes \x00\xff\n"
@@ -65,18 +66,9 @@ def stub_paper(monkeypatch):
     """``quadsim paper`` with its flights stubbed: it writes REPORT.md, summary.json and one
     figure as the real command does (through a fresh directory and place_outputs). Returns the
     list of calls that would have flown, which a refused --out must leave empty."""
-    from quadsim import campaign
     from quadsim.report import envelope, paper
 
     flown: list[str] = []
-
-    class Pool:
-        def map(self, fn, items, chunksize=1):
-            return map(fn, items)
-
-    @contextlib.contextmanager
-    def local_pool(workers):
-        yield Pool()
 
     class Env:
         flights = 0
@@ -90,7 +82,7 @@ def stub_paper(monkeypatch):
         flown.append("paper runs")
         return []
 
-    monkeypatch.setattr(campaign, "local_pool", local_pool)
+    serial_local_pool(monkeypatch)
     monkeypatch.setattr(paper, "_vehicle_facts", lambda model: {})
     monkeypatch.setattr(paper, "paper_runs", runs)
     monkeypatch.setattr(paper, "sweep_runs", lambda model: [])

@@ -10,17 +10,15 @@ plant combinations the suite already flies (no new kernel to compile). No timing
 
 from __future__ import annotations
 
-import dataclasses
-
 import mujoco
-import numpy as np
 import pytest
 
 from quadsim.errors import ConfigError
 from quadsim.loop import native
-from quadsim.loop.result import RolloutResult
 from quadsim.loop.rollout import Rollout
 from quadsim.scenario import Scenario
+
+from tests.helpers import differing
 
 CASES = {
     "no fault": dict(controller="mm-l1", duration=1.0, seed=3),
@@ -32,29 +30,6 @@ CASES = {
                                     faults=("loe:rotor=2,factor=0.6@0.3",), seed=4, duration=1.0),
     "instability warning": dict(controller="lqr", faults=("invert:rotor=1,factor=1e90@0.005",), duration=0.01),
 }
-
-
-def _equal(a, b) -> bool:
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        a, b = np.asarray(a), np.asarray(b)
-        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
-    if isinstance(a, dict):
-        return isinstance(b, dict) and a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
-    if dataclasses.is_dataclass(a) and not isinstance(a, type):
-        return all(_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a))
-    return a == b or (a != a and b != b)  # noqa: PLR0124 - NaN
-
-
-def differing(a: RolloutResult, b: RolloutResult) -> list[str]:
-    """The fields in which two results differ (wall_time aside; faults compared by their specs)."""
-    def value(r, name):
-        v = getattr(r, name)
-        return [f.spec() for f in v] if name == "faults" and v is not None else v
-
-    return [f.name for f in dataclasses.fields(a)
-            if f.name != "wall_time" and not _equal(value(a, f.name), value(b, f.name))]
 
 
 @pytest.fixture(scope="module")

@@ -7,6 +7,8 @@ import json
 
 from quadsim.cli.app import main
 
+from tests.helpers import serial_local_pool
+
 
 #: The sweep beyond the paper on a coarser severity x onset grid than `quadsim paper`'s 4 x 4
 #: (the README's main command flies that one): the same code end to end, 72 flights instead of
@@ -101,18 +103,7 @@ def _stubbed_paper(monkeypatch) -> dict:
     """``quadsim paper`` with its flights, figures, claims and report stubbed: what it would fly
     (``runs``: (key, scenario) in order), whether the envelope and the manoeuvre section were
     flown, and render_report's arguments."""
-    import contextlib
-
-    from quadsim import campaign
     from quadsim.report import envelope, manoeuvre, paper
-
-    class Pool:
-        def map(self, fn, items, chunksize=1):
-            return map(fn, items)
-
-    @contextlib.contextmanager
-    def local_pool(workers):
-        yield Pool()
 
     seen = {"runs": [], "envelope": 0, "manoeuvre": 0, "reports": []}
 
@@ -126,7 +117,7 @@ def _stubbed_paper(monkeypatch) -> dict:
             return value
         return stub
 
-    monkeypatch.setattr(campaign, "local_pool", local_pool)
+    serial_local_pool(monkeypatch)
     monkeypatch.setattr(paper, "_fly", fly)
     monkeypatch.setattr(paper, "_summary_only", lambda run: fly(run)[0:2])
     monkeypatch.setattr(paper, "write_figures", lambda results, out: {})

@@ -9,6 +9,7 @@ import re
 from quadsim.cli import app as cli
 from quadsim.cli.progress import LINE_SECONDS, ProgressDisplay
 
+from tests.helpers import serial_local_pool
 from tests.test_campaign import rows_by_key
 
 TINY = """
@@ -134,19 +135,9 @@ def test_campaign_progress_lines_quiet_and_the_same_database(tmp_path, capsys):
 def test_paper_shows_its_stages_and_quiet_prints_nothing(tmp_path, monkeypatch, capsys):
     """``quadsim paper`` with its flights stubbed: three runs, two sweep flights and four envelope
     flights land; stderr has a line per run and the stages' lines, and nothing with --quiet."""
-    import contextlib
     from types import SimpleNamespace
 
-    from quadsim import campaign
     from quadsim.report import envelope, paper
-
-    class Pool:
-        def map(self, fn, items, chunksize=1):
-            return map(fn, items)
-
-    @contextlib.contextmanager
-    def local_pool(workers):
-        yield Pool()
 
     def fly_envelope(pool, model, on_progress=None):
         for done in range(5):
@@ -154,7 +145,7 @@ def test_paper_shows_its_stages_and_quiet_prints_nothing(tmp_path, monkeypatch, 
         return SimpleNamespace(flights=4, wall_time=0.0)
 
     runs = [SimpleNamespace(key=f"run{i}", scenario=i) for i in range(3)]
-    monkeypatch.setattr(campaign, "local_pool", local_pool)
+    serial_local_pool(monkeypatch)
     monkeypatch.setattr(paper, "_vehicle_facts", lambda model: {})
     monkeypatch.setattr(paper, "paper_runs", lambda model=None: runs)
     monkeypatch.setattr(paper, "_fly", lambda run: (run.key, {"diverged": False,
