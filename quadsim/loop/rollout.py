@@ -454,24 +454,19 @@ class Rollout:
         fv_gear = fv["gear_z"]
         mj_step = mujoco.mj_step
         contacts = plant.vehicle_contacts
-        next_event = self._next_event(-1, t_arr)
-        ncon_now = None
         if fused:
             from quadsim.loop.native import flight_ncon
 
             ncon_now = flight_ncon(data)  # None: this data's ncon did not read right; per step then
-        if ncon_now is not None:
-            return self.compiled_flown(cf, *self._fly_fused(cf, n, t_arr, ncon_now))
+            if ncon_now is not None:
+                return self.compiled_flown(cf, *self._fly_fused(cf, n, t_arr, ncon_now))
+        next_event = self._next_event(-1, t_arr)
         code, k = 0, 0
         for k in range(n):
             if k == next_event:
-                # A component's event is due: observe, let the components act, then control.
-                code = step(k, OBSERVE, contacts(), *args)
+                code = self._event_step(cf, k, t_arr)
                 if code:
                     break
-                self._events(t_arr[k])
-                fv_gear[:] = gear[:, 2]  # faults edit the gears at events only
-                step(k, CONTROL, 0, *args)
                 next_event = self._next_event(k, t_arr)
             else:
                 code = step(k, BOTH, contacts(), *args)
@@ -493,7 +488,7 @@ class Rollout:
         contacts counted as on the per-step loop) and the last observation. Returns (k, code):
         the step the flight stopped at and its divergence code."""
         plant = self.plant
-        step, fly, args, fv_gear, gear = cf.module.step, cf.module.fly, cf.args, cf.fv["gear_z"], cf.gear
+        step, fly, args = cf.module.step, cf.module.fly, cf.args
         model, data, substeps = plant.model, plant.data, self.substeps
         m, d = model._address, data._address
         mj_step, contacts = mujoco.mj_step, plant.vehicle_contacts
@@ -517,16 +512,25 @@ class Rollout:
                 return n, step(n, OBSERVE, contacts(), *args)
             if k < next_event:
                 continue  # the end of a chunk, not an event
-            # A component's event is due at step k: observe, let the components act, then control.
-            code = step(k, OBSERVE, contacts(), *args)
+            code = self._event_step(cf, k, t_arr)
             if code:
                 return k, code
-            self._events(t_arr[k])
-            fv_gear[:] = gear[:, 2]  # faults edit the gears at events only
-            step(k, CONTROL, 0, *args)
             next_event = self._next_event(k, t_arr)
             mj_step(model, data, substeps)
             k += 1
+
+    def _event_step(self, cf: CompiledFlight, k: int, t_arr: np.ndarray) -> int:
+        """Step k of a compiled flight when a component's event is due at it (both loops): observe,
+        let the components act (faults edit the model), then control. Returns the divergence code
+        of the observation (the step is not controlled if it is nonzero)."""
+        step, args = cf.module.step, cf.args
+        code = step(k, OBSERVE, self.plant.vehicle_contacts(), *args)
+        if code:
+            return code
+        self._events(t_arr[k])
+        cf.fv["gear_z"][:] = cf.gear[:, 2]  # faults edit the gears at events only
+        step(k, CONTROL, 0, *args)
+        return 0
 
     def hover_feasibility_now(self, last_command: np.ndarray) -> HoverFeasibility:
         """Hover feasibility of the plant as the faults have left it."""
