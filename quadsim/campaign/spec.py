@@ -666,7 +666,9 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = (), reference: str 
     ``[axes.reference]`` or ``[reference.KIND]`` tables is refused with it (one or the other)."""
     path = Path(path)
     data = read_toml(path, "campaign spec")
+    source = str(path)
     if reference is not None:
+        source = f"{path} (--reference {reference})"  # what a message about the reference names
         from quadsim.references import parse_reference
         from quadsim.references.base import thaw
 
@@ -675,12 +677,12 @@ def load_campaign(path: str | Path, plugins: Iterable[str] = (), reference: str 
         old = data.get("reference")
         if (isinstance(axes_table, dict) and "reference" in axes_table) or (
                 isinstance(old, dict) and any(isinstance(v, dict) for v in old.values())):
-            raise SpecError(f"{path}: --reference replaces the spec's [reference], but the spec sweeps it "
+            raise SpecError(f"{source}: --reference replaces the spec's [reference], but the spec sweeps it "
                             "([axes.reference] or [reference.KIND]): give one or the other")
         data["reference"] = {"kind": kind, **{k: thaw(v) for k, v in params}}
     if plugins:
         if not isinstance(data.get("plugins", []), list):
             raise SpecError(f"{path}: 'plugins' must be a list of .py file names")
         data["plugins"] = list(data.get("plugins", [])) + [str(Path(p).resolve()) for p in plugins]
-    return CampaignSpec.from_dict(data, source=str(path), base_dir=path.resolve().parent)
+    return CampaignSpec.from_dict(data, source=source, base_dir=path.resolve().parent)
 
