@@ -88,18 +88,23 @@ DEFAULTS = {
     "wind_max": 3.0,          # [m/s^2] its estimate's bound (a tilt of 0.3 rad)
     "yaw_rate_limit": 2.0,    # [rad/s] beyond this yaw rate, yaw gives no more way in its sense
     "q_position": 40.0,       # LQR weight on the horizontal position [1/m^2] (the baseline: 10)
+    "effectiveness_rate": 5.0,  # [1/s] the degraded rotor's gain estimate (0: off, left to dhat)
+    "gain_margin": 0.45,      # the rotor's gain is corrected by min(1, g / gain_margin), g its estimate
+    "yaw_rate_limit_reversal": True,  # the yaw-rate limit holds only while a rotor is on its guard floor
 }
 
 FIELDS = ("k_x", "k_z", "k_m", "mc", "limits", "zoh", "ginv", "beta", "beta_inv", "faulty", "params", "motor",
           "z", "dhat", "yhat", "xf", "xprev", "rprev", "vm", "d", "cost", "mode", "cmd", "work", "diag",
-          "dfil", "adist")
+          "dfil", "adist", "geff", "gest")
 (F_KX, F_KZ, F_KM, F_MC, F_LIMITS, F_ZOH, F_GINV, F_BETA, F_BETA_INV, F_FAULTY, F_PARAMS, F_MOTOR,
  F_Z, F_DHAT, F_YHAT, F_XF, F_XPREV, F_RPREV, F_VM, F_D, F_COST, F_MODE, F_CMD, F_WORK, F_DIAG, F_DFIL,
- F_ADIST) = range(len(FIELDS))
+ F_ADIST, F_GEFF, F_GEST) = range(len(FIELDS))
 PARAMS = ("dt", "decay", "dwell", "hysteresis", "warmup", "z_max", "d_max", "rho", "started", "cdecay",
-          "latch", "guard", "l1", "l2", "sf", "yawp", "rf", "ww", "g", "whold", "wmax", "rmax")
+          "latch", "guard", "l1", "l2", "sf", "yawp", "rf", "ww", "g", "whold", "wmax", "rmax", "grate", "gmin",
+          "gmax", "gw", "gmargin", "rrev")
 (P_DT, P_DECAY, P_DWELL, P_HYST, P_WARMUP, P_ZMAX, P_DMAX, P_RHO, P_STARTED, P_CDECAY,
- P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_YAWP, P_RF, P_WW, P_G, P_WHOLD, P_WMAX, P_RMAX) = range(len(PARAMS))
+ P_LATCH, P_GUARD, P_L1, P_L2, P_SF, P_YAWP, P_RF, P_WW, P_G, P_WHOLD, P_WMAX, P_RMAX, P_GRATE, P_GMIN,
+ P_GMAX, P_GW, P_GMARGIN, P_RREV) = range(len(PARAMS))
 #: mode: active model, time of the last switch [s].
 M_ACTIVE, M_LAST = 0, 1
 #: Columns of a recorded row: active model, |d_a| [V^2], dhat (4) [V^2], then J (M).
@@ -154,6 +159,8 @@ def ftc_command(t, x, r, c, unused):
     diagonal = kernels.field_vec(c, F_DIAG)
     dfil = kernels.field_mat(c, F_DFIL, 4)
     adist = kernels.field_vec(c, F_ADIST)
+    geff = kernels.field_vec(c, F_GEFF)
+    gest = kernels.field_vec(c, F_GEST)
 
     # 1. residuals of every hypothesis, in input units; 2. switching costs.
     yaw = 0.0  # rotor-inertia yaw reaction over the last step [rad/s]: rho b_R . (s - s0)
@@ -193,13 +200,15 @@ def ftc_command(t, x, r, c, unused):
                     dhat[j] = 0.0
                 s = 0.0
                 for k in range(4):
-                    s += beta[a, j, k] * (limits[0, k] + mc[k])
+                    s += beta[a, j, k] * (limits[0, k] + mc[k]) / geff[k]
                 tot[j] = s
             for j in range(4):
                 s = 0.0
                 for k in range(4):
                     s += beta_inv[best, j, k] * tot[k]
                 mc[j] = s - limits[0, j]
+                geff[j] = 1.0
+                gest[j] = 1.0
             a = best
             mode[M_ACTIVE] = a
             mode[M_LAST] = t
@@ -215,6 +224,20 @@ def ftc_command(t, x, r, c, unused):
         eta[j] = s
     for j in range(4):
         dhat[j] = _clip(dhat[j] + p[P_L2] * eta[j], -p[P_DMAX], p[P_DMAX])
+    # 3b. the degraded rotor's effectiveness: once it delivers (w > gw in the model's coordinates,
+    # the reversal done), its share of the deficit moves from the additive dhat into the
+    # multiplicative g (g w + dhat unchanged, so the observer's prediction is too), at the rate
+    # grate. The allocation then knows the rotor's real gain and range (steps 5b, 6).
+    if p[P_GRATE] > 0.0 and a != 0 and diagonal[a] > 0.0:
+        for j in range(4):
+            if faulty[a, j] > 0.0:
+                w = beta_inv[a, j, j] * mot[MT_M + j]
+                if w > p[P_GW]:
+                    gest[j] = _clip(gest[j] + p[P_GRATE] * dt * (geff[j] + dhat[j] / w - gest[j]), p[P_GMIN],
+                                    p[P_GMAX])
+                    gnew = min(1.0, gest[j] / p[P_GMARGIN])
+                    dhat[j] -= (gnew - geff[j]) * w
+                    geff[j] = gnew
 
     # 4. LQI on the error from the reference state.
     # Velocities and rates through a first-order low-pass (w_s) before the gains: a measured
@@ -278,6 +301,7 @@ def ftc_command(t, x, r, c, unused):
         s = 0.0
         for k in range(4):
             s += beta_inv[a, j, k] * mot[MT_M + k]
+        s *= geff[j]
         floor[j] = 1.0 if s < p[P_GUARD] else 0.0
         if s < p[P_GUARD] and udes[j] < 0.0:
             udes[j] = 0.0
@@ -287,7 +311,7 @@ def ftc_command(t, x, r, c, unused):
     if p[P_YAWP] > 0.0 and diagonal[a] > 0.0:
         alo, ahi = -1e300, 1e300
         for j in range(4):
-            bj = beta[a, j, j]
+            bj = beta_inv[a, j, j] * geff[j]  # the rotor's range in the model's coordinates
             lo_j = limits[1, j] * bj if bj > 0 else limits[2, j] * bj
             hi_j = limits[2, j] * bj if bj > 0 else limits[1, j] * bj
             if floor[j] > 0.0:
@@ -305,18 +329,22 @@ def ftc_command(t, x, r, c, unused):
             alpha = 0.0 if alo <= 0.0 <= ahi else (alo if alo > 0.0 else ahi)
         else:
             alpha = 0.5 * (alo + ahi)
-        if (x[5] > p[P_RMAX] and alpha > 0.0) or (x[5] < -p[P_RMAX] and alpha < 0.0):
+        # The yaw-rate limit holds while a rotor is on its guard floor (a reversal in progress);
+        # after it, a rotor at the end of its range may need the vehicle to turn.
+        limited = p[P_RREV] == 0.0 or floor[0] + floor[1] + floor[2] + floor[3] > 0.0
+        if limited and ((x[5] > p[P_RMAX] and alpha > 0.0) or (x[5] < -p[P_RMAX] and alpha < 0.0)):
             alpha = 0.0
         if alpha != 0.0:
             for j in range(4):
                 udes[j] += alpha * ginv[j, 3]
                 if floor[j] > 0.0 and udes[j] < 0.0:
                     udes[j] = 0.0
-    # 6. the command, the internal motor, every hypothesis's delivered input.
+    # 6. the command (the model's input through the degraded rotor's gain g), the internal
+    # motor, every hypothesis's delivered input.
     for j in range(4):
         s = 0.0
         for k in range(4):
-            s += beta[a, j, k] * udes[k]
+            s += beta[a, j, k] * udes[k] / geff[k]
         cmd[j] = _clip(s, limits[1, j], limits[2, j])
     internal_motor(cmd, mot, dt)
     # The compensator's lag state follows the applied command in model coordinates (exact ZOH).
@@ -324,12 +352,15 @@ def ftc_command(t, x, r, c, unused):
         s = 0.0
         for k in range(4):
             s += beta_inv[a, j, k] * cmd[k]
+        s *= geff[j]
         mc[j] = p[P_CDECAY] * mc[j] + (1.0 - p[P_CDECAY]) * (s - limits[0, j])
     for i in range(m):
         for j in range(4):
             s = 0.0
             for k in range(4):
                 s += beta_inv[i, j, k] * mot[MT_M + k]
+            if i == a:
+                s *= geff[j]
             vm[i, j] = s - limits[0, j]
     # The observer's prediction of the next W, P, Q, R.
     yaw = 0.0
@@ -424,6 +455,9 @@ class FaultTolerant(Controller):
                  wind_hold: float = DEFAULTS["wind_hold"], wind_max: float = DEFAULTS["wind_max"],
                  residual_filter: float = DEFAULTS["residual_filter"],
                  wind_observer: float = DEFAULTS["wind_observer"],
+                 effectiveness_rate: float = DEFAULTS["effectiveness_rate"],
+                 gain_margin: float = DEFAULTS["gain_margin"],
+                 yaw_rate_limit_reversal: bool = DEFAULTS["yaw_rate_limit_reversal"],
                  motor_tau_up: float = DEFAULT_TAU_UP, motor_tau_down: float = INTERNAL_TAU_DOWN,
                  motor_delay: float = DEFAULT_DELAY, rotor_inertia_ratio: float = DEFAULT_INERTIA_RATIO):
         super().__init__(design)
@@ -433,7 +467,8 @@ class FaultTolerant(Controller):
                 "state_filter": state_filter, "residual_filter": residual_filter,
                 "wind_observer": wind_observer,
                 "q_position": q_position, "wind_hold": wind_hold, "wind_max": wind_max,
-                "yaw_rate_limit": yaw_rate_limit,
+                "yaw_rate_limit": yaw_rate_limit, "effectiveness_rate": effectiveness_rate,
+                "gain_margin": gain_margin,
                 "motor_tau_up": motor_tau_up,
                 "motor_tau_down": motor_tau_down, "motor_delay": motor_delay,
                 "rotor_inertia_ratio": rotor_inertia_ratio}
@@ -442,14 +477,18 @@ class FaultTolerant(Controller):
                 raise ConfigError(f"ftc option {key} must be a finite number >= 0, got {value!r}")
         if compensator_lag <= 0:
             raise ConfigError(f"ftc option compensator_lag must be > 0 [s], got {compensator_lag!r}")
-        for key, flag in (("latch", latch), ("yaw_priority", yaw_priority)):
+        if not 0 < gain_margin <= 1:
+            raise ConfigError(f"ftc option gain_margin must be in (0, 1], got {gain_margin!r}")
+        for key, flag in (("latch", latch), ("yaw_priority", yaw_priority),
+                          ("yaw_rate_limit_reversal", yaw_rate_limit_reversal)):
             if not isinstance(flag, bool):
                 raise ConfigError(f"ftc option {key} must be true or false, got {flag!r}")
         if not isinstance(hysteresis, (int, float)) or not 0 < hysteresis <= 1:
             raise ConfigError(f"ftc option hysteresis must be in (0, 1], got {hysteresis!r}")
         self.models = list(models) if models else paper_set()
         self.options = {**opts, "hysteresis": float(hysteresis), "latch": bool(latch),
-                        "yaw_priority": bool(yaw_priority)}
+                        "yaw_priority": bool(yaw_priority),
+                        "yaw_rate_limit_reversal": bool(yaw_rate_limit_reversal)}
         m = len(self.models)
         dt = design.dt
         steps = int(round(motor_delay / dt))
@@ -458,7 +497,8 @@ class FaultTolerant(Controller):
                   "ginv": (4, 4), "beta": (m, 4, 4), "beta_inv": (m, 4, 4), "faulty": (m, 4),
                   "params": (len(PARAMS),), "motor": (motor_field_size(steps),), "z": (4,), "dhat": (4,),
                   "yhat": (4,), "xf": (6,), "xprev": (12,), "rprev": (4,), "vm": (m, 4), "d": (m, 4), "cost": (m,),
-                  "mode": (2,), "cmd": (4,), "work": (6, 12), "diag": (m,), "dfil": (m, 4), "adist": (2,)}
+                  "mode": (2,), "cmd": (4,), "work": (6, 12), "diag": (m,), "dfil": (m, 4), "adist": (2,),
+                  "geff": (4,), "gest": (4,)}
         assert tuple(shapes) == FIELDS
         self.packed = kernels.PackedArrays(shapes)
         f = self.packed.views
@@ -499,6 +539,11 @@ class FaultTolerant(Controller):
         prm[P_G] = float(-design.a[0, 10])
         prm[P_WHOLD], prm[P_WMAX] = float(wind_hold), float(wind_max)
         prm[P_RMAX] = float(yaw_rate_limit)
+        prm[P_GRATE] = float(effectiveness_rate)
+        prm[P_GMARGIN] = float(gain_margin)
+        prm[P_RREV] = float(bool(yaw_rate_limit_reversal))
+        prm[P_GMIN], prm[P_GMAX] = 0.1, 2.0  # the effectiveness estimate's bounds
+        prm[P_GW] = 0.5 * float(np.min(np.abs(design.u_eq)))  # [V^2] delivered before it is estimated
         prm[P_RF] = 1.0 - math.exp(-dt / float(residual_filter)) if residual_filter > 0 else 1.0
         mot = f["motor"]
         mot[MT_N] = steps
@@ -514,6 +559,8 @@ class FaultTolerant(Controller):
         u_eq = self.design.u_eq
         for key in ("z", "dhat", "cost", "d", "cmd", "mc", "dfil", "adist"):
             f[key][...] = 0.0
+        f["geff"][:] = 1.0
+        f["gest"][:] = 1.0
         f["mode"][M_ACTIVE] = 0.0
         f["mode"][M_LAST] = -math.inf
         f["params"][P_STARTED] = 0.0
