@@ -91,7 +91,9 @@ def test_ftc_is_registered_with_its_options_and_checks_them():
     design = make_design(AnalyticModel(load_vehicle(None).params), 1e-3)
     for bad, message in (({"compensator_lag": 0.0}, "compensator_lag must be > 0"),
                          ({"observer_bandwidth": -1.0}, "observer_bandwidth must be a finite number"),
-                         ({"latch": 1}, "latch must be true or false"), ({"hysteresis": 2.0}, "hysteresis")):
+                         ({"latch": 1}, "latch must be true or false"), ({"hysteresis": 2.0}, "hysteresis"),
+                         ({"gain_margin": 0.0}, "gain_margin must be in"),
+                         ({"yaw_rate_limit_reversal": 1}, "yaw_rate_limit_reversal must be true or false")):
         with pytest.raises(ConfigError, match=message):
             controllers.make("ftc", design, **bad)
     # Its linear loop about hover is stable sampled at the control rate, for design-check.
@@ -119,6 +121,31 @@ def test_yaw_gives_way_when_the_reversal_saturates_the_rotors():
     # Before the onset the two flights are the same bytes: the shift only acts at the limits.
     before = res_gives.t < 1.0
     np.testing.assert_array_equal(res_gives.u[before], res_rigid.u[before])
+
+
+def test_the_inverted_rotor_s_gain_is_estimated_and_holds_a_factor_0_3_inversion():
+    """Rotor 1 inverted at factor 0.3 must run at u_eq / 0.3 of its range to carry its share of
+    the weight. Once it delivers, ftc moves its lost gain from the additive observer into a gain
+    estimate g, which must converge to the fault's factor (the rotor's thrust per command, the
+    plant's physics); the command's gain is corrected by min(1, g / gain_margin). With the estimate
+    the vehicle stops turning (the allocation knows the rotor saturates at 0.3 of its command);
+    without it (``effectiveness_rate = 0``) the same flight ends spinning at several rad/s."""
+    out = {}
+    for rate in (None, 0.0):
+        options = {} if rate is None else {"effectiveness_rate": rate}
+        rollout = Rollout(_scenario("ftc", "realistic", "invert:rotor=1,factor=0.3@1", 4.0, **options))
+        res = rollout.run()
+        out[rate] = (summarise(res), res, rollout.controller.packed.views)
+    s, res, views = out[None]
+    margin = controllers.options_of("ftc")["gain_margin"]
+    assert not s["diverged"] and s["final_model"] == 1 and s["switch_count"] == 1
+    assert views["gest"][0] == pytest.approx(0.3, rel=0.03)
+    assert views["geff"][0] == pytest.approx(views["gest"][0] / margin, rel=1e-12)
+    np.testing.assert_array_equal(views["gest"][1:], 1.0)  # only the inverted rotor is estimated
+    assert abs(res.x[-1, 5]) < 0.5  # [rad/s] yaw rate
+    s_off, res_off, views_off = out[0.0]
+    np.testing.assert_array_equal(views_off["geff"], 1.0)
+    assert abs(res_off.x[-1, 5]) > 2.0
 
 
 @pytest.fixture(scope="module")
