@@ -23,6 +23,10 @@ One control step (:func:`ftc_command`):
 3. **Disturbance observer** of the active model's deficit dhat [V^2]: a second-order observer
    of W, P, Q, R with a double pole at w_d (25 rad/s), driven by the model's delivered input.
    It takes up the inverted rotor's lost effectiveness (factor < 1) and every other matched error.
+3b. **The inverted rotor's gain** (``effectiveness_rate``, ``gain_margin``): once that rotor
+   delivers, an estimate g_est of its gain follows g + dhat_i / w, and the gain used,
+   g = min(1, g_est / gain_margin), takes its share from dhat (g w + dhat_i kept), so the
+   command (divided by g) and the rotor's range in step 5b are its real ones.
 4. **LQI through a lag compensator**: u_des = u_eq + K_x (x_f - x_ref) + K_z z + K_m m_c - dhat,
    the LQR of [x; z; m] with z' = C (x - x_ref) (integrals of X, Y, Z, psi) and m' = (u - m)/lag
    a first-order lag of ``compensator_lag`` (100 ms); m_c is that lag run on the applied command.
@@ -36,8 +40,11 @@ One control step (:func:`ftc_command`):
    less than ``reverse_guard`` is not commanded below 0.
 5b. **Yaw gives way** (``yaw_priority``): a command beyond a rotor's range (or the guard's floor)
    is shifted along (Gamma_d B)^-1 e_R, the input direction that changes only R, until every
-   rotor fits (or the violations balance); thrust, roll and pitch keep theirs.
-6. u_cmd = clip(beta_a u_des); the compensator, the internal motor and the observer advance.
+   rotor fits (or the violations balance); thrust, roll and pitch keep theirs. Beyond
+   ``yaw_rate_limit`` it gives no more way in the rate's sense, while a rotor is on the guard's
+   floor (``yaw_rate_limit_reversal``).
+6. u_cmd = clip(beta_a G^-1 u_des), G = diag(g); the compensator, the internal motor and the
+   observer advance.
 """
 
 from __future__ import annotations
