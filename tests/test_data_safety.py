@@ -100,6 +100,9 @@ def stub_paper(monkeypatch):
 
     monkeypatch.setattr(manoeuvre, "fly",
                         lambda pool, fly_one=None, on_progress=None: manoeuvre.Outcome({}, 0.0))
+    from quadsim.report import paper_robustness
+
+    monkeypatch.setattr(paper_robustness, "fly", lambda workers, model=None, on_progress=None: None)
     return flown
 
 

@@ -18,14 +18,27 @@ TEST_SWEEP_ONSETS = (3.0, 12.0)
 
 
 def test_paper_writes_figures_summary_and_a_report_from_its_own_runs(tmp_path, capsys, monkeypatch):
+    import quadsim.robustness as R
     from quadsim.report import paper, paper_report, paper_runs
 
     for module in (paper, paper_report, paper_runs):
         monkeypatch.setattr(module, "SWEEP_FACTORS", TEST_SWEEP_FACTORS)
         monkeypatch.setattr(module, "SWEEP_ONSETS", TEST_SWEEP_ONSETS)
+    scored = []
+
+    def quick_score(name, grid, out, **kw):  # the grid's flights are quadsim robustness's, tested there
+        scored.append((name, grid, kw["workers"]))
+        kw["on_progress"](1, 1)
+        return {"score": 0.5, "passed": 1, "failed": 1, "infeasible": 0, "feasible": 2, "grid_size": 2,
+                "wall_time_s": 0.0, "cells": [{"verdict": "fail", "failures": ["lost at 3 s"]}]}
+
+    monkeypatch.setattr(R, "score", quick_score)
     out = tmp_path / "paper"
     assert main(["paper", "--out", str(out), "--workers", "2"]) == 0
     summary = json.loads((out / "summary.json").read_text())
+    # The robustness scores are part of the default invocation (--no-robustness leaves them out).
+    assert scored == [("ftc", "quick", 2), ("mm-l1", "quick", 2), ("mm-l1-motor", "quick", 2)]
+    assert list(summary["robustness"]["designs"]) == ["ftc", "mm-l1", "mm-l1-motor"]
     runs, claims = summary["runs"], summary["claims"]
     assert {"a/l1", "b/l1", "a/mrac", "b/mrac", "a/mm-l1", "b/mm-l1", "a/mm-mrac", "b/mm-mrac"} <= set(runs)
     # The headline of the paper, on the physics plant.
@@ -60,6 +73,7 @@ def test_paper_writes_figures_summary_and_a_report_from_its_own_runs(tmp_path, c
     assert all(speed[("ideal", c, "b")]["max_speed"] is None for c in ("l1", "mrac"))
     assert "circle speed" in report
     assert "claims reproduced" in capsys.readouterr().out
+    assert "## Robustness scores (quick grid" in report
 
 
 def test_paper_rejects_a_file_as_output_directory(tmp_path, capsys):
@@ -103,9 +117,9 @@ def _stubbed_paper(monkeypatch) -> dict:
     """``quadsim paper`` with its flights, figures, claims and report stubbed: what it would fly
     (``runs``: (key, scenario) in order), whether the envelope and the manoeuvre section were
     flown, and render_report's arguments."""
-    from quadsim.report import envelope, manoeuvre, paper
+    from quadsim.report import envelope, manoeuvre, paper, paper_robustness
 
-    seen = {"runs": [], "envelope": 0, "manoeuvre": 0, "reports": []}
+    seen = {"runs": [], "envelope": 0, "manoeuvre": 0, "robustness": 0, "reports": []}
 
     def fly(run):
         seen["runs"].append((run.key, run.scenario))
@@ -130,6 +144,7 @@ def _stubbed_paper(monkeypatch) -> dict:
     monkeypatch.setattr(envelope, "render_section", lambda *a: "")
     monkeypatch.setattr(manoeuvre, "fly", flew("manoeuvre", manoeuvre.Outcome({}, 0.0)))
     monkeypatch.setattr(manoeuvre, "claims", lambda moves: [])
+    monkeypatch.setattr(paper_robustness, "fly", flew("robustness", None))
     return seen
 
 

@@ -11,7 +11,7 @@ from quadsim.cli.progress import ProgressDisplay
 
 #: The names of reproduce()'s stages on the progress display.
 STAGES = {"runs": "paper runs", "sweep": "paper sweep", "envelope": "paper envelope",
-          "manoeuvre": "paper manoeuvre"}
+          "manoeuvre": "paper manoeuvre", "robustness": "paper robustness"}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -28,9 +28,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "manoeuvre section are not flown; default or climb: the paper's)")
     parser.add_argument("--plugin", action="append", metavar="FILE.py",
                         help="load a plugin file (a reference kind for --reference); repeatable")
-    parser.add_argument("--robustness", action="store_true",
-                        help="also score ftc, mm-l1 and mm-l1-motor on the quick robustness grid (under a minute "
-                             "each; docs/robustness.md)")
+    parser.add_argument("--robustness", action=argparse.BooleanOptionalAction, default=True,
+                        help="score ftc, mm-l1 and mm-l1-motor on the quick robustness grid (on by default, "
+                             "about a minute in all with warm kernels; --no-robustness skips it; docs/robustness.md)")
     parser.add_argument("--quiet", action="store_true",
                         help="no progress on stderr (by default a bar per stage on a terminal, otherwise a "
                              "line every 10%% of a stage or 30 s, and a line per paper run)")
@@ -61,7 +61,7 @@ def main(args: argparse.Namespace) -> int:
                             rotor_direction=getattr(args, "rotor_direction", None),
                             reference=getattr(args, "reference", None), plugins=tuple(getattr(args, "plugin", None) or ()),
                             on_run=landed, on_warning=warn,
-                            on_progress=progress, robustness=getattr(args, "robustness", False))
+                            on_progress=progress, robustness=getattr(args, "robustness", True))
     except BaseException:
         display.close(stopped=True)
         raise

@@ -362,7 +362,7 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
               on_run: Callable[[str, dict], None] | None = None,
               on_warning: Callable[[str], None] | None = None,
               on_progress: Callable[[str, int, int], None] | None = None,
-              robustness: bool = False) -> PaperOutcome:
+              robustness: bool = True) -> PaperOutcome:
     """Fly Section 5's runs, the sweep and the envelope on ``workers`` processes and write the
     figures, ``summary.json`` and ``REPORT.md`` into ``out`` (all of them or, on an error, none).
 
@@ -373,8 +373,9 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
     sweep's flights not among them; "envelope"; first with ``done`` 0), for a progress display.
     ``model``: an MJCF file or a built-in vehicle's name (default the X-pro). ``rotor_direction``:
     "bidirectional" or "unidirectional" to fly the runs with those command limits instead of the
-    file's (:func:`with_rotor_direction`; None, the default, as the file says). ``robustness``:
-    also the built-in designs' robustness scores (:mod:`quadsim.report.paper_robustness`).
+    file's (:func:`with_rotor_direction`; None, the default, as the file says). ``robustness``
+    (default True): also the built-in designs' robustness scores on the quick grid
+    (:mod:`quadsim.report.paper_robustness`; progress stage "robustness").
     ``reference``: a spec ``KIND[:key=value,...]`` the paper's runs and the sweep fly instead of
     the climb (:func:`reference_settings`; the claims are evaluated on it, and summary.json's
     ``settings`` and REPORT.md say so; the envelope and the manoeuvre section fly their own
@@ -454,7 +455,7 @@ def reproduce(out: Path, *, workers: int, save_rrd: bool = False, model: str | N
     elapsed = paper_done - started
     from quadsim.report import paper_robustness
 
-    robust = paper_robustness.fly(workers, model) if robustness else None
+    robust = paper_robustness.fly(workers, model, on_progress=on_progress) if robustness else None
     # Write everything into a temporary directory, then move it in place: no half-written output.
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".paper-", dir=out.parent))
