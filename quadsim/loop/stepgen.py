@@ -322,7 +322,13 @@ def _build_step(command: str, record: str = "", sensing: Sequence[str] = (), fil
     source = _TEMPLATE.format(digest=digest, imports="\n".join(sorted(set(imports))), views=views, params=params,
                               environment=body["environment"], sense=body["sensing"], command=aliases[command],
                               filters=body["command"], actuators=body["actuator"], record=rec)
-    name = f"quadsim_step_{digest[:24]}"
+    return load_generated(f"quadsim_step_{digest[:24]}", source)
+
+
+def load_generated(name: str, source: str) -> types.ModuleType:
+    """The generated module ``name`` with ``source`` (its name carries the digest of everything
+    compiled into it): written once to :func:`cache_dir` and imported, so that numba caches its
+    machine code like any other file's."""
     if name in sys.modules:
         return sys.modules[name]
     path = cache_dir() / f"{name}.py"

@@ -183,6 +183,9 @@ class PlantSteps:
         self._measured = np.zeros(12)
         self._action = np.zeros(len(vehicle.actuator_ids))
         self._cycle: Cycle | None = None
+        #: The compiled lockstep's arrays of this episode (:meth:`lockstep_slot`), or None: built
+        #: again after any observe half run in Python (an event may replace a kernel's buffer).
+        self._slot = None
 
     def reset(self, physics: QuadrotorPhysics, rng: np.random.Generator) -> None:
         """Prepare for an episode from the physics' present state (the loop's reset): derived
@@ -193,6 +196,7 @@ class PlantSteps:
         self._cycle = Cycle(self.components, model, data, self._vehicle, substeps=1)
         self._cycle.reset(FlightContext(model, data, self._vehicle, self.h, self.h, rng))
         self.k, self._observed = 0, -1
+        self._slot = None
         self._action[:] = data.ctrl[self._vehicle.actuator_ids]
 
     def hold(self, action: np.ndarray) -> None:
@@ -206,9 +210,61 @@ class PlantSteps:
         if self._observed == self.k:
             return self._measured
         k = self.k
+        self._slot = None  # events may act here (and replace a kernel's buffer)
         self._measured = np.array(self._cycle.observe(k, k * self.h, physics.paper_state()), dtype=float)
         self._observed = k
         return self._measured
+
+    def lockstep_slot(self, n: int):
+        """The arrays with which compiled code can take the next n physics steps as :meth:`step_many`
+        would (:mod:`quadsim.loop.lockstep`: a :class:`~quadsim.loop.lockstep.Slot`), or None
+        when it cannot: step k's observe half not yet run, an event due at one of the steps
+        k + 1 .. k + n (events run in Python), a component that needs Python at every step,
+        arrays that are not plain float64 vectors, rotor actuators not contiguous in the model,
+        or MuJoCo's step not callable from compiled code here
+        (:func:`quadsim.loop.native.fused_unavailable`)."""
+        cycle = self._cycle
+        if cycle is None or self._observed != self.k or (self.k + n) * self.h >= cycle.next_change():
+            return None
+        if self._slot is None:
+            self._slot = self._build_slot()
+        return self._slot or None
+
+    def _build_slot(self):
+        """The episode's :class:`~quadsim.loop.lockstep.Slot`, or False if there is none."""
+        from quadsim.loop import lockstep
+        from quadsim.loop.native import fused_unavailable
+
+        cycle, vehicle = self._cycle, self._vehicle
+        acts = np.asarray(vehicle.actuator_ids)
+        if fused_unavailable() is not None or any(c.per_step_python() for c in cycle.components) \
+                or not np.array_equal(acts, np.arange(acts[0], acts[0] + len(acts))):
+            return False
+        model, data = cycle.model, cycle.data
+        q, v = vehicle.qpos_adr, vehicle.qvel_adr
+        stepped = cycle.stepped()
+        paths = {h: [c.kernel().path for c in stepped if c.hook == h]
+                 for h in ("environment", "sensing", "command", "actuator")}
+        views = [view for view, hook in ((model.opt.wind, "environment"), (data.sensordata, "sensing"),
+                                         (cycle.qfrc, "actuator")) if paths[hook]]
+        params = [c.kernel().params for h in ("environment", "sensing", "command", "actuator")
+                  for c in stepped if c.hook == h]
+        meas = np.zeros(12)
+        arrays = (data.qpos[q:q + 7], data.qvel[v:v + 6], data.ctrl[acts[0]:acts[0] + len(acts)], self._action,
+                  np.zeros(4), meas, np.zeros(12), *views, *params)
+        if not all(lockstep.plain(a) for a in arrays):
+            return False
+        module = lockstep.build_agent_steps(paths["sensing"], paths["command"], paths["environment"],
+                                            paths["actuator"])
+        return lockstep.Slot(module, arrays, meas, model._address, data._address, self.h)
+
+    def advanced(self, n: int) -> None:
+        """Compiled code took the next n physics steps and step k + n's observe half with the
+        :meth:`lockstep_slot`'s arrays: the counters and the measurement as :meth:`step_many`
+        and :meth:`observe` leave them."""
+        self.k += n
+        self._observed = self.k
+        self._measured = self._slot.meas.copy()
 
     def step(self, physics: QuadrotorPhysics) -> None:
         """Physics step k with the held action (its observe half first, if not yet run):

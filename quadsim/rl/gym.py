@@ -257,6 +257,13 @@ class QuadsimEnv(gymnasium.Env):
             physics.step(self.physics_steps_per_step)
         except PhysicsError:  # a MuJoCo warning (dm_control raises it): the episode is lost
             unstable = True
+        return self._stepped(unstable)
+
+    def _stepped(self, unstable: bool):
+        """What :meth:`step` returns once the physics has advanced (``unstable``: a MuJoCo warning
+        was raised meanwhile): also the end of a step the vector environment advanced in
+        compiled code (:mod:`quadsim.rl.vector`)."""
+        physics, task = self._physics, self._task
         task.after_step(physics)
         self._steps += 1
         reward = self._reward()

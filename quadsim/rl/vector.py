@@ -127,22 +127,71 @@ class QuadsimVectorEnv(VectorEnv):
         if a.shape != (n, 4):
             raise ValueError(f"actions must be the rotor commands of each vehicle, shape ({n}, 4) [V^2]; "
                              f"got shape {a.shape}")
-        for i in range(n):  # every action checked before any vehicle moves
-            if not self._autoreset[i]:
+        stepped = ~self._autoreset
+        # Every action checked before any vehicle moves (all at once when all are numbers, each
+        # vehicle's own check, which names what is wrong, otherwise).
+        if not (a.dtype.kind in "iuf" and np.isfinite(a[stepped]).all()):
+            for i in np.flatnonzero(stepped):
                 try:
                     checked_action(a[i], self._ctrlrange)
                 except ValueError as exc:
                     raise ValueError(f"vehicle {i}: {exc}") from None
-        infos: dict[str, Any] = {}
+        a = a.astype(np.float64)
+        n_phys = self.physics_steps_per_step
+        info_of: list[dict] = [{}] * n
+        groups: dict[int, list[int]] = {}  # the compiled lockstep's vehicles, by generated module
         for i, env in enumerate(self.envs):
             if self._autoreset[i]:
-                self._obs[i], info = env.reset()
+                self._obs[i], info_of[i] = env.reset()
                 self._rewards[i], self._terminations[i], self._truncations[i] = 0.0, False, False
+                continue
+            slot = self._lockstep_slot(env, n_phys)
+            if slot is None:
+                self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info_of[i] = env.step(a[i])
             else:
-                self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info = env.step(a[i])
+                groups.setdefault(id(slot.module), []).append(i)
+        for members in groups.values():
+            self._step_lockstep(members, a, n_phys, info_of)
+        infos: dict[str, Any] = {}
+        for i, info in enumerate(info_of):
             infos = self._add_info(infos, info, i)
         self._autoreset = self._terminations | self._truncations
         return self._obs.copy(), self._rewards.copy(), self._terminations.copy(), self._truncations.copy(), infos
+
+    @staticmethod
+    def _lockstep_slot(env, n: int):
+        """The vehicle's compiled lockstep arrays for its next step, or None: its own
+        ``step`` then (an environment whose ``step`` is not :class:`QuadsimEnv`'s, a
+        dm_control physics that only logs warnings, or a step the Python cycle must take:
+        :meth:`quadsim.rl.env.PlantSteps.lockstep_slot`)."""
+        from quadsim.rl.gym import QuadsimEnv
+
+        if type(env).step is not QuadsimEnv.step or env._needs_reset:  # noqa: SLF001
+            return None
+        physics = env._physics  # noqa: SLF001
+        if not physics._warnings_cause_exception:  # noqa: SLF001 - dm_control's flag
+            return None
+        return env._task.plant_steps.lockstep_slot(n)  # noqa: SLF001
+
+    def _step_lockstep(self, members: list[int], a: np.ndarray, n: int, info_of: list[dict]) -> None:
+        """The step of vehicles ``members`` (one generated module) in one compiled call
+        (:mod:`quadsim.loop.lockstep`), then each one's end of step as its own ``step`` ends it:
+        a MuJoCo warning meanwhile is an unstable step (as dm_control's PhysicsError)."""
+        from quadsim.loop import lockstep
+
+        envs = [self.envs[i] for i in members]
+        plants = [env._task.plant_steps for env in envs]  # noqa: SLF001
+        for i, env, ps in zip(members, envs, plants, strict=True):
+            ps.hold(a[i])
+            physics = env._physics  # noqa: SLF001
+            np.copyto(physics._warnings_before, physics._warnings)  # noqa: SLF001
+        lockstep.step_group([ps._slot for ps in plants], [ps.k for ps in plants], n)  # noqa: SLF001
+        for i, env, ps in zip(members, envs, plants, strict=True):
+            ps.advanced(n)
+            physics = env._physics  # noqa: SLF001
+            unstable = bool(np.any(physics._warnings > physics._warnings_before))  # noqa: SLF001
+            self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info_of[i] = \
+                env._stepped(unstable)  # noqa: SLF001
 
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple:
         """Each vehicle's environment's attribute ``name``, called with the arguments if it is
