@@ -69,9 +69,12 @@ import numpy as np
 from dm_control.rl.control import PhysicsError, compute_n_steps
 from gymnasium import spaces
 
+from quadsim import frames
 from quadsim.errors import ConfigError
 from quadsim.faults import parse_fault
 from quadsim.plant.settings import KEYS as PLANT_SETTING_KEYS
+from quadsim.loop.kernels import POSITION_LIMIT
+from quadsim.plant.physics import vehicle_contacts
 from quadsim.rl.env import FaultyHover, _faults, _number, _pairs, make_env
 from quadsim.rl.randomize import FaultDistribution, PlantDistribution, VehicleDistribution
 from quadsim.rl.vector import QuadsimVectorEnv
@@ -272,6 +275,44 @@ class QuadsimEnv(gymnasium.Env):
         self._needs_reset = terminated or truncated
         return self._observation(), reward, bool(terminated), bool(truncated), self._info()
 
+    def _stepped_lean(self, unstable: bool, qpos: np.ndarray, qvel: np.ndarray):
+        """:meth:`_stepped` computed once each: the true state (from the free joint's live
+        ``qpos`` (7,) / ``qvel`` (6,) views, MuJoCo z-up, quaternion w, x, y, z), the reference
+        at the physics time and the position error, which :meth:`_reward`,
+        ``get_termination``, :meth:`_observation` and :meth:`_info` each compute again; the
+        same functions on the same numbers, so the same bytes. Only for an environment that
+        overrides none of them (:meth:`lean`), after the vector environment's compiled step."""
+        physics, task = self._physics, self._task
+        measured = task.plant_steps.observe(physics)  # task.after_step (the measurement at the step's end)
+        self._steps += 1
+        data = physics.data.ptr
+        t = data.time
+        x = frames.mujoco_to_paper(qpos, qvel)
+        ref = task._reference(t).copy()  # noqa: SLF001 - the task's reference function (task.reference)
+        err = float(np.linalg.norm(x[frames.POSITION] - ref[0:3]))
+        reward = -err if math.isfinite(err) else -POSITION_LIMIT
+        # divergence_code's compiled test on the same arrays (physics._warnings: dm_control's
+        # view of data.warning.number)
+        code = _divergence()(x, ref, physics._warnings, task._warnings_at_reset,  # noqa: SLF001
+                             vehicle_contacts(data, task._vehicle_geom))  # noqa: SLF001
+        terminated = unstable or code != 0
+        truncated = not terminated and self._steps >= self._step_limit
+        self._needs_reset = terminated or truncated
+        obs = np.concatenate([measured.copy(), ref]).astype(np.float64)
+        info = {"time": float(t), "position_error": err, "faults": self._episode_faults, "seed": self._episode_seed}
+        if self.plant_distribution is not None:
+            info["plant_params"] = dict(self._episode_plant)
+        if task._true_state:  # noqa: SLF001
+            info["true_state"] = x.copy()
+        return obs, reward, bool(terminated), bool(truncated), info
+
+    def lean(self) -> bool:
+        """Whether :meth:`_stepped_lean` is this environment's :meth:`_stepped`: neither the
+        environment's reward, observation and info nor its task's are overridden."""
+        cls = type(self)
+        return (type(self._task) is FaultyHover and all(getattr(cls, name) is getattr(QuadsimEnv, name)
+                                                        for name in _LEAN_METHODS))
+
     def _reward(self) -> float:
         """The step's reward: ``-||p - r||`` [m] on the true state (the task's)."""
         return float(self._task.get_reward(self._physics))
@@ -291,6 +332,23 @@ class QuadsimEnv(gymnasium.Env):
 
     def close(self) -> None:
         self._task.schedule.reset()  # the vehicle's model as it was loaded
+
+
+#: The methods :meth:`QuadsimEnv._stepped_lean` stands for (none may be overridden).
+_LEAN_METHODS = ("step", "_stepped", "_reward", "_observation", "_info")
+
+
+def _divergence():
+    """The compiled divergence test (:func:`quadsim.loop.stepgen.divergence_code`), looked up once."""
+    fn = _DIVERGENCE.get("fn")
+    if fn is None:
+        from quadsim.loop.stepgen import divergence_code as compiled
+
+        fn = _DIVERGENCE["fn"] = compiled()
+    return fn
+
+
+_DIVERGENCE: dict = {}
 
 
 def make_hover(**kwargs: Any) -> QuadsimEnv:

@@ -74,6 +74,13 @@ class QuadsimVectorEnv(VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ConfigError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         self.envs: list = [make(**kwargs) for _ in range(int(num_envs))]
+        from quadsim.rl.gym import QuadsimEnv
+
+        #: Per vehicle: whether the compiled lockstep may take its steps (its ``step`` is
+        #: QuadsimEnv's), and whether they end with QuadsimEnv._stepped_lean (nothing it stands
+        #: for is overridden).
+        self._lockstep_ok = [isinstance(env, QuadsimEnv) and type(env).step is QuadsimEnv.step for env in self.envs]
+        self._lean = [ok and env.lean() for ok, env in zip(self._lockstep_ok, self.envs, strict=True)]
         first = self.envs[0]
         self.num_envs = int(num_envs)
         self.single_observation_space = first.observation_space
@@ -145,7 +152,7 @@ class QuadsimVectorEnv(VectorEnv):
                 self._obs[i], info_of[i] = env.reset()
                 self._rewards[i], self._terminations[i], self._truncations[i] = 0.0, False, False
                 continue
-            slot = self._lockstep_slot(env, n_phys)
+            slot = self._lockstep_slot(i, n_phys)
             if slot is None:
                 self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info_of[i] = env.step(a[i])
             else:
@@ -158,15 +165,13 @@ class QuadsimVectorEnv(VectorEnv):
         self._autoreset = self._terminations | self._truncations
         return self._obs.copy(), self._rewards.copy(), self._terminations.copy(), self._truncations.copy(), infos
 
-    @staticmethod
-    def _lockstep_slot(env, n: int):
+    def _lockstep_slot(self, i: int, n: int):
         """The vehicle's compiled lockstep arrays for its next step, or None: its own
         ``step`` then (an environment whose ``step`` is not :class:`QuadsimEnv`'s, a
         dm_control physics that only logs warnings, or a step the Python cycle must take:
         :meth:`quadsim.rl.env.PlantSteps.lockstep_slot`)."""
-        from quadsim.rl.gym import QuadsimEnv
-
-        if type(env).step is not QuadsimEnv.step or env._needs_reset:  # noqa: SLF001
+        env = self.envs[i]
+        if not self._lockstep_ok[i] or env._needs_reset:  # noqa: SLF001
             return None
         physics = env._physics  # noqa: SLF001
         if not physics._warnings_cause_exception:  # noqa: SLF001 - dm_control's flag
@@ -189,9 +194,13 @@ class QuadsimVectorEnv(VectorEnv):
         for i, env, ps in zip(members, envs, plants, strict=True):
             ps.advanced(n)
             physics = env._physics  # noqa: SLF001
-            unstable = bool(np.any(physics._warnings > physics._warnings_before))  # noqa: SLF001
-            self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info_of[i] = \
-                env._stepped(unstable)  # noqa: SLF001
+            unstable = bool((physics._warnings > physics._warnings_before).any())  # noqa: SLF001
+            if self._lean[i]:
+                qpos, qvel = ps._slot.arrays[0], ps._slot.arrays[1]  # noqa: SLF001 - live views
+                out = env._stepped_lean(unstable, qpos, qvel)  # noqa: SLF001
+            else:
+                out = env._stepped(unstable)  # noqa: SLF001
+            self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info_of[i] = out
 
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple:
         """Each vehicle's environment's attribute ``name``, called with the arguments if it is
