@@ -1,4 +1,4 @@
-"""Batched flights: N vehicles stepped together, each flight the same bytes as flown alone.
+"""Batched flights: N vehicles flown together, each flight the same bytes as flown alone.
 
 ::
 
@@ -12,36 +12,50 @@ Each vehicle keeps its own :class:`~quadsim.loop.rollout.Rollout`: its MuJoCo mo
 fault schedule edits) and data, its plant components and settings, its sensing generator
 (``seed``), its reference and its controller. Vehicles whose fused steps are one generated
 module (the same controller kernel and the same kinds of sensing, command, environment and
-actuator kernels, whatever their parameters: :mod:`quadsim.loop.stepgen`) form a group, and a
-group flies in lockstep: at control step k every vehicle still flying takes its compiled step k
-exactly as :meth:`Rollout.run` takes it (observe, events if one of its components has one due,
-control), then its ``mujoco.mj_step``, its ``on_step`` observer (if any) and its contact count.
-Each vehicle thus runs the same compiled code on the same numbers in the same order as
-``quadsim run``: its :class:`~quadsim.loop.result.RolloutResult` is that flight's, bit for bit
-(``tests/test_batch.py``), but ``wall_time``, which is its share of the group's (the group's
-wall time / its size). A vehicle that is lost stops where it is lost and the others fly on;
-flights of different durations batch together. Flights that cannot take the compiled path
-(a controller or component without a compiled form) are flown alone by :meth:`Rollout.run`, in
-their place in the results.
+actuator kernels, whatever their parameters: :mod:`quadsim.loop.stepgen`) form a group. A
+group's flights take one of three paths (:data:`PATHS`), all the same bytes as ``quadsim run``
+(``tests/test_batch.py``), but ``wall_time``, which in a shared call is the flight's share of
+the call's wall time:
 
-What was measured on the 2-core machine (loaded, 2026-12-21; docs/speed.md), and why the
-engine is this simple loop:
+* ``"sequential"`` (:data:`DEFAULT_PATH`): one :meth:`Rollout.run` after another, each on the
+  fused loop (one compiled call from event to event);
+* ``"compiled"``: every flight's stretch up to its next stop (an event, a loss, a step that
+  starts with a contact, the end) in one compiled call for the whole group
+  (:func:`quadsim.loop.lockstep.build_fly_group`: each flight's own fused ``fly``, flight after
+  flight), Python taking each flight's stops as :meth:`Rollout.run` takes them;
+* ``"per-step"``: lockstep at every control step: at step k every vehicle still flying takes its
+  compiled step k exactly as :meth:`Rollout.run`'s per-step loop takes it (observe, events if
+  one of its components has one due, control), then its ``mujoco.mj_step``, its ``on_step``
+  observer and its contact count. Flights with an observer take this path whatever is asked.
+
+A vehicle that is lost stops where it is lost and the others fly on; flights of different
+durations batch together. Flights that cannot take the compiled path (a controller or
+component without a compiled form) are flown alone by :meth:`Rollout.run`, in their place in
+the results.
+
+What was measured on the 2-core machine (loaded; docs/speed.md), and why the default is the
+plainest path:
 
 * ``mujoco.batch.Batch`` (MuJoCo 4.2): ``Batch.step`` of 16 X-pros on one thread costs what a
   loop of ``mj_step`` over 16 MjData costs, and on two threads more (the cores are shared). It
   also keeps no per-simulation warning counters or contact list (the loop's divergence test
   reads both), and per-simulation models only as copies (``expand``/``set_models``) to refresh
   whenever a fault edits one. ``mujoco.rollout`` copies the state in and out at every call.
-* A numba loop over the vehicles (each step's arrays as ``numba.typed.List``) saved the call
-  into numba per vehicle (about 1.5 us of 5 us for ``mm-l1``, CPU time), but building the
-  typed lists compiles numba's list code in every process (3-4 s), and stepping vehicles in
-  turn costs MuJoCo itself: ``mj_step`` over 64 MjData in turn took 1.4-1.5x what it takes
-  on one MjData again and again (16: 1.05-1.2x), because each vehicle's data leaves the cache
-  before its next step.
+* Stepping vehicles in turn at every step costs MuJoCo itself: ``mj_step`` over 64 MjData in
+  turn took 1.4-1.5x what it takes on one MjData again and again (16: 1.05-1.2x), because each
+  vehicle's data leaves the cache before its next step; and the per-step path returns to
+  Python at every step.
+* The compiled group (mm-l1, 2 s flights with an inversion at 1 s, load 3.4-3.7): 1.19x the
+  floor at N = 1, 1.43x at 16, 1.45x at 64, against 1.29x, 1.22x and 1.05x for the same flights
+  one after another; its compiled call alone was 1.14-1.37x against 1.02-1.35x for the whole
+  sequence. A flight's Python is at its events only either way, so there is nothing left for
+  one call to save, and all N flights' buffers are set up before the first flies (the
+  sequence sets up each just before it flies). Each group module is also one more compile of
+  the step (5-10 s the first time, then cached).
 
-So lockstep is for what needs it (N vehicles per agent step, :mod:`quadsim.rl.vector`); a
-campaign's rows need none, and by default fly one after another in each worker
-(:data:`CAMPAIGN_BATCH`).
+So lockstep is for what needs it (N vehicles per agent step: :mod:`quadsim.rl.vector`, which
+steps its vehicles' physics in one compiled call, :mod:`quadsim.loop.lockstep`); a campaign's
+rows need none, and by default fly one after another in each worker (:data:`CAMPAIGN_BATCH`).
 """
 
 from __future__ import annotations
@@ -57,7 +71,8 @@ from quadsim.errors import ConfigError
 if TYPE_CHECKING:
     from quadsim.loop.result import RolloutResult
 
-__all__ = ["CAMPAIGN_BATCH", "DEFAULT_BATCH", "MAX_BATCH", "check_batch", "fly", "fly_scenarios", "groups"]
+__all__ = ["CAMPAIGN_BATCH", "DEFAULT_BATCH", "DEFAULT_PATH", "MAX_BATCH", "PATHS", "check_batch", "fly", "fly_scenarios",
+           "groups"]
 
 #: The batch size of :func:`fly_scenarios`: past about 16 vehicles, each one's MuJoCo data
 #: no longer stays in cache between two of its steps (docs/speed.md).
@@ -66,6 +81,13 @@ DEFAULT_BATCH = 16
 #: were measured no faster than flights one after another in a worker (docs/speed.md): a
 #: campaign's rows need no lockstep, and a vehicle flown alone keeps its data in cache.
 CAMPAIGN_BATCH = 1
+#: How :func:`fly` flies a group's unobserved flights on the fused loop: ``"compiled"``, every
+#: flight's stretch to its next stop in one compiled call (:func:`_fly_compiled`);
+#: ``"sequential"``, one :meth:`Rollout.run` after another; ``"per-step"``, the lockstep that
+#: returns to Python at every control step (:func:`_fly_group`, which observed flights take).
+PATHS = ("compiled", "sequential", "per-step")
+#: :func:`fly`'s path, chosen by measurement (docs/speed.md, "Batched flights").
+DEFAULT_PATH = "sequential"
 #: The largest batch accepted (a bound on the memory of one call: N flights' records at once).
 MAX_BATCH = 4096
 
@@ -92,7 +114,7 @@ def groups(rollouts: Sequence) -> tuple[dict[str, list[int]], list[int]]:
     return out, alone
 
 
-def fly(rollouts: Sequence, on_steps: Sequence | None = None) -> list[RolloutResult]:
+def fly(rollouts: Sequence, on_steps: Sequence | None = None, path: str | None = None) -> list[RolloutResult]:
     """Fly prepared rollouts together; their results in the given order, each the one
     :meth:`Rollout.run` gives (module docstring).
 
@@ -101,7 +123,13 @@ def fly(rollouts: Sequence, on_steps: Sequence | None = None) -> list[RolloutRes
             appear twice: it is one vehicle).
         on_steps: optional, one observer per rollout (or None), called as :meth:`Rollout.run`'s
             ``on_step`` after each of that vehicle's control steps.
+        path: how a group's unobserved flights on the fused loop fly, one of :data:`PATHS`;
+            None: :data:`DEFAULT_PATH` (chosen by measurement, docs/speed.md). Observed flights
+            (and flights the fused loop cannot take) fly in the per-step lockstep whatever it is.
     """
+    path = DEFAULT_PATH if path is None else path
+    if path not in PATHS:
+        raise ConfigError(f"path must be one of {', '.join(PATHS)}, got {path!r}")
     rollouts = list(rollouts)
     if len({id(r) for r in rollouts}) != len(rollouts):
         raise ConfigError("a batch holds each rollout once (one Rollout is one vehicle)")
@@ -114,10 +142,24 @@ def fly(rollouts: Sequence, on_steps: Sequence | None = None) -> list[RolloutRes
     for i in alone:
         results[i] = rollouts[i].run(on_step=observers[i])
     for members in by_step.values():
-        flown = _fly_group([rollouts[i] for i in members], [observers[i] for i in members])
-        for i, res in zip(members, flown, strict=True):
+        fused = [i for i in members if path != "per-step" and observers[i] is None and _fused_ok(rollouts[i])]
+        stepped = [i for i in members if i not in fused]
+        if fused and path == "compiled":
+            flown = _fly_compiled([rollouts[i] for i in fused])
+        else:
+            flown = [rollouts[i].run() for i in fused]
+        if stepped:
+            flown += _fly_group([rollouts[i] for i in stepped], [observers[i] for i in stepped])
+        for i, res in zip(fused + stepped, flown, strict=True):
             results[i] = res
     return results  # type: ignore[return-value]
+
+
+def _fused_ok(rollout) -> bool:
+    """Whether ``rollout`` (on the compiled path, no observer) can fly the fused loop."""
+    from quadsim.loop.native import flight_ncon
+
+    return rollout._per_step_reason(False) is None and flight_ncon(rollout.plant.data) is not None  # noqa: SLF001
 
 
 def fly_scenarios(scenarios: Iterable, batch: int = DEFAULT_BATCH) -> list[RolloutResult]:
@@ -199,3 +241,92 @@ def _fly_group(rollouts: list, observers: list[Callable | None]) -> list[Rollout
     wall = (time.perf_counter() - started) / nveh
     return [r._finish(f, r.compiled_flown(cf, stop_k[i], stop_code[i]), wall)  # noqa: SLF001
             for i, (r, f, cf) in enumerate(zip(rollouts, flights, cfs, strict=True))]
+
+
+class _Fused:
+    """One flight of a compiled group (:func:`_fly_compiled`): where it is and what is next."""
+
+    def __init__(self, rollout, flight, cf, ncon):
+        self.r, self.f, self.cf, self.ncon = rollout, flight, cf, ncon
+        self.k = 0
+        self.next_event = rollout._next_event(-1, flight.t_arr)  # noqa: SLF001
+        self.stop: tuple[int, int] | None = None  # (k, code) once the flight has ended
+
+    def after(self, k: int, code: int) -> None:
+        """What :meth:`Rollout._fly_fused` does when ``fly`` returns (k, code) (the same steps,
+        in the same order): a step that starts with a contact taken here, a loss or the end
+        recorded, an event step taken."""
+        import mujoco
+
+        from quadsim.loop.kernels import BOTH, CONTACTS, OBSERVE
+
+        r, cf, n = self.r, self.cf, self.f.n
+        step, args, plant = cf.module.step, cf.args, r.plant
+        self.k = k
+        if code == CONTACTS:  # step k starts with a contact somewhere: counted here
+            code = step(k, BOTH, plant.vehicle_contacts(), *args)
+            if code:
+                self.stop = (k, code)
+                return
+            mujoco.mj_step(plant.model, plant.data, r.substeps)
+            self.k = k + 1
+            return
+        if code:
+            self.stop = (k, code)
+            return
+        if k == n:
+            self.stop = (n, step(n, OBSERVE, plant.vehicle_contacts(), *args))
+            return
+        if k < self.next_event:
+            return  # the end of a chunk, not an event
+        code = r._event_step(cf, k, self.f.t_arr)  # noqa: SLF001
+        if code:
+            self.stop = (k, code)
+            return
+        self.next_event = r._next_event(k, self.f.t_arr)  # noqa: SLF001
+        mujoco.mj_step(plant.model, plant.data, r.substeps)
+        self.k = k + 1
+
+
+def _fly_compiled(rollouts: list) -> list[RolloutResult]:
+    """Fly rollouts whose fused steps are one module, none observed, with every stretch between
+    two stops (an event, a step starting with a contact, the end, a loss, at most
+    :data:`quadsim.loop.rollout.FUSED_CHUNK` steps) of every flight in one compiled call
+    (:func:`quadsim.loop.lockstep.build_fly_group`: each flight's own fused ``fly``, flight after
+    flight); Python takes the stops as :meth:`Rollout._fly_fused` takes them."""
+    from quadsim.loop import lockstep
+    from quadsim.loop.native import flight_ncon
+    from quadsim.loop.rollout import FUSED_CHUNK
+
+    flights = [r._begin(None, None) for r in rollouts]  # noqa: SLF001
+    started = time.perf_counter()
+    cfs = [r.compiled_flight(f.n, f.t_arr, f.refs_ctrl) for r, f in zip(rollouts, flights, strict=True)]
+    vehicles = [_Fused(r, f, cf, flight_ncon(r.plant.data)) for r, f, cf in zip(rollouts, flights, cfs, strict=True)]
+    n_args = len(cfs[0].args)
+    group = lockstep.build_fly_group(cfs[0].module, n_args)
+    nveh = len(rollouts)
+    floats = [j for j in range(n_args) if j != lockstep.WARN_ARG]
+    ptrs = np.array([[cf.args[j].ctypes.data for j in floats] for cf in cfs], dtype=np.int64)
+    lens = np.array([[cf.args[j].shape[0] for j in floats] for cf in cfs], dtype=np.int64)
+    warns = np.array([[w.ctypes.data, w.shape[0], w.strides[0] // w.itemsize]
+                      for w in (cf.args[lockstep.WARN_ARG] for cf in cfs)], dtype=np.int64)
+    ncons = np.array([v.ncon.ctypes.data for v in vehicles], dtype=np.int64)
+    ms = np.array([r.plant.model._address for r in rollouts], dtype=np.int64)
+    ds = np.array([r.plant.data._address for r in rollouts], dtype=np.int64)
+    subs = np.array([r.substeps for r in rollouts], dtype=np.int64)
+    k0s, k1s = np.zeros(nveh, dtype=np.int64), np.zeros(nveh, dtype=np.int64)
+    out = np.zeros((nveh, 2), dtype=np.int64)
+    flying = list(range(nveh))
+    while flying:
+        for i in flying:
+            v = vehicles[i]
+            k0s[i] = v.k
+            k1s[i] = max(v.k, min(v.next_event, v.f.n, v.k + FUSED_CHUNK))
+        rows = np.array(flying, dtype=np.int64)
+        group.fly_group(rows, k0s, k1s, subs, ms, ds, ncons, warns, ptrs, lens, out)
+        for i in flying:
+            vehicles[i].after(int(out[i, 0]), int(out[i, 1]))
+        flying = [i for i in flying if vehicles[i].stop is None]
+    wall = (time.perf_counter() - started) / nveh
+    return [v.r._finish(v.f, v.r.compiled_flown(v.cf, *v.stop), wall)  # noqa: SLF001
+            for v in vehicles]
