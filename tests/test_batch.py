@@ -105,3 +105,34 @@ def test_one_rollout_twice_and_mismatched_observers_are_refused():
     with pytest.raises(ConfigError, match="one observer"):
         fly([r], [None, None])
     assert len(fly_scenarios([Scenario(controller="lqr", duration=0.1)] * 3, batch=2)) == 3
+
+
+#: A small mixed batch for the compiled group (path="compiled"): lqr flights in two fused-step
+#: modules (plain, and with a stuck rotor's command kernel), faults starting mid-flight at
+#: different steps, one flight lost to the ground, durations that differ.
+COMPILED_CASES = [
+    dict(controller="lqr", faults=("invert:rotor=1,factor=0.5@0.3",), duration=1.2),
+    dict(controller="lqr", faults=(), duration=0.7),
+    dict(controller="lqr", faults=("loe:rotor=2,factor=0.5@0.25",), duration=0.5, seed=3),
+    dict(controller="lqr", faults=("mass:factor=1.2@0.1", "com:dx=0.01@0.35"), duration=0.6),
+    dict(controller="lqr", faults=("stuck:rotor=3@0.3",), duration=0.8),
+    dict(controller="lqr", faults=("stuck:rotor=2@0.2",), duration=0.4, seed=6),
+]
+
+
+@pytest.mark.parametrize("path", ["compiled", "per-step"])
+def test_the_compiled_group_and_the_per_step_lockstep_give_each_flights_bytes(path):
+    scenarios = [Scenario(**c) for c in COMPILED_CASES]
+    rollouts = [Rollout(sc) for sc in scenarios]
+    by_step, alone_idx = groups(rollouts)
+    assert alone_idx == [] and sorted(len(v) for v in by_step.values()) == [2, 4]
+    batched = fly(rollouts, path=path)
+    for case, sc, b in zip(COMPILED_CASES, scenarios, batched, strict=True):
+        assert differing(Rollout(sc).run(), b) == [], case
+    assert [r.diverged_reason for r in batched].count("ground contact") == 1
+    assert len({len(r.t) for r in batched}) == len(COMPILED_CASES)
+
+
+def test_an_unknown_batch_path_is_refused():
+    with pytest.raises(ConfigError, match="path must be one of compiled, sequential, per-step"):
+        fly([Rollout(Scenario(controller="lqr", duration=0.1))], path="lockstep")

@@ -62,16 +62,25 @@ def _single_runs(name: str, kw: dict, actions: np.ndarray, seed: int):
 
 
 @pytest.mark.parametrize("name", list(CONFIGS))
-def test_the_vector_env_is_n_single_envs_with_next_step_autoreset(name):
+def test_the_vector_env_is_n_single_envs_with_next_step_autoreset(name, monkeypatch):
+    from quadsim.loop import lockstep
+
     kw = CONFIGS[name]
     envs = _make(name, True, **kw)
     assert isinstance(envs, QuadsimVectorEnv) and isinstance(envs, VectorEnv)
     actions = _actions(envs, 24 if name == "FaultRecovery-v0" else 10)
     single = _single_runs(name, kw, actions, seed=11)
+    compiled = []  # the vehicles each compiled lockstep call stepped
+    group = lockstep.step_group
+    monkeypatch.setattr(lockstep, "step_group", lambda slots, k0s, n: (compiled.append(len(slots)),
+                                                                         group(slots, k0s, n)))
     obs, infos = envs.reset(seed=11)
     got = [(obs, np.zeros(N), np.zeros(N, bool), np.zeros(N, bool), infos)]
     for a in actions:
         got.append(envs.step(a))
+    # The compiled lockstep took most vehicle-steps (one call a step, several vehicles a call);
+    # the Python cycle took the steps with an event inside, and resets are not steps.
+    assert len(compiled) <= len(actions) and max(compiled) == N and sum(compiled) >= 0.6 * N * len(actions)
     resets = terminations = 0
     for k, (obs, rew, te, tr, infos) in enumerate(got):
         for i in range(N):

@@ -57,7 +57,8 @@ def test_a_users_controller_is_benched(my_plugin):
     assert "hover-pd" in controllers.registered() and "hover-pd" not in controllers.builtin()
     # `quadsim bench --plugin F` benches every registered controller; in this process earlier
     # tests may have registered others that fail on purpose, so the built-ins and the user's.
-    fig = measure(steps=200, rounds=1, rerun=False, campaign=False, controller_names=(*controllers.builtin(), "hover-pd"))
+    fig = measure(steps=200, rounds=1, rerun=False, campaign=False, batched=False, vector_env=False,
+                  controller_names=(*controllers.builtin(), "hover-pd"))
     assert fig["ratios"]["hover-pd"] > 0 and fig["ratios"]["hover-pd+fault"] > 0
 
 

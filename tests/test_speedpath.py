@@ -389,7 +389,8 @@ def test_bench_reports_every_entry_as_a_ratio():
     # The built-ins: an earlier test in this process may have registered a plugin controller
     # that raises on purpose (quadsim bench --plugin F benches F's, tests/test_plugins.py).
     every = controllers.builtin()
-    fig = measure(steps=200, rounds=1, rerun=False, campaign=False, batch_sizes=(1, 3), controller_names=every)
+    fig = measure(steps=200, rounds=1, rerun=False, campaign=False, batched=False, vector_env=False,
+                  controller_names=every)
     names = {*every, *(c + "+fault" for c in every), "mm-l1-11models", "l1-generic-loop", "mm-l1+realistic", "mm-l1+mocap+air",
              "mm-l1-motor+realistic+mocap", "mm-l1+per-step-loop"}
     assert set(fig["ratios"]) == names
@@ -400,10 +401,25 @@ def test_bench_reports_every_entry_as_a_ratio():
         assert all(np.isfinite(v) and v > 0 for v in fig[key].values()), key
     assert fig["floor_us_per_step"] > 0 and fig["machine"]["cpus"] >= 1
     assert set(fig["targets"].values()) <= {True, False}  # reported, not asserted: no timing in tests
-    b = fig["batched"]
-    assert b["sizes"] == [1, 3] and set(b["drone_steps_per_second"]) == {"1", "3"}
-    for key in ("drone_steps_per_second", "ratio", "sequential_drone_steps_per_second", "sequential_ratio"):
+    assert "batched" not in fig and "vector_env" not in fig
+
+
+def test_bench_reports_batched_and_vector_env_drone_steps():
+    """The batched figures (the default path, the compiled group and one flight after another)
+    and the vector environment's (compiled lockstep and each vehicle's own step), on small
+    sizes: lqr flights (the kernels test_batch.py compiles) and a 3-vehicle Hover-v0."""
+    from quadsim.analysis.bench import batched_throughput, vector_env_throughput
+    from quadsim.batch import DEFAULT_PATH
+
+    b = batched_throughput(sizes=(1, 3), steps=100, rounds=1, controller="lqr")
+    assert b["sizes"] == [1, 3] and set(b["drone_steps_per_second"]) == {"1", "3"} and b["path"] == DEFAULT_PATH
+    for key in ("drone_steps_per_second", "ratio", "sequential_drone_steps_per_second", "sequential_ratio",
+                "compiled_drone_steps_per_second", "compiled_ratio"):
         assert all(np.isfinite(v) and v > 0 for v in b[key].values()), key
+    v = vector_env_throughput(num_envs=3, physics_steps=30, rounds=1)
+    assert v["num_envs"] == 3 and v["env"] == "quadsim/Hover-v0" and v["physics_steps_per_step"] == 10
+    for key in ("drone_steps_per_second", "ratio", "python_drone_steps_per_second", "python_ratio"):
+        assert np.isfinite(v[key]) and v[key] > 0, key
 
 
 def test_bench_reports_the_cost_of_saving_a_recording():

@@ -27,9 +27,13 @@ entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim 
                        ``mm-l1`` on the fused loop (one numba call from event to event); ``loops``
                        in the output says which loop each entry flew
 ``batched``            N mm-l1 flights with mixed inversions and seeds flown together
-                       (:mod:`quadsim.batch`) and one after another, N in :data:`BATCH_SIZES`:
+                       (:mod:`quadsim.batch`, its default path; and its ``compiled`` path)
+                       and one after another, N in :data:`BATCH_SIZES`:
                        drone-steps/s and the ratio of a drone-step to the floor
                        (:func:`batched_throughput`)
+``vector_env``         ``gymnasium.make_vec("quadsim/Hover-v0", num_envs=64, ...)`` stepped on the
+                       compiled lockstep and with it off: drone-steps/s and the ratio of a
+                       drone-step to the floor (:func:`vector_env_throughput`)
 ``light``              the light plant (Euler, contacts off while airborne): drone-steps/s with lqr,
                        mm-l1 and bare, in one process and in two at once, beside the issue's 0.7 M
                        target and crazyflow's figure; and bare ``mj_step`` RK4 vs Euler, contacts
@@ -271,32 +275,99 @@ def batched_throughput(sizes=BATCH_SIZES, steps: int = 2000, rounds: int = 3, co
     flights = {n: build(n) for n in sizes}
     fly(flights[sizes[0]])  # kernels loaded before the clock starts
     model = floor_model if floor_model is not None else flights[sizes[0]][0].plant.model
-    per: dict[str, dict[str, list[float]]] = {str(n): {"batched": [], "sequential": [], "ratio": [],
-                                                        "sequential_ratio": []} for n in sizes}
+    fly(flights[sizes[0]], path="compiled")
+    per: dict[str, dict[str, list[float]]] = {str(n): {h: [] for h in ("batched", "sequential", "compiled")}
+                                              for n in sizes}
+    ratios: dict[str, dict[str, list[float]]] = {str(n): {h: [] for h in per[str(n)]} for n in sizes}
     for _ in range(rounds):
         for n in sizes:
-            rec = per[str(n)]
-            for how in ("batched", "sequential"):
+            for how in ("batched", "sequential", "compiled"):
                 before = _floor_us(model, steps)
                 t0 = time.perf_counter()
                 if how == "batched":
                     results = fly(flights[n])
+                elif how == "compiled":
+                    results = fly(flights[n], path="compiled")
                 else:
                     results = [r.run() for r in flights[n]]
                 wall = time.perf_counter() - t0
                 after = _floor_us(model, steps)
                 drone_steps = sum(len(r.t) - 1 for r in results)
-                rec[how].append(drone_steps / wall)
-                rec["ratio" if how == "batched" else "sequential_ratio"].append(
-                    wall / drone_steps * 1e6 / (0.5 * (before + after)))
+                per[str(n)][how].append(drone_steps / wall)
+                ratios[str(n)][how].append(wall / drone_steps * 1e6 / (0.5 * (before + after)))
     med = {n: {k: statistics.median(v) for k, v in rec.items()} for n, rec in per.items()}
+    rat = {n: {k: statistics.median(v) for k, v in rec.items()} for n, rec in ratios.items()}
+    from quadsim.batch import DEFAULT_PATH
+
     return {
         "controller": controller, "steps": steps, "rounds": rounds, "sizes": list(sizes),
+        "path": DEFAULT_PATH,
         "drone_steps_per_second": {n: m["batched"] for n, m in med.items()},
-        "ratio": {n: m["ratio"] for n, m in med.items()},
+        "ratio": {n: m["batched"] for n, m in rat.items()},
         "sequential_drone_steps_per_second": {n: m["sequential"] for n, m in med.items()},
-        "sequential_ratio": {n: m["sequential_ratio"] for n, m in med.items()},
+        "sequential_ratio": {n: m["sequential"] for n, m in rat.items()},
+        "compiled_drone_steps_per_second": {n: m["compiled"] for n, m in med.items()},
+        "compiled_ratio": {n: m["compiled"] for n, m in rat.items()},
     }
+
+
+#: The vector environment timed by :func:`vector_env_throughput`, and its number of vehicles.
+VECTOR_ENV = "quadsim/Hover-v0"
+VECTOR_ENVS = 64
+
+
+def vector_env_throughput(num_envs: int = VECTOR_ENVS, physics_steps: int = 2000, rounds: int = 3,
+                          env_id: str = VECTOR_ENV, floor_model: mujoco.MjModel | None = None,
+                          **env_kwargs) -> dict[str, Any]:
+    """Drone-steps per second of ``gymnasium.make_vec(env_id, num_envs=N,
+    vectorization_mode="vector_entry_point")`` stepped with the hover trim (each vehicle
+    ``physics_steps`` physics steps a round, in agent steps of ``physics_steps_per_step``),
+    on the compiled lockstep (:mod:`quadsim.loop.lockstep`) and, beside it, with the lockstep
+    off (each vehicle's own ``step``: the Python cycle, or one ``mj_step(m, d, n)`` call where
+    nothing acts per physics step). A drone-step is one physics step of one vehicle (one
+    control step of a flight on the X-pro); ``ratio`` its cost over the mean bare ``mj_step``
+    floor timed just before and after. Medians over interleaved rounds; episodes long enough
+    that no autoreset falls in a round."""
+    import gymnasium
+
+    import quadsim  # noqa: F401 - registers the ids
+
+    out: dict[str, Any] = {"env": env_id, "num_envs": num_envs, "physics_steps": physics_steps, "rounds": rounds}
+    rates: dict[str, list[float]] = {"lockstep": [], "python": []}
+    ratios: dict[str, list[float]] = {"lockstep": [], "python": []}
+    envs = {}
+    for how in rates:
+        v = gymnasium.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                               time_limit=max(10.0, 4 * rounds * physics_steps * 1e-3), **env_kwargs)
+        if how == "python":
+            v._lockstep_slot = lambda i, n: None  # noqa: SLF001 - each vehicle's own step
+        v.reset(seed=0)
+        v.step(np.tile(v.envs[0].hover_command, (num_envs, 1)))  # kernels loaded before the clock
+        envs[how] = v
+    first = envs["lockstep"]
+    per_step = first.physics_steps_per_step
+    agent_steps = max(1, physics_steps // per_step)
+    action = np.tile(first.envs[0].hover_command, (num_envs, 1))
+    model = floor_model if floor_model is not None else first.envs[0]._physics.model.ptr  # noqa: SLF001
+    for _ in range(rounds):
+        for how, v in envs.items():
+            before = _floor_us(model, physics_steps)
+            t0 = time.perf_counter()
+            for _ in range(agent_steps):
+                v.step(action)
+            wall = time.perf_counter() - t0
+            after = _floor_us(model, physics_steps)
+            drone_steps = num_envs * agent_steps * per_step
+            rates[how].append(drone_steps / wall)
+            ratios[how].append(wall / drone_steps * 1e6 / (0.5 * (before + after)))
+    for v in envs.values():
+        v.close()
+    out.update(physics_steps_per_step=per_step,
+               drone_steps_per_second=statistics.median(rates["lockstep"]),
+               ratio=statistics.median(ratios["lockstep"]),
+               python_drone_steps_per_second=statistics.median(rates["python"]),
+               python_ratio=statistics.median(ratios["python"]))
+    return out
 
 
 #: The issue's target for the light plant [drone-steps/s on this machine's cores], and
@@ -409,13 +480,14 @@ MAX_ROUNDS = 100
 
 def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: bool = True,
             campaign_n: int = 24, rerun_duration: float = 30.0, rerun_rounds: int = 5,
-            fresh_processes: bool = False, batched: bool = True, light: bool = False,
+            fresh_processes: bool = False, batched: bool = True, light: bool = False, vector_env: bool = True,
             batch_sizes: tuple[int, ...] = BATCH_SIZES,
             controller_names: Sequence[str] | None = None) -> dict[str, Any]:
     """All figures of the bench as a dict (see the module docstring); ``fresh_processes`` adds
     :func:`first_flight` (three fresh processes, one of them compiling everything: minutes on a
     slow machine, so the command line asks for it and a library caller chooses); ``batched``
     adds :func:`batched_throughput` for ``batch_sizes`` (flights of min(steps, 2000) steps);
+    ``vector_env`` adds :func:`vector_env_throughput` (64 vehicles, min(steps, 2000) physics steps);
     ``light`` adds :func:`light_throughput` (a pool of two processes: the command line asks
     for it).
     ``controller_names``: the controllers benched alone and with a fault (default every
@@ -542,6 +614,9 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     if batched:
         out["batched"] = batched_throughput(batch_sizes, steps=min(steps, 2000), rounds=min(rounds, 3),
                                             floor_model=floor_model)
+    if vector_env:
+        out["vector_env"] = vector_env_throughput(physics_steps=min(steps, 2000), rounds=min(rounds, 3),
+                                                  floor_model=floor_model)
     if light:
         out["light"] = light_throughput(steps, rounds=min(rounds, 3), workers=min(2, os.cpu_count() or 1),
                                         floor_model=floor_model)

@@ -53,6 +53,15 @@ def format_table(fig: dict[str, Any]) -> str:
         per = ", ".join(f"N={n}: {b['drone_steps_per_second'][n]:.3g}/s (x{b['ratio'][n]:.2f}; one after another "
                         f"{b['sequential_drone_steps_per_second'][n]:.3g}/s)" for n in b["drone_steps_per_second"])
         lines.append(f"batched {b['controller']} flights, drone-steps per second: {per}")
+        if "compiled_drone_steps_per_second" in b:
+            comp = ", ".join(f"N={n}: {v:.3g}/s (x{b['compiled_ratio'][n]:.2f})"
+                             for n, v in b["compiled_drone_steps_per_second"].items())
+            lines.append(f"  batched in one compiled call per stretch (path='compiled'): {comp}")
+    if "vector_env" in fig:
+        ve = fig["vector_env"]
+        lines.append(f"vector env {ve['env']} x {ve['num_envs']}, drone-steps per second: compiled lockstep "
+                     f"{ve['drone_steps_per_second']:.3g}/s (x{ve['ratio']:.2f} floor), each vehicle's own step "
+                     f"{ve['python_drone_steps_per_second']:.3g}/s (x{ve['python_ratio']:.2f})")
     if "light" in fig:
         lt = fig["light"]
         fl = lt["mj_step_us"]
