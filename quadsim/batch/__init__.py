@@ -45,13 +45,14 @@ plainest path:
   turn took 1.4-1.5x what it takes on one MjData again and again (16: 1.05-1.2x), because each
   vehicle's data leaves the cache before its next step; and the per-step path returns to
   Python at every step.
-* The compiled group (mm-l1, 2 s flights with an inversion at 1 s, load 3.4-3.7): 1.19x the
-  floor at N = 1, 1.43x at 16, 1.45x at 64, against 1.29x, 1.22x and 1.05x for the same flights
-  one after another; its compiled call alone was 1.14-1.37x against 1.02-1.35x for the whole
-  sequence. A flight's Python is at its events only either way, so there is nothing left for
-  one call to save, and all N flights' buffers are set up before the first flies (the
-  sequence sets up each just before it flies). Each group module is also one more compile of
-  the step (5-10 s the first time, then cached).
+* The compiled group against one flight after another (2 s flights with an inversion at 1 s,
+  5 alternating rounds each, medians, x the floor, load 2.6-3.2): mm-l1 N = 16: 1.28x against
+  1.38x, N = 64: 1.24x against 1.18x; lqr N = 16: 1.00x against 1.08x, N = 64: 1.05x against
+  1.14x, each round spread over +-0.15x or more. A flight's Python is at its events only
+  either way, so one call has little left to save, and no steady difference stands out of the
+  noise. The sequence needs nothing more; the compiled group is one more compile of the step
+  per group module (3-10 s the first time in a cache, then loaded) and sets all N flights'
+  buffers up before the first flies. So the default is the sequence.
 
 So lockstep is for what needs it (N vehicles per agent step: :mod:`quadsim.rl.vector`, which
 steps its vehicles' physics in one compiled call, :mod:`quadsim.loop.lockstep`); a campaign's
