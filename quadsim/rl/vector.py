@@ -29,18 +29,24 @@ environment's ``reset()`` does. ``reset(options={"reset_mask": mask})`` resets o
 of the boolean mask (N,). Infos are Gymnasium's vector infos: each key an array over the
 vehicles with a boolean ``_key`` mask.
 
-**The batched path.** A step checks all N actions first (a ValueError names the vehicle, before
-any physics moves), then steps each vehicle's environment (its own ``step``: a subclass's
-reward and observation are kept). Each advances ``physics_steps_per_step`` physics steps of
-the loop's cycle, and where nothing acts at every physics step (no sensing, command, actuator
-or environment kernel: the default plant with ideal sensors, and model faults such as the
-inversion) and no component's event falls inside the step, those physics steps are one
-``mujoco.mj_step(model, data, n)`` call with the held action instead of n rounds of the cycle
-in Python (:meth:`quadsim.rl.env.PlantSteps.step_many`, which the single and the dm_control
-environments take too). That is the same arithmetic: the cycle would only write the same
-controls again before each ``mj_step``. Vehicles are advanced one after another, not
-interleaved per physics step: stepping many MjData in turn costs MuJoCo itself more, as their
-data leave the cache (:mod:`quadsim.batch`).
+**The compiled lockstep.** A step checks all N actions first (a ValueError names the vehicle,
+before any physics moves). Then every vehicle whose step holds no component's event, and whose
+environment's ``step`` is :class:`~quadsim.rl.gym.QuadsimEnv`'s, is advanced by one compiled
+call for all of them (:mod:`quadsim.loop.lockstep`, one call per combination of plant kernels):
+each vehicle in turn, its action held, ``physics_steps_per_step`` physics steps of the loop's
+cycle in compiled code (environment, sensing, command and actuator kernels, MuJoCo's ``mj_step``
+called from compiled code) and the observe half of the step it ends on, as
+:meth:`quadsim.rl.env.PlantSteps.step_many` and the task's ``after_step`` take them in Python.
+Python then ends each one's step with the single environment's functions
+(:meth:`QuadsimEnv._stepped`, or :meth:`QuadsimEnv._stepped_lean`, the same values each
+computed once, where nothing they stand for is overridden); a MuJoCo warning during the call
+makes the step unstable, as dm_control's PhysicsError does. The other vehicles (an event inside
+the step, a subclass's own ``step`` such as Track-v0's) take their environment's own ``step``,
+whose physics is :meth:`~quadsim.rl.env.PlantSteps.step_many` (one ``mujoco.mj_step(model, data,
+n)`` call where nothing acts per physics step, else the cycle in Python). Vehicles are advanced
+one after another, each its whole step, not interleaved per physics step: stepping many MjData
+in turn costs MuJoCo itself more, as their data leave the cache (:mod:`quadsim.batch`).
+Measured in docs/speed.md ("The vector environment").
 """
 
 from __future__ import annotations
