@@ -72,8 +72,8 @@ def test_the_vector_env_is_n_single_envs_with_next_step_autoreset(name, monkeypa
     single = _single_runs(name, kw, actions, seed=11)
     compiled = []  # the vehicles each compiled lockstep call stepped
     group = lockstep.step_group
-    monkeypatch.setattr(lockstep, "step_group", lambda slots, k0s, n: (compiled.append(len(slots)),
-                                                                         group(slots, k0s, n)))
+    monkeypatch.setattr(lockstep, "step_group", lambda slots, *args: (compiled.append(len(slots)),
+                                                                        group(slots, *args))[1])
     obs, infos = envs.reset(seed=11)
     got = [(obs, np.zeros(N), np.zeros(N, bool), np.zeros(N, bool), infos)]
     for a in actions:

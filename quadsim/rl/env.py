@@ -249,14 +249,13 @@ class PlantSteps:
                                          (cycle.qfrc, "actuator")) if paths[hook]]
         params = [c.kernel().params for h in ("environment", "sensing", "command", "actuator")
                   for c in stepped if c.hook == h]
-        meas = np.zeros(12)
         arrays = (data.qpos[q:q + 7], data.qvel[v:v + 6], data.ctrl[acts[0]:acts[0] + len(acts)], self._action,
-                  np.zeros(4), meas, np.zeros(12), *views, *params)
+                  np.zeros(4), np.zeros(12), np.zeros(12), np.zeros(12), *views, *params)
         if not all(lockstep.plain(a) for a in arrays):
             return False
         module = lockstep.build_agent_steps(paths["sensing"], paths["command"], paths["environment"],
                                             paths["actuator"])
-        return lockstep.Slot(module, arrays, meas, model._address, data._address, self.h)
+        return lockstep.Slot(module, arrays, data.warning.number, model._address, data._address, self.h)
 
     def advanced(self, n: int) -> None:
         """Compiled code took the next n physics steps and step k + n's observe half with the

@@ -275,19 +275,19 @@ class QuadsimEnv(gymnasium.Env):
         self._needs_reset = terminated or truncated
         return self._observation(), reward, bool(terminated), bool(truncated), self._info()
 
-    def _stepped_lean(self, unstable: bool, qpos: np.ndarray, qvel: np.ndarray):
-        """:meth:`_stepped` computed once each: the true state (from the free joint's live
-        ``qpos`` (7,) / ``qvel`` (6,) views, MuJoCo z-up, quaternion w, x, y, z), the reference
-        at the physics time and the position error, which :meth:`_reward`,
-        ``get_termination``, :meth:`_observation` and :meth:`_info` each compute again; the
-        same functions on the same numbers, so the same bytes. Only for an environment that
-        overrides none of them (:meth:`lean`), after the vector environment's compiled step."""
+    def _stepped_lean(self, unstable: bool, x: np.ndarray):
+        """:meth:`_stepped` computed once each: the true state ``x`` (12,) (paper frame, as
+        ``physics.paper_state()`` gives it: the vector environment's compiled step computes it
+        with the same :func:`quadsim.frames.paper_state`), the reference at the physics time and
+        the position error, which :meth:`_reward`, ``get_termination``, :meth:`_observation`
+        and :meth:`_info` each compute again; the same functions on the same numbers, so the
+        same bytes. Only for an environment that overrides none of them (:meth:`lean`), after
+        the vector environment's compiled step."""
         physics, task = self._physics, self._task
         measured = task.plant_steps.observe(physics)  # task.after_step (the measurement at the step's end)
         self._steps += 1
         data = physics.data.ptr
         t = data.time
-        x = frames.mujoco_to_paper(qpos, qvel)
         ref = task._reference(t).copy()  # noqa: SLF001 - the task's reference function (task.reference)
         err = float(np.linalg.norm(x[frames.POSITION] - ref[0:3]))
         reward = -err if math.isfinite(err) else -POSITION_LIMIT

@@ -165,11 +165,31 @@ class QuadsimVectorEnv(VectorEnv):
                 groups.setdefault(id(slot.module), []).append(i)
         for members in groups.values():
             self._step_lockstep(members, a, n_phys, info_of)
-        infos: dict[str, Any] = {}
-        for i, info in enumerate(info_of):
-            infos = self._add_info(infos, info, i)
+        infos = self._vector_infos(info_of)
         self._autoreset = self._terminations | self._truncations
         return self._obs.copy(), self._rewards.copy(), self._terminations.copy(), self._truncations.copy(), infos
+
+    def _vector_infos(self, info_of: list[dict]) -> dict[str, Any]:
+        """Gymnasium's vector infos of every vehicle's info (``_add_info`` of vehicle 0, 1, ...),
+        built key by key when every info has the same keys in the same order and no nested
+        dict (each key's array and mask made by ``_add_info`` from vehicle 0's value, then each
+        vehicle's value put in its row, as ``_add_info`` puts it); vehicle by vehicle otherwise."""
+        keys = tuple(info_of[0])
+        if any(tuple(info) != keys for info in info_of) or "final_obs" in keys or \
+                any(isinstance(v, dict) for v in info_of[0].values()):
+            infos: dict[str, Any] = {}
+            for i, info in enumerate(info_of):
+                infos = self._add_info(infos, info, i)
+            return infos
+        infos = {}
+        for key in keys:
+            part = self._add_info({}, {key: info_of[0][key]}, 0)
+            array, mask = part[key], part["_" + key]
+            for i in range(1, len(info_of)):
+                array[i] = info_of[i][key]
+            mask[:] = True
+            infos[key], infos["_" + key] = array, mask
+        return infos
 
     def _lockstep_slot(self, i: int, n: int):
         """The vehicle's compiled lockstep arrays for its next step, or None: its own
@@ -186,26 +206,22 @@ class QuadsimVectorEnv(VectorEnv):
 
     def _step_lockstep(self, members: list[int], a: np.ndarray, n: int, info_of: list[dict]) -> None:
         """The step of vehicles ``members`` (one generated module) in one compiled call
-        (:mod:`quadsim.loop.lockstep`), then each one's end of step as its own ``step`` ends it:
-        a MuJoCo warning meanwhile is an unstable step (as dm_control's PhysicsError)."""
+        (:mod:`quadsim.loop.lockstep`: each one's action held, its physics steps, its
+        observation's measurement and true state), then each one's end of step as its own
+        ``step`` ends it: a MuJoCo warning meanwhile is an unstable step (as dm_control's
+        PhysicsError)."""
         from quadsim.loop import lockstep
 
-        envs = [self.envs[i] for i in members]
-        plants = [env._task.plant_steps for env in envs]  # noqa: SLF001
-        for i, env, ps in zip(members, envs, plants, strict=True):
-            ps.hold(a[i])
-            physics = env._physics  # noqa: SLF001
-            np.copyto(physics._warnings_before, physics._warnings)  # noqa: SLF001
-        lockstep.step_group([ps._slot for ps in plants], [ps.k for ps in plants], n)  # noqa: SLF001
-        for i, env, ps in zip(members, envs, plants, strict=True):
+        plants = [self.envs[i]._task.plant_steps for i in members]  # noqa: SLF001
+        slots = [ps._slot for ps in plants]  # noqa: SLF001
+        unstable = lockstep.step_group(slots, [ps.k for ps in plants], n, a[members])
+        for j, i in enumerate(members):
+            env, ps = self.envs[i], plants[j]
             ps.advanced(n)
-            physics = env._physics  # noqa: SLF001
-            unstable = bool((physics._warnings > physics._warnings_before).any())  # noqa: SLF001
             if self._lean[i]:
-                qpos, qvel = ps._slot.arrays[0], ps._slot.arrays[1]  # noqa: SLF001 - live views
-                out = env._stepped_lean(unstable, qpos, qvel)  # noqa: SLF001
+                out = env._stepped_lean(bool(unstable[j]), slots[j].xtrue)  # noqa: SLF001
             else:
-                out = env._stepped(unstable)  # noqa: SLF001
+                out = env._stepped(bool(unstable[j]))  # noqa: SLF001
             self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info_of[i] = out
 
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple:
