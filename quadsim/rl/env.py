@@ -220,7 +220,7 @@ class PlantSteps:
         would (:mod:`quadsim.loop.lockstep`: a :class:`~quadsim.loop.lockstep.Slot`), or None
         when it cannot: step k's observe half not yet run, an event due at one of the steps
         k + 1 .. k + n (events run in Python), a component that needs Python at every step,
-        arrays that are not plain float64 vectors, rotor actuators not contiguous in the model,
+        arrays that are not plain float64 vectors, rotor actuators not four contiguous ones,
         or MuJoCo's step not callable from compiled code here
         (:func:`quadsim.loop.native.fused_unavailable`)."""
         cycle = self._cycle
@@ -238,7 +238,7 @@ class PlantSteps:
         cycle, vehicle = self._cycle, self._vehicle
         acts = np.asarray(vehicle.actuator_ids)
         if fused_unavailable() is not None or any(c.per_step_python() for c in cycle.components) \
-                or not np.array_equal(acts, np.arange(acts[0], acts[0] + len(acts))):
+                or len(acts) != 4 or not np.array_equal(acts, np.arange(acts[0], acts[0] + 4)):
             return False
         model, data = cycle.model, cycle.data
         q, v = vehicle.qpos_adr, vehicle.qvel_adr
@@ -249,7 +249,7 @@ class PlantSteps:
                                          (cycle.qfrc, "actuator")) if paths[hook]]
         params = [c.kernel().params for h in ("environment", "sensing", "command", "actuator")
                   for c in stepped if c.hook == h]
-        arrays = (data.qpos[q:q + 7], data.qvel[v:v + 6], data.ctrl[acts[0]:acts[0] + len(acts)], self._action,
+        arrays = (data.qpos[q:q + 7], data.qvel[v:v + 6], data.ctrl[acts[0]:acts[0] + 4], self._action,
                   np.zeros(4), np.zeros(12), np.zeros(12), np.zeros(12), *views, *params)
         if not all(lockstep.plain(a) for a in arrays):
             return False
