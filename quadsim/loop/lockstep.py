@@ -21,6 +21,10 @@ components has an event due in steps k0 + 1 .. k0 + n (the Python cycle runs the
 the compiled steps are the Python cycle's, kernel for kernel, on the same numbers in the same
 order (``tests/test_gym_vector.py`` compares them byte for byte).
 
+:func:`build_fly_group` does the same for flights (:mod:`quadsim.batch`'s ``"compiled"`` path):
+its ``fly_group`` runs a step module's fused ``fly`` (:mod:`quadsim.loop.stepgen`) for each of N
+flights in turn, each up to its own next stop, in one call.
+
 The vehicles' arrays reach compiled code as addresses, not as Python objects: every array a
 step touches is a 1-d C-contiguous float64 array (MuJoCo's ``qpos``/``qvel``/``ctrl``/
 ``opt.wind``/``sensordata``/``qfrc_applied`` views, the kernels' parameter buffers, the held
@@ -149,7 +153,7 @@ def build_agent_steps(sensing: Sequence[str] = (), filters: Sequence[str] = (), 
                       actuators: Sequence[str] = ()):
     """The generated module for these kernels (import paths, in hook order within each hook;
     signatures :data:`quadsim.loop.hooks.KERNEL_SIGNATURES`), once per process. Its
-    ``agent_steps`` reads each vehicle's row as :meth:`Slot.row` lays it out."""
+    ``agent_steps`` reads each vehicle's row as :class:`Slot` lays it out."""
     key = (tuple(sensing), tuple(filters), tuple(environment), tuple(actuators))
     module = _BUILT.get(key)
     if module is None:
@@ -162,6 +166,9 @@ def _build(sensing, filters, environment, actuators):
 
     from quadsim import frames
     from quadsim.loop import native, stepgen
+    from quadsim.loop.numba_cache import heal_unreadable_entries
+
+    heal_unreadable_entries()  # a damaged cache entry: rebuilt, not fatal (as stepgen's steps)
 
     stages = (("environment", environment), ("sensing", sensing), ("command", filters), ("actuator", actuators))
     kernels = [p for _, ps in stages for p in ps]
@@ -291,6 +298,9 @@ def _build_group(step_module, n_args: int):
     import sys
 
     from quadsim.loop import native, stepgen
+    from quadsim.loop.numba_cache import heal_unreadable_entries
+
+    heal_unreadable_entries()
 
     names = [f"a{j}" for j in range(n_args - 1)]  # the float arrays, in order, warn left out
     digest = stepgen.dependency_digest([sys.modules[__name__], native],
