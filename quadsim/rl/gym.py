@@ -313,6 +313,13 @@ class QuadsimEnv(gymnasium.Env):
         return (type(self._task) is FaultyHover and all(getattr(cls, name) is getattr(QuadsimEnv, name)
                                                         for name in _LEAN_METHODS))
 
+    def lockstep_modes(self) -> tuple[bool, bool]:
+        """For the vector environment (:mod:`quadsim.rl.vector`): whether its compiled lockstep
+        may take this environment's steps (its ``step`` is this class's), and whether it may
+        end them with :meth:`_stepped_lean` (:meth:`lean`)."""
+        ok = type(self).step is QuadsimEnv.step
+        return ok, ok and self.lean()
+
     def _reward(self) -> float:
         """The step's reward: ``-||p - r||`` [m] on the true state (the task's)."""
         return float(self._task.get_reward(self._physics))

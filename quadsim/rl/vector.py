@@ -80,13 +80,12 @@ class QuadsimVectorEnv(VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ConfigError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         self.envs: list = [make(**kwargs) for _ in range(int(num_envs))]
-        from quadsim.rl.gym import QuadsimEnv
-
         #: Per vehicle: whether the compiled lockstep may take its steps (its ``step`` is
         #: QuadsimEnv's), and whether they end with QuadsimEnv._stepped_lean (nothing it stands
-        #: for is overridden).
-        self._lockstep_ok = [isinstance(env, QuadsimEnv) and type(env).step is QuadsimEnv.step for env in self.envs]
-        self._lean = [ok and env.lean() for ok, env in zip(self._lockstep_ok, self.envs, strict=True)]
+        #: for is overridden): :meth:`quadsim.rl.gym.QuadsimEnv.lockstep_modes`.
+        modes = [env.lockstep_modes() if hasattr(env, "lockstep_modes") else (False, False) for env in self.envs]
+        self._lockstep_ok = [ok for ok, _ in modes]
+        self._lean = [lean for _, lean in modes]
         first = self.envs[0]
         self.num_envs = int(num_envs)
         self.single_observation_space = first.observation_space
