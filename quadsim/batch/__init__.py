@@ -292,7 +292,8 @@ class _Fused:
 def _fly_compiled(rollouts: list) -> list[RolloutResult]:
     """Fly rollouts whose fused steps are one module, none observed, with every stretch between
     two stops (an event, a step starting with a contact, the end, a loss, at most
-    :data:`quadsim.loop.rollout.FUSED_CHUNK` steps) of every flight in one compiled call
+    :data:`quadsim.loop.rollout.FUSED_CHUNK` steps over all the flights of a call, so that Python
+    still sees Ctrl-C as often as in one fused flight) of every flight in one compiled call
     (:func:`quadsim.loop.lockstep.build_fly_group`: each flight's own fused ``fly``, flight after
     flight); Python takes the stops as :meth:`Rollout._fly_fused` takes them."""
     from quadsim.loop import lockstep
@@ -319,10 +320,11 @@ def _fly_compiled(rollouts: list) -> list[RolloutResult]:
     out = np.zeros((nveh, 2), dtype=np.int64)
     flying = list(range(nveh))
     while flying:
+        chunk = max(1, FUSED_CHUNK // len(flying))  # a call stays as short as one fused chunk (Ctrl-C)
         for i in flying:
             v = vehicles[i]
             k0s[i] = v.k
-            k1s[i] = max(v.k, min(v.next_event, v.f.n, v.k + FUSED_CHUNK))
+            k1s[i] = max(v.k, min(v.next_event, v.f.n, v.k + chunk))
         rows = np.array(flying, dtype=np.int64)
         group.fly_group(rows, k0s, k1s, subs, ms, ds, ncons, warns, ptrs, lens, out)
         for i in flying:
