@@ -20,6 +20,7 @@ N = 4
 CONFIGS = {
     "FaultRecovery-v0": dict(time_limit=0.2, onset=(0.02, 0.15)),
     "Hover-v0 mocap": dict(time_limit=0.04, sensors="mocap"),
+    "Track-v0": dict(time_limit=0.05),  # its own reward, observation and info; the effort term
 }
 
 

@@ -253,6 +253,7 @@ class QuadsimEnv(gymnasium.Env):
     def step(self, action):
         if self._needs_reset:
             raise RuntimeError("call reset() before step(), and after an episode ends")
+        self._on_action(action)
         physics, task = self._physics, self._task
         task.before_step(action, physics)  # ValueError for a bad action, before anything moves
         unstable = False
@@ -261,6 +262,11 @@ class QuadsimEnv(gymnasium.Env):
         except PhysicsError:  # a MuJoCo warning (dm_control raises it): the episode is lost
             unstable = True
         return self._stepped(unstable)
+
+    def _on_action(self, action) -> None:
+        """What a subclass notes of the agent's action before the step (nothing here; Track-v0
+        its effort): called by :meth:`step` and by the vector environment's compiled lockstep
+        with the action as given, which the step then checks."""
 
     def _stepped(self, unstable: bool):
         """What :meth:`step` returns once the physics has advanced (``unstable``: a MuJoCo warning

@@ -118,15 +118,14 @@ class TrackEnv(QuadsimEnv):
             self._episode_reference = self.references[int(rng.integers(len(self.references)))]
         return {"reference": self._episode_reference}
 
-    def step(self, action):
-        if not self._needs_reset:  # the action's effort, on what MuJoCo applies (checked by the step)
-            try:
-                u = np.clip(np.asarray(action, dtype=float), self.action_space.low, self.action_space.high)
-                du = (u - self.hover_command) / self._u_max if u.shape == (4,) else np.zeros(4)
-                self._effort = float(np.mean(du**2))
-            except (TypeError, ValueError):
-                self._effort = 0.0  # the step's own check names what is wrong
-        return super().step(action)
+    def _on_action(self, action) -> None:
+        # The action's effort, on what MuJoCo applies (the step checks the action itself).
+        try:
+            u = np.clip(np.asarray(action, dtype=float), self.action_space.low, self.action_space.high)
+            du = (u - self.hover_command) / self._u_max if u.shape == (4,) else np.zeros(4)
+            self._effort = float(np.mean(du**2))
+        except (TypeError, ValueError):
+            self._effort = 0.0  # the step's own check names what is wrong
 
     def _errors(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(e_p, e_v) NED [m], [m/s] of the paper-frame state x (12,) now."""

@@ -41,7 +41,7 @@ Python then ends each one's step with the single environment's functions
 (:meth:`QuadsimEnv._stepped`, or :meth:`QuadsimEnv._stepped_lean`, the same values each
 computed once, where nothing they stand for is overridden); a MuJoCo warning during the call
 makes the step unstable, as dm_control's PhysicsError does. The other vehicles (an event inside
-the step, a subclass's own ``step`` such as Track-v0's) take their environment's own ``step``,
+the step, a subclass's own ``step``) take their environment's own ``step``,
 whose physics is :meth:`~quadsim.rl.env.PlantSteps.step_many` (one ``mujoco.mj_step(model, data,
 n)`` call where nothing acts per physics step, else the cycle in Python). Vehicles are advanced
 one after another, each its whole step, not interleaved per physics step: stepping many MjData
@@ -213,6 +213,8 @@ class QuadsimVectorEnv(VectorEnv):
 
         plants = [self.envs[i]._task.plant_steps for i in members]  # noqa: SLF001
         slots = [ps._slot for ps in plants]  # noqa: SLF001
+        for i in members:
+            self.envs[i]._on_action(a[i])  # noqa: SLF001 - as its step notes it (Track-v0: the effort)
         unstable = lockstep.step_group(slots, [ps.k for ps in plants], n, a[members])
         for j, i in enumerate(members):
             env, ps = self.envs[i], plants[j]
