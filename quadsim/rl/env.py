@@ -186,6 +186,7 @@ class PlantSteps:
         #: The compiled lockstep's arrays of this episode (:meth:`lockstep_slot`), or None: built
         #: again after any observe half run in Python (an event may replace a kernel's buffer).
         self._slot = None
+        self._next_change = math.inf  # the components' next change, while the slot holds
 
     def reset(self, physics: QuadrotorPhysics, rng: np.random.Generator) -> None:
         """Prepare for an episode from the physics' present state (the loop's reset): derived
@@ -224,11 +225,17 @@ class PlantSteps:
         or MuJoCo's step not callable from compiled code here
         (:func:`quadsim.loop.native.fused_unavailable`)."""
         cycle = self._cycle
-        if cycle is None or self._observed != self.k or (self.k + n) * self.h >= cycle.next_change():
+        if cycle is None or self._observed != self.k:
             return None
         if self._slot is None:
+            # Built after the observe half that ran the last events: the components' next
+            # change is then fixed until the next events run (in Python, which drops the slot),
+            # as the loop's fused path takes it from one event to the next.
             self._slot = self._build_slot()
-        return self._slot or None
+            self._next_change = cycle.next_change()
+        if not self._slot or (self.k + n) * self.h >= self._next_change:
+            return None
+        return self._slot
 
     def _build_slot(self):
         """The episode's :class:`~quadsim.loop.lockstep.Slot`, or False if there is none."""
