@@ -17,12 +17,13 @@ group's flights take one of three paths (:data:`PATHS`), all the same bytes as `
 (``tests/test_batch.py``), but ``wall_time``, which in a shared call is the flight's share of
 the call's wall time:
 
-* ``"sequential"`` (:data:`DEFAULT_PATH`): one :meth:`Rollout.run` after another, each on the
-  fused loop (one compiled call from event to event);
-* ``"compiled"``: every flight's stretch up to its next stop (an event, a loss, a step that
-  starts with a contact, the end) in one compiled call for the whole group
+* ``"compiled"`` (:data:`DEFAULT_PATH`): every flight's stretch up to its next stop (an event,
+  a loss, a step that starts with a contact, the end) in one compiled call for the whole group
   (:func:`quadsim.loop.lockstep.build_fly_group`: each flight's own fused ``fly``, flight after
-  flight), Python taking each flight's stops as :meth:`Rollout.run` takes them;
+  flight), Python taking each flight's stops as :meth:`Rollout.run` takes them; a group of one
+  flight flies by :meth:`Rollout.run` (nothing to share);
+* ``"sequential"``: one :meth:`Rollout.run` after another, each on the fused loop (one compiled
+  call from event to event);
 * ``"per-step"``: lockstep at every control step: at step k every vehicle still flying takes its
   compiled step k exactly as :meth:`Rollout.run`'s per-step loop takes it (observe, events if
   one of its components has one due, control), then its ``mujoco.mj_step``, its ``on_step``
@@ -33,8 +34,7 @@ durations batch together. Flights that cannot take the compiled path (a controll
 component without a compiled form) are flown alone by :meth:`Rollout.run`, in their place in
 the results.
 
-What was measured on the 2-core machine (loaded; docs/speed.md), and why the default is the
-plainest path:
+What was measured on the 2-core machine (loaded; docs/speed.md):
 
 * ``mujoco.batch.Batch`` (MuJoCo 4.2): ``Batch.step`` of 16 X-pros on one thread costs what a
   loop of ``mj_step`` over 16 MjData costs, and on two threads more (the cores are shared). It
@@ -46,17 +46,19 @@ plainest path:
   vehicle's data leaves the cache before its next step; and the per-step path returns to
   Python at every step.
 * The compiled group against one flight after another (2 s flights with an inversion at 1 s,
-  5 alternating rounds each, medians, x the floor, load 2.6-3.2): mm-l1 N = 16: 1.28x against
-  1.38x, N = 64: 1.24x against 1.18x; lqr N = 16: 1.00x against 1.08x, N = 64: 1.05x against
-  1.14x, each round spread over +-0.15x or more. A flight's Python is at its events only
-  either way, so one call has little left to save, and no steady difference stands out of the
-  noise. The sequence needs nothing more; the compiled group is one more compile of the step
-  per group module (3-10 s the first time in a cache, then loaded) and sets all N flights'
-  buffers up before the first flies. So the default is the sequence.
+  5 alternating rounds each, medians, x the floor, load 2.6-3.7). In one process each: mm-l1
+  N = 16: 1.28x against 1.38x, N = 64: 1.24x against 1.18x; lqr N = 16: 1.00x against 1.08x,
+  N = 64: 1.05x against 1.14x. In three more processes each (a process's machine code can be
+  faster or slower as a whole, docs/speed.md), N = 64: mm-l1 1.36, 1.14, 1.20x against 1.28,
+  1.43, 1.35x; lqr 1.03, 1.03x against 1.12, 1.15x. The compiled group won 7 of 9, by 5-15 %,
+  though single rounds spread +-0.15x or more. It costs one more compile of the step per group
+  module (3-10 s the first time in a cache, then loaded) and sets all N flights' buffers up
+  before the first flies.
 
-So lockstep is for what needs it (N vehicles per agent step: :mod:`quadsim.rl.vector`, which
-steps its vehicles' physics in one compiled call, :mod:`quadsim.loop.lockstep`); a campaign's
-rows need none, and by default fly one after another in each worker (:data:`CAMPAIGN_BATCH`).
+So lockstep at every step is for what needs it: N vehicles per agent step
+(:mod:`quadsim.rl.vector`, whose physics steps run in one compiled call,
+:mod:`quadsim.loop.lockstep`), or observers of every step. A campaign's rows need no lockstep,
+and by default fly one after another in each worker (:data:`CAMPAIGN_BATCH`).
 """
 
 from __future__ import annotations
@@ -88,7 +90,7 @@ CAMPAIGN_BATCH = 1
 #: returns to Python at every control step (:func:`_fly_group`, which observed flights take).
 PATHS = ("compiled", "sequential", "per-step")
 #: :func:`fly`'s path, chosen by measurement (docs/speed.md, "Batched flights").
-DEFAULT_PATH = "sequential"
+DEFAULT_PATH = "compiled"
 #: The largest batch accepted (a bound on the memory of one call: N flights' records at once).
 MAX_BATCH = 4096
 
@@ -145,7 +147,7 @@ def fly(rollouts: Sequence, on_steps: Sequence | None = None, path: str | None =
     for members in by_step.values():
         fused = [i for i in members if path != "per-step" and observers[i] is None and _fused_ok(rollouts[i])]
         stepped = [i for i in members if i not in fused]
-        if fused and path == "compiled":
+        if len(fused) > 1 and path == "compiled":  # one flight has nothing to share: Rollout.run
             flown = _fly_compiled([rollouts[i] for i in fused])
         else:
             flown = [rollouts[i].run() for i in fused]
