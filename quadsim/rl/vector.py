@@ -29,18 +29,24 @@ environment's ``reset()`` does. ``reset(options={"reset_mask": mask})`` resets o
 of the boolean mask (N,). Infos are Gymnasium's vector infos: each key an array over the
 vehicles with a boolean ``_key`` mask.
 
-**The batched path.** A step checks all N actions first (a ValueError names the vehicle, before
-any physics moves), then steps each vehicle's environment (its own ``step``: a subclass's
-reward and observation are kept). Each advances ``physics_steps_per_step`` physics steps of
-the loop's cycle, and where nothing acts at every physics step (no sensing, command, actuator
-or environment kernel: the default plant with ideal sensors, and model faults such as the
-inversion) and no component's event falls inside the step, those physics steps are one
-``mujoco.mj_step(model, data, n)`` call with the held action instead of n rounds of the cycle
-in Python (:meth:`quadsim.rl.env.PlantSteps.step_many`, which the single and the dm_control
-environments take too). That is the same arithmetic: the cycle would only write the same
-controls again before each ``mj_step``. Vehicles are advanced one after another, not
-interleaved per physics step: stepping many MjData in turn costs MuJoCo itself more, as their
-data leave the cache (:mod:`quadsim.batch`).
+**The compiled lockstep.** A step checks all N actions first (a ValueError names the vehicle,
+before any physics moves). Then every vehicle whose step holds no component's event, and whose
+environment's ``step`` is :class:`~quadsim.rl.gym.QuadsimEnv`'s, is advanced by one compiled
+call for all of them (:mod:`quadsim.loop.lockstep`, one call per combination of plant kernels):
+each vehicle in turn, its action held, ``physics_steps_per_step`` physics steps of the loop's
+cycle in compiled code (environment, sensing, command and actuator kernels, MuJoCo's ``mj_step``
+called from compiled code) and the observe half of the step it ends on, as
+:meth:`quadsim.rl.env.PlantSteps.step_many` and the task's ``after_step`` take them in Python.
+Python then ends each one's step with the single environment's functions
+(:meth:`QuadsimEnv._stepped`, or :meth:`QuadsimEnv._stepped_lean`, the same values each
+computed once, where nothing they stand for is overridden); a MuJoCo warning during the call
+makes the step unstable, as dm_control's PhysicsError does. The other vehicles (an event inside
+the step, a subclass's own ``step``) take their environment's own ``step``,
+whose physics is :meth:`~quadsim.rl.env.PlantSteps.step_many` (one ``mujoco.mj_step(model, data,
+n)`` call where nothing acts per physics step, else the cycle in Python). Vehicles are advanced
+one after another, each its whole step, not interleaved per physics step: stepping many MjData
+in turn costs MuJoCo itself more, as their data leave the cache (:mod:`quadsim.batch`).
+Measured in docs/speed.md ("The vector environment").
 """
 
 from __future__ import annotations
@@ -74,6 +80,12 @@ class QuadsimVectorEnv(VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ConfigError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         self.envs: list = [make(**kwargs) for _ in range(int(num_envs))]
+        #: Per vehicle: whether the compiled lockstep may take its steps (its ``step`` is
+        #: QuadsimEnv's), and whether they end with QuadsimEnv._stepped_lean (nothing it stands
+        #: for is overridden): :meth:`quadsim.rl.gym.QuadsimEnv.lockstep_modes`.
+        modes = [env.lockstep_modes() if hasattr(env, "lockstep_modes") else (False, False) for env in self.envs]
+        self._lockstep_ok = [ok for ok, _ in modes]
+        self._lean = [lean for _, lean in modes]
         first = self.envs[0]
         self.num_envs = int(num_envs)
         self.single_observation_space = first.observation_space
@@ -127,22 +139,91 @@ class QuadsimVectorEnv(VectorEnv):
         if a.shape != (n, 4):
             raise ValueError(f"actions must be the rotor commands of each vehicle, shape ({n}, 4) [V^2]; "
                              f"got shape {a.shape}")
-        for i in range(n):  # every action checked before any vehicle moves
-            if not self._autoreset[i]:
+        stepped = ~self._autoreset
+        # Every action checked before any vehicle moves (all at once when all are numbers, each
+        # vehicle's own check, which names what is wrong, otherwise).
+        if not (a.dtype.kind in "iuf" and np.isfinite(a[stepped]).all()):
+            for i in np.flatnonzero(stepped):
                 try:
                     checked_action(a[i], self._ctrlrange)
                 except ValueError as exc:
                     raise ValueError(f"vehicle {i}: {exc}") from None
-        infos: dict[str, Any] = {}
+        a = a.astype(np.float64)
+        n_phys = self.physics_steps_per_step
+        info_of: list[dict] = [{}] * n
+        groups: dict[int, list[int]] = {}  # the compiled lockstep's vehicles, by generated module
         for i, env in enumerate(self.envs):
             if self._autoreset[i]:
-                self._obs[i], info = env.reset()
+                self._obs[i], info_of[i] = env.reset()
                 self._rewards[i], self._terminations[i], self._truncations[i] = 0.0, False, False
+                continue
+            slot = self._lockstep_slot(i, n_phys)
+            if slot is None:
+                self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info_of[i] = env.step(a[i])
             else:
-                self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info = env.step(a[i])
-            infos = self._add_info(infos, info, i)
+                groups.setdefault(id(slot.module), []).append(i)
+        for members in groups.values():
+            self._step_lockstep(members, a, n_phys, info_of)
+        infos = self._vector_infos(info_of)
         self._autoreset = self._terminations | self._truncations
         return self._obs.copy(), self._rewards.copy(), self._terminations.copy(), self._truncations.copy(), infos
+
+    def _vector_infos(self, info_of: list[dict]) -> dict[str, Any]:
+        """Gymnasium's vector infos of every vehicle's info (``_add_info`` of vehicle 0, 1, ...),
+        built key by key when every info has the same keys in the same order and no nested
+        dict (each key's array and mask made by ``_add_info`` from vehicle 0's value, then each
+        vehicle's value put in its row, as ``_add_info`` puts it); vehicle by vehicle otherwise."""
+        keys = tuple(info_of[0])
+        if any(tuple(info) != keys for info in info_of) or "final_obs" in keys or \
+                any(isinstance(v, dict) for v in info_of[0].values()):
+            infos: dict[str, Any] = {}
+            for i, info in enumerate(info_of):
+                infos = self._add_info(infos, info, i)
+            return infos
+        infos = {}
+        for key in keys:
+            part = self._add_info({}, {key: info_of[0][key]}, 0)
+            array, mask = part[key], part["_" + key]
+            for i in range(1, len(info_of)):
+                array[i] = info_of[i][key]
+            mask[:] = True
+            infos[key], infos["_" + key] = array, mask
+        return infos
+
+    def _lockstep_slot(self, i: int, n: int):
+        """The vehicle's compiled lockstep arrays for its next step, or None: its own
+        ``step`` then (an environment whose ``step`` is not :class:`QuadsimEnv`'s, a
+        dm_control physics that only logs warnings, or a step the Python cycle must take:
+        :meth:`quadsim.rl.env.PlantSteps.lockstep_slot`)."""
+        env = self.envs[i]
+        if not self._lockstep_ok[i] or env._needs_reset:  # noqa: SLF001
+            return None
+        physics = env._physics  # noqa: SLF001
+        if not physics._warnings_cause_exception:  # noqa: SLF001 - dm_control's flag
+            return None
+        return env._task.plant_steps.lockstep_slot(n)  # noqa: SLF001
+
+    def _step_lockstep(self, members: list[int], a: np.ndarray, n: int, info_of: list[dict]) -> None:
+        """The step of vehicles ``members`` (one generated module) in one compiled call
+        (:mod:`quadsim.loop.lockstep`: each one's action held, its physics steps, its
+        observation's measurement and true state), then each one's end of step as its own
+        ``step`` ends it: a MuJoCo warning meanwhile is an unstable step (as dm_control's
+        PhysicsError)."""
+        from quadsim.loop import lockstep
+
+        plants = [self.envs[i]._task.plant_steps for i in members]  # noqa: SLF001
+        slots = [ps._slot for ps in plants]  # noqa: SLF001
+        for i in members:
+            self.envs[i]._on_action(a[i])  # noqa: SLF001 - as its step notes it (Track-v0: the effort)
+        unstable = lockstep.step_group(slots, [ps.k for ps in plants], n, a[members])
+        for j, i in enumerate(members):
+            env, ps = self.envs[i], plants[j]
+            ps.advanced(n)
+            if self._lean[i]:
+                out = env._stepped_lean(bool(unstable[j]), slots[j].xtrue)  # noqa: SLF001
+            else:
+                out = env._stepped(bool(unstable[j]))  # noqa: SLF001
+            self._obs[i], self._rewards[i], self._terminations[i], self._truncations[i], info_of[i] = out
 
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple:
         """Each vehicle's environment's attribute ``name``, called with the arguments if it is
