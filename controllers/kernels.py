@@ -145,6 +145,47 @@ def bounded_update(theta, rate, dt, lo, hi, eps):
     return clip(theta + dt * rate, lo, hi)
 
 
+@njit(inline="always", **JIT)
+def projection_box(lo, hi, eps):
+    """The constants of :func:`bounded_update` for the box [lo, hi], computed by the same
+    expressions: c, h^2, the near-boundary threshold 0.999 (1-eps)^2 h^2, (1-eps)^2 and
+    1 - (1-eps)^2 (so they round as there)."""
+    c = 0.5 * (hi + lo)
+    h = 0.5 * (hi - lo)
+    inner = (1.0 - eps) * (1.0 - eps)
+    hh = h * h
+    return c, hh, 0.999 * inner * hh, inner, 1.0 - inner
+
+
+@njit(inline="always", **JIT)
+def bounded_select(theta, rate, dt, lo, hi, c, hh, thr, inner, omi):
+    """:func:`bounded_update` without branches, bit for bit (the constants from
+    :func:`projection_box`): every candidate is computed and the one the branches would take is
+    selected (``a if cond else b`` of values already computed compiles to a select), so a loop of
+    these vectorises. f is computed even where it is not used; with NaN or inf the conditions are
+    false exactly where the branches' are, and min(f, 1) is only used where f > 0."""
+    d = theta - c
+    dd = d * d
+    f = (dd / hh - inner) / omi
+    take = (rate * d > 0.0) & (dd > thr) & (f > 0.0)
+    f1 = 1.0 if 1.0 < f else f  # min(f, 1.0) as Python's min (the first unless the second is smaller)
+    scaled = rate * (1.0 - f1)
+    r = scaled if take else rate
+    v = theta + dt * r
+    w = hi if v > hi else v
+    return lo if v < lo else w  # clip: NaN passes through
+
+
+@njit(inline="always", **JIT)
+def project(est, rate, dt, lo, hi, eps):
+    """``est[p] = bounded_update(est[p], rate[p], dt, lo, hi, eps)`` for every p of the flat
+    arrays ``est`` and ``rate``, as one branch-free loop (:func:`bounded_select`) that LLVM
+    vectorises (8 estimates a step with AVX-512) without fastmath: the same bits."""
+    c, hh, thr, inner, omi = projection_box(lo, hi, eps)
+    for p in range(est.shape[0]):
+        est[p] = bounded_select(est[p], rate[p], dt, lo, hi, c, hh, thr, inner, omi)
+
+
 # --------------------------------------------------------------------------------------------
 # Baseline LQR
 # --------------------------------------------------------------------------------------------
@@ -207,9 +248,9 @@ def lqr_step(t, x, r, lq, unused):
 
 #: Fields of a PredictorBank's packed buffer: state, constants, scratch.
 BANK_FIELDS = ("xhat", "omega", "theta", "sigma", "sigma_u", "xtilde",
-               "zoh", "gradient", "params", "g", "xnew", "zoh_t", "gradient_t")
+               "zoh", "gradient", "params", "g", "xnew", "zoh_t", "gradient_t", "rate")
 (B_XHAT, B_OMEGA, B_THETA, B_SIGMA, B_SIGMA_U, B_XTILDE,
- B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T, B_GRADIENT_T) = range(len(BANK_FIELDS))
+ B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T, B_GRADIENT_T, B_RATE) = range(len(BANK_FIELDS))
 #: Entries of the bank's ``params`` field.
 #: ``gamma_matched`` is the gain of theta and sigma (command per state unit, command): Gamma u_ref^2
 #: in ctrl units (u_ref = Design.command_unit), so the loop is the same in any command unit.
@@ -227,10 +268,12 @@ def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
     g (M, 4), xnew (12,): scratch;
     zoh_t (24, 12) = zoh transposed (exact copies of its entries), read as one contiguous vector
     by :func:`advance`: column k of zoh is 12 adjacent numbers, so the 12 rows' sums run side by side;
-    gradient_t (12, 12) = gradient transposed, the same for :func:`adapt`.
+    gradient_t (12, 12) = gradient transposed, the same for :func:`adapt`;
+    rate (64 m,): scratch, the adaptation rates of omega, theta, sigma and sigma_u (in that order,
+    each as its field is laid out) for :func:`adapt`'s projection loops.
     """
     shapes = [(m, 12), (m, 4), (m, 4, 12), (m, 4), (m, 8), (m, 12),
-              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,), (24, 12), (12, 12)]
+              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,), (24, 12), (12, 12), (64 * m,)]
     return dict(zip(BANK_FIELDS, shapes))
 
 
@@ -252,24 +295,30 @@ def prediction_error(x, xhat, xtilde):
 
 
 @njit(**JIT)
-def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient_t, params, g):
-    """One Euler step of the adaptation laws, Eq. (15)/(24), projected and clipped:
+def adapt(x, v_prev, b):
+    """One Euler step of the adaptation laws of the bank ``b``, Eq. (15)/(24), projected and clipped:
 
         omega_i   += dt Gamma Proj(omega_i,   -(B^T P xtilde_i) * v_i)     (diagonal omega)
         theta_i   += dt Gamma_m Proj(theta_i, -(B^T P xtilde_i) x^T)
         sigma_i   += dt Gamma_m Proj(sigma_i, -(B^T P xtilde_i))
         sigma_u_i += dt Gamma Proj(sigma_u_i, -(B_u^T P xtilde_i))
 
-    from the current xtilde and the inputs v_prev (M, 4) that drove the predictors to it; ``g``
-    receives B^T P xtilde_i. ``gradient_t`` is the bank's ``gradient_t`` field as one flat vector
-    (12*12,): [B^T P; B_u^T P] transposed. Gamma_m = Gamma u_ref^2 (``gamma_matched``; Gamma itself when the
-    commands are in design units, u_ref = 1).
+    from the bank's current xtilde and the inputs v_prev (M, 4) that drove the predictors to it;
+    the bank's ``g`` receives B^T P xtilde_i. Gamma_m = Gamma u_ref^2 (``gamma_matched``; Gamma
+    itself when the commands are in design units, u_ref = 1).
+
+    First every rate, into the bank's ``rate`` scratch (laid out as the four estimate fields),
+    then each field's projected updates as one flat loop (:func:`project`), which LLVM
+    vectorises: every estimate gets exactly :func:`bounded_update` of its own rate, so the bits
+    are those of the update done estimate by estimate (a test checks that, with inf and NaN).
     """
+    xtilde, g, params = field_mat(b, B_XTILDE, 12), field_mat(b, B_G, 4), field_vec(b, B_PARAMS)
+    gradient_t, rate = field_vec(b, B_GRADIENT_T), field_vec(b, B_RATE)
     gam, dt, eps = params[BP_GAMMA], params[BP_DT], params[BP_EPS]
     gam_m = params[BP_GAMMA_MATCHED]
-    w_lo, w_hi = params[BP_OMEGA_LO], params[BP_OMEGA_HI]
-    th, sg, su = params[BP_THETA], params[BP_SIGMA], params[BP_SIGMA_U]
-    for i in range(xtilde.shape[0]):
+    m = xtilde.shape[0]
+    rw, rt, rs, ru = rate[: 4 * m], rate[4 * m : 52 * m], rate[52 * m : 56 * m], rate[56 * m : 64 * m]
+    for i in range(m):
         # The 12 gradient rows side by side (columns12: each sum in its own order, as before).
         g0, g1, g2, g3, s0, s1, s2, s3, s4, s5, s6, s7 = columns12(gradient_t, 0, xtilde, i, 12)
         g[i, 0] = g0
@@ -279,18 +328,25 @@ def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient_t, params, g
         for j in range(4):
             ng = -gam * g[i, j]
             ngm = -gam_m * g[i, j]
-            omega[i, j] = bounded_update(omega[i, j], ng * v_prev[i, j], dt, w_lo, w_hi, eps)
+            rw[4 * i + j] = ng * v_prev[i, j]
+            o = 12 * (4 * i + j)
             for k in range(12):
-                theta[i, j, k] = bounded_update(theta[i, j, k], ngm * x[k], dt, -th, th, eps)
-            sigma[i, j] = bounded_update(sigma[i, j], ngm, dt, -sg, sg, eps)
-        sigma_u[i, 0] = bounded_update(sigma_u[i, 0], -gam * s0, dt, -su, su, eps)
-        sigma_u[i, 1] = bounded_update(sigma_u[i, 1], -gam * s1, dt, -su, su, eps)
-        sigma_u[i, 2] = bounded_update(sigma_u[i, 2], -gam * s2, dt, -su, su, eps)
-        sigma_u[i, 3] = bounded_update(sigma_u[i, 3], -gam * s3, dt, -su, su, eps)
-        sigma_u[i, 4] = bounded_update(sigma_u[i, 4], -gam * s4, dt, -su, su, eps)
-        sigma_u[i, 5] = bounded_update(sigma_u[i, 5], -gam * s5, dt, -su, su, eps)
-        sigma_u[i, 6] = bounded_update(sigma_u[i, 6], -gam * s6, dt, -su, su, eps)
-        sigma_u[i, 7] = bounded_update(sigma_u[i, 7], -gam * s7, dt, -su, su, eps)
+                rt[o + k] = ngm * x[k]
+            rs[4 * i + j] = ngm
+        o = 8 * i
+        ru[o] = -gam * s0
+        ru[o + 1] = -gam * s1
+        ru[o + 2] = -gam * s2
+        ru[o + 3] = -gam * s3
+        ru[o + 4] = -gam * s4
+        ru[o + 5] = -gam * s5
+        ru[o + 6] = -gam * s6
+        ru[o + 7] = -gam * s7
+    th, sg, su = params[BP_THETA], params[BP_SIGMA], params[BP_SIGMA_U]
+    project(field_vec(b, B_OMEGA), rw, dt, params[BP_OMEGA_LO], params[BP_OMEGA_HI], eps)
+    project(field_vec(b, B_THETA), rt, dt, -th, th, eps)
+    project(field_vec(b, B_SIGMA), rs, dt, -sg, sg, eps)
+    project(field_vec(b, B_SIGMA_U), ru, dt, -su, su, eps)
 
 
 @njit(**JIT)
@@ -389,8 +445,7 @@ def bank_error(x, b):
 
 @njit(**JIT)
 def bank_adapt(x, v_prev, b):
-    _, omega, theta, sigma, sigma_u, xtilde, _, _, params, g, _ = bank_views(b)
-    adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, field_vec(b, B_GRADIENT_T), params, g)
+    adapt(x, v_prev, b)
 
 
 @njit(**JIT)
@@ -547,7 +602,7 @@ def adaptive_command(t, x, r, b, c):
     m = u.shape[0]
 
     prediction_error(x, xhat, xtilde)
-    adapt(x, v, xtilde, omega, theta, sigma, sigma_u, field_vec(b, B_GRADIENT_T), bparams, g)
+    adapt(x, v, b)
     if m > 1:
         switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u)
     a = int(mode[M_ACTIVE])

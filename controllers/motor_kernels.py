@@ -153,7 +153,7 @@ def motor_adaptive_command(t, x, r, b, c):
     prediction_error(x, xhat, xtilde)
     if m > 1 and mot[MT_DETECT] != 0.0:
         one_step_residuals(x, xprev, vm, zoh, resid)  # before adapt: vm is still last step's
-    adapt(x, vm, xtilde, omega, theta, sigma, sigma_u, field_vec(b, B_GRADIENT_T), bparams, g)  # vm drove the predictors
+    adapt(x, vm, b)  # vm drove the predictors
     if m > 1:
         errors = resid if mot[MT_DETECT] != 0.0 else xtilde
         switch(t, x, errors, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u)
