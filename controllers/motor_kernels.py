@@ -54,7 +54,6 @@ from __future__ import annotations
 from numba import njit
 
 from quadsim.controllers.kernels import (
-    B_GRADIENT_T,
     B_ZOH_T,
     CP_DT,
     M_ACTIVE,
