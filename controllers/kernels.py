@@ -27,9 +27,18 @@ with named arrays. Write into those attributes (``bank.xhat[i] = x``); never reb
 
 Products by the constant matrices of the predictor and the adaptation (``zoh``, ``gradient``) read
 their transposed copies (``zoh_t``, ``gradient_t``, exact copies filled at design time), so the 12
-row sums of a product run side by side as independent chains (:func:`columns12`). Each sum still
-starts at 0.0 and adds its terms in the order k = 0, 1, ..., so the bits are those of the plain
-row-by-row loop.
+row sums of a product run side by side as independent chains (:func:`columns12`), for the
+predictor in vector lanes (:func:`hold_lanes`). Each sum still starts at 0.0 and adds its terms in
+the order k = 0, 1, ..., so the bits are those of the plain row-by-row loop.
+
+Vectorising without fastmath. numba runs LLVM's loop vectoriser but not its SLP (straight-line)
+vectoriser, and LLVM fully unrolls short constant loops before the loop vectoriser sees them, so
+hand-unrolled or 12-long loops stay scalar. The kernels that vectorise are written as loops LLVM
+keeps: the projected updates as one branch-free loop per estimate field (:func:`project`), the
+predictor's rows as a 16-lane loop around its sums (:func:`hold_lanes`). Vector lanes do the same
+IEEE operations in the same order as the scalar code, so the results are the same to the bit; only
+a NaN's sign or payload, which follows the order the compiler puts an operation's operands in, may
+differ (no result depends on it: a non-finite state ends a flight).
 
 Compilation: ``cache=True`` keeps the machine code under ``__pycache__``; the first call in a fresh
 checkout compiles (see the README for how long), later processes load it. A cached kernel calls
@@ -246,6 +255,10 @@ def lqr_step(t, x, r, lq, unused):
 # Predictor bank: Eqs. (14)-(15) / (23)-(24) for M models at once
 # --------------------------------------------------------------------------------------------
 
+#: Width of the predictor's padded rows (``zoh_t``, ``xnew``): 12 states and 4 zeros, so its
+#: loop over the rows has a trip count that is a whole number of vectors (2 x 8 doubles).
+LANES = 16
+
 #: Fields of a PredictorBank's packed buffer: state, constants, scratch.
 BANK_FIELDS = ("xhat", "omega", "theta", "sigma", "sigma_u", "xtilde",
                "zoh", "gradient", "params", "g", "xnew", "zoh_t", "gradient_t", "rate")
@@ -265,15 +278,16 @@ def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
 
     zoh (12, 24) = [Phi | Gamma_d B | Gamma_d B_u], the predictor's zero-order hold over dt;
     gradient (12, 12) = [B^T P; B_u^T P], the rows that turn xtilde into the adaptation gradients;
-    g (M, 4), xnew (12,): scratch;
-    zoh_t (24, 12) = zoh transposed (exact copies of its entries), read as one contiguous vector
-    by :func:`advance`: column k of zoh is 12 adjacent numbers, so the 12 rows' sums run side by side;
+    g (M, 4): scratch; xnew (LANES,): scratch, the new predictor state of one model;
+    zoh_t (24, LANES) = zoh transposed (exact copies of its entries) in its first 12 columns and
+    zeros in the rest, read as one contiguous vector by :func:`advance`: column k of zoh is 12
+    adjacent numbers (padded to LANES), so the 12 rows' sums run side by side, in vector lanes;
     gradient_t (12, 12) = gradient transposed, the same for :func:`adapt`;
     rate (64 m,): scratch, the adaptation rates of omega, theta, sigma and sigma_u (in that order,
     each as its field is laid out) for :func:`adapt`'s projection loops.
     """
     shapes = [(m, 12), (m, 4), (m, 4, 12), (m, 4), (m, 8), (m, 12),
-              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,), (24, 12), (12, 12), (64 * m,)]
+              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (LANES,), (24, LANES), (12, 12), (64 * m,)]
     return dict(zip(BANK_FIELDS, shapes))
 
 
@@ -361,17 +375,17 @@ def matched(x, theta, sigma, out):
 
 
 @njit(**JIT)
-def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh_t, drive):
+def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh_t, drive, xnew):
     """Advance every predictor by dt, Eq. (14)/(23) under a zero-order hold (exact for A_m):
 
         xhat_i <- Phi xhat_i + Gamma_d B (omega_i v_i + theta_i x + sigma_i) + Gamma_d B_u sigma_u_i
 
     with Phi = exp(A_m dt), Gamma_d = int_0^dt exp(A_m s) ds (``zoh`` = [Phi | Gamma_d B |
-    Gamma_d B_u], passed as its transpose ``zoh_t``, flat), using the estimates just adapted;
-    ``drive`` (M, 4) is scratch.
+    Gamma_d B_u], passed as its padded transpose ``zoh_t``, flat), using the estimates just
+    adapted; ``drive`` (M, 4) and ``xnew`` (LANES,) are scratch.
     """
     matched(x, theta, sigma, drive)
-    advance(v, xhat, omega, sigma_u, zoh_t, drive)
+    advance(v, xhat, omega, sigma_u, zoh_t, drive, xnew)
 
 
 @njit(inline="always", **JIT)
@@ -399,30 +413,40 @@ def columns12(t, row0, vec, i, n):
     return a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11
 
 
+@njit(inline="always", **JIT)
+def hold_lanes(zt, xh, dr, su, out):
+    """out[j] = (Phi xh)_j + (Gamma_d B dr)_j + (Gamma_d B_u su)_j for the LANES rows j of the
+    padded ``zoh_t`` (flat, (24, LANES)): each of the three sums starts at 0.0 and adds its terms
+    in the order k = 0, 1, ..., then they are added left to right, as a row-by-row product does.
+    The loop over j is the inner one (the sums over k are unrolled into it), with a constant trip
+    count too long for LLVM to unroll: its loop vectoriser then runs the rows in vector lanes
+    (numba leaves the straight-line SLP vectoriser off). Rows 12.. are padding (zeros times the
+    state: not used)."""
+    for j in range(LANES):
+        a = 0.0
+        for k in range(12):
+            a += zt[LANES * k + j] * xh[k]
+        bb = 0.0
+        for k in range(4):
+            bb += zt[LANES * (12 + k) + j] * dr[k]
+        c = 0.0
+        for k in range(8):
+            c += zt[LANES * (16 + k) + j] * su[k]
+        out[j] = a + bb + c
+
+
 @njit(**JIT)
-def advance(v, xhat, omega, sigma_u, zoh_t, drive):
+def advance(v, xhat, omega, sigma_u, zoh_t, drive, xnew):
     """:func:`predict` with ``drive`` (M, 4) already holding theta_i x + sigma_i (:func:`matched`);
-    ``drive`` is overwritten. ``zoh_t`` is the bank's ``zoh_t`` field as one flat vector (24*12,)."""
+    ``drive`` is overwritten. ``zoh_t`` is the bank's ``zoh_t`` field as one flat vector
+    (24*LANES,), ``xnew`` its scratch (LANES,): each model's new state is summed there
+    (:func:`hold_lanes`), then copied into xhat."""
     for i in range(xhat.shape[0]):
         for j in range(4):
             drive[i, j] = omega[i, j] * v[i, j] + drive[i, j]
-        # Row j of xhat_new is (Phi xhat)_j + (Gamma_d B drive)_j + (Gamma_d B_u sigma_u)_j, each
-        # of the three summed over its own k in order from 0.0, then added left to right.
-        a = columns12(zoh_t, 0, xhat, i, 12)
-        b = columns12(zoh_t, 12, drive, i, 4)
-        c = columns12(zoh_t, 16, sigma_u, i, 8)
-        xhat[i, 0] = a[0] + b[0] + c[0]
-        xhat[i, 1] = a[1] + b[1] + c[1]
-        xhat[i, 2] = a[2] + b[2] + c[2]
-        xhat[i, 3] = a[3] + b[3] + c[3]
-        xhat[i, 4] = a[4] + b[4] + c[4]
-        xhat[i, 5] = a[5] + b[5] + c[5]
-        xhat[i, 6] = a[6] + b[6] + c[6]
-        xhat[i, 7] = a[7] + b[7] + c[7]
-        xhat[i, 8] = a[8] + b[8] + c[8]
-        xhat[i, 9] = a[9] + b[9] + c[9]
-        xhat[i, 10] = a[10] + b[10] + c[10]
-        xhat[i, 11] = a[11] + b[11] + c[11]
+        hold_lanes(zoh_t, xhat[i], drive[i], sigma_u[i], xnew)
+        for j in range(12):
+            xhat[i, j] = xnew[j]
 
 
 @njit(**JIT)
@@ -457,8 +481,8 @@ def bank_matched(x, b, out):
 
 @njit(**JIT)
 def bank_predict(x, v, b):
-    xhat, omega, theta, sigma, sigma_u, _, _, _, _, g, _ = bank_views(b)
-    predict(x, v, xhat, omega, theta, sigma, sigma_u, field_vec(b, B_ZOH_T), g)
+    xhat, omega, theta, sigma, sigma_u, _, _, _, _, g, xnew = bank_views(b)
+    predict(x, v, xhat, omega, theta, sigma, sigma_u, field_vec(b, B_ZOH_T), g, xnew)
 
 
 @njit(**JIT)
@@ -619,7 +643,7 @@ def adaptive_command(t, x, r, b, c):
             v[i, j] = s - base[j]
             if i != a:
                 u[i, j] = v[i, j]  # inactive filters follow their applied input
-    advance(v, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g)
+    advance(v, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g, xnew)
     return cmd
 
 

@@ -179,7 +179,7 @@ def motor_adaptive_command(t, x, r, b, c):
             vm[i, j] = sm + mot[MT_Y + j] * yaw - base[j]
             if i != a:
                 u[i, j] = v[i, j]  # inactive filters follow their commanded input
-    advance(vm, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g)
+    advance(vm, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g, xnew)
     for j in range(12):
         xprev[j] = x[j]
     return cmd

@@ -1,14 +1,14 @@
 #!/bin/bash
 # A/B of the physics-off step: base = the kernel files at $1 (a commit), new = the working tree.
-# Usage: tools/ab.sh COMMIT case...   (alternates 4 base and 4 new processes: the step's cost is
-# bimodal per process, docs/speed.md, so one process each says little)
+# Usage: [ROUNDS=N] tools/ab.sh COMMIT case...   (alternates N (default 4) base and N new processes:
+# the step's cost is bimodal per process, docs/speed.md, so one process each says little)
 # It overwrites the three kernel files with COMMIT's for the base runs and puts the working
 # tree's back after each; do not edit them (or run tests) while it runs.
 cd "$(dirname "$0")/.." || exit 1
 base=$1; shift
 files="controllers/kernels.py controllers/motor_kernels.py controllers/predictor.py"
 mkdir -p /tmp/kern_ab && cp $files /tmp/kern_ab/
-for round in 1 2 3 4; do
+for round in $(seq ${ROUNDS:-4}); do
   git show $base:controllers/kernels.py > controllers/kernels.py
   git show $base:controllers/motor_kernels.py > controllers/motor_kernels.py
   git show $base:controllers/predictor.py > controllers/predictor.py
