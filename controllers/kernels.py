@@ -27,9 +27,9 @@ with named arrays. Write into those attributes (``bank.xhat[i] = x``); never reb
 
 Products by the constant matrices of the predictor and the adaptation (``zoh``, ``gradient``) read
 their transposed copies (``zoh_t``, ``gradient_t``, exact copies filled at design time), so the 12
-row sums of a product run side by side as independent chains (:func:`columns12`), for the
-predictor in vector lanes (:func:`hold_lanes`). Each sum still starts at 0.0 and adds its terms in
-the order k = 0, 1, ..., so the bits are those of the plain row-by-row loop.
+row sums of a product run side by side in vector lanes (:func:`hold_lanes`,
+:func:`gradient_lanes`; the copies padded to 16 columns with zeros). Each sum still starts at 0.0
+and adds its terms in the order k = 0, 1, ..., so the bits are those of the plain row-by-row loop.
 
 Vectorising without fastmath. numba runs LLVM's loop vectoriser but not its SLP (straight-line)
 vectoriser, and LLVM fully unrolls short constant loops before the loop vectoriser sees them, so
@@ -282,12 +282,12 @@ def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
     zoh_t (24, LANES) = zoh transposed (exact copies of its entries) in its first 12 columns and
     zeros in the rest, read as one contiguous vector by :func:`advance`: column k of zoh is 12
     adjacent numbers (padded to LANES), so the 12 rows' sums run side by side, in vector lanes;
-    gradient_t (12, 12) = gradient transposed, the same for :func:`adapt`;
+    gradient_t (12, LANES) = gradient transposed and padded, the same for :func:`adapt`;
     rate (64 m,): scratch, the adaptation rates of omega, theta, sigma and sigma_u (in that order,
     each as its field is laid out) for :func:`adapt`'s projection loops.
     """
     shapes = [(m, 12), (m, 4), (m, 4, 12), (m, 4), (m, 8), (m, 12),
-              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (LANES,), (24, LANES), (12, 12), (64 * m,)]
+              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (LANES,), (24, LANES), (12, LANES), (64 * m,)]
     return dict(zip(BANK_FIELDS, shapes))
 
 
@@ -306,6 +306,18 @@ def prediction_error(x, xhat, xtilde):
     for i in range(xhat.shape[0]):
         for j in range(12):
             xtilde[i, j] = xhat[i, j] - x[j]
+
+
+@njit(inline="always", **JIT)
+def gradient_lanes(gt, xt, out):
+    """out[j] = sum_k gradient[j, k] xt[k] for the LANES rows j of the padded ``gradient_t`` (flat,
+    (12, LANES)): [B^T P; B_u^T P] xt in rows 0..11, each sum from 0.0 in the order k = 0, 1, ...
+    (as :func:`hold_lanes`, vectorised over j; rows 12.. are padding)."""
+    for j in range(LANES):
+        a = 0.0
+        for k in range(12):
+            a += gt[LANES * k + j] * xt[k]
+        out[j] = a
 
 
 @njit(**JIT)
@@ -327,18 +339,20 @@ def adapt(x, v_prev, b):
     are those of the update done estimate by estimate (a test checks that, with inf and NaN).
     """
     xtilde, g, params = field_mat(b, B_XTILDE, 12), field_mat(b, B_G, 4), field_vec(b, B_PARAMS)
-    gradient_t, rate = field_vec(b, B_GRADIENT_T), field_vec(b, B_RATE)
+    gradient_t, rate, lanes = field_vec(b, B_GRADIENT_T), field_vec(b, B_RATE), field_vec(b, B_XNEW)
     gam, dt, eps = params[BP_GAMMA], params[BP_DT], params[BP_EPS]
     gam_m = params[BP_GAMMA_MATCHED]
     m = xtilde.shape[0]
     rw, rt, rs, ru = rate[: 4 * m], rate[4 * m : 52 * m], rate[52 * m : 56 * m], rate[56 * m : 64 * m]
     for i in range(m):
-        # The 12 gradient rows side by side (columns12: each sum in its own order, as before).
-        g0, g1, g2, g3, s0, s1, s2, s3, s4, s5, s6, s7 = columns12(gradient_t, 0, xtilde, i, 12)
-        g[i, 0] = g0
-        g[i, 1] = g1
-        g[i, 2] = g2
-        g[i, 3] = g3
+        # The 12 gradient rows in vector lanes (gradient_lanes: each sum in its own order, as before).
+        gradient_lanes(gradient_t, xtilde[i], lanes)
+        g[i, 0] = lanes[0]
+        g[i, 1] = lanes[1]
+        g[i, 2] = lanes[2]
+        g[i, 3] = lanes[3]
+        s0, s1, s2, s3, s4, s5, s6, s7 = (lanes[4], lanes[5], lanes[6], lanes[7], lanes[8], lanes[9],
+                                          lanes[10], lanes[11])
         for j in range(4):
             ng = -gam * g[i, j]
             ngm = -gam_m * g[i, j]
@@ -386,31 +400,6 @@ def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh_t, drive, xnew):
     """
     matched(x, theta, sigma, drive)
     advance(v, xhat, omega, sigma_u, zoh_t, drive, xnew)
-
-
-@njit(inline="always", **JIT)
-def columns12(t, row0, vec, i, n):
-    """The 12 sums sum_k t[row0 + k, j] * vec[i, k] over k = 0 .. n-1 (j = 0 .. 11), for the
-    flat (rows, 12) matrix t (the transpose of a 12-row matrix). Each sum starts at 0.0 and adds
-    its terms in the order k = 0, 1, ..., as a row-by-row product does, so the bits are the same;
-    the 12 sums are independent chains side by side (one chain at a time waits ~4 cycles an add)."""
-    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = a10 = a11 = 0.0
-    for k in range(n):
-        xk = vec[i, k]
-        o = 12 * (row0 + k)
-        a0 += t[o] * xk
-        a1 += t[o + 1] * xk
-        a2 += t[o + 2] * xk
-        a3 += t[o + 3] * xk
-        a4 += t[o + 4] * xk
-        a5 += t[o + 5] * xk
-        a6 += t[o + 6] * xk
-        a7 += t[o + 7] * xk
-        a8 += t[o + 8] * xk
-        a9 += t[o + 9] * xk
-        a10 += t[o + 10] * xk
-        a11 += t[o + 11] * xk
-    return a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11
 
 
 @njit(inline="always", **JIT)

@@ -79,7 +79,7 @@ class PredictorBank:
         f["gradient"][:] = np.vstack([(d.p @ d.b).T, (d.p @ d.b_u).T])  # [B^T P; B_u^T P]
         f["zoh_t"][:, :12] = f["zoh"].T  # the same numbers, column k of zoh contiguous (kernels.advance);
         # its last LANES - 12 columns stay zero (padding: the predictor's rows in whole vectors)
-        f["gradient_t"][:] = f["gradient"].T  # the same, for kernels.adapt
+        f["gradient_t"][:, :12] = f["gradient"].T  # the same, for kernels.adapt
         # Gamma and the boxes are stated per design unit (u_ref ctrl units, Design.command_unit): theta
         # and sigma, in ctrl units, get Gamma u_ref^2 and boxes u_ref times theirs; omega and sigma_u
         # are unit-free. u_ref = 1 (the X-pro) leaves every number as given.
