@@ -56,6 +56,7 @@ from numba import njit
 from quadsim.controllers.kernels import (
     B_ZOH_T,
     CP_DT,
+    LANES,
     M_ACTIVE,
     active_law,
     adapt,
@@ -114,7 +115,7 @@ def internal_motor(cmd, mot, dt):
 
 
 @njit(**JIT)
-def one_step_residuals(x, xprev, vm, zoh, resid):
+def one_step_residuals(x, xprev, vm, zoh_t, lanes, resid):
     """The switching detector's errors (``detector = "residual"``): for every model i the one-step
     prediction error from the *measured* previous state with the model's hypothesis alone
     (priors omega = 1, theta = sigma = sigma_u = 0),
@@ -123,14 +124,26 @@ def one_step_residuals(x, xprev, vm, zoh, resid):
 
     so each model is judged by how well its input map beta_i explains the last step's motion, with
     neither the memory of its own predictor (whose slow modes keep a wrong model's error for
-    seconds) nor estimates it adapted while its hypothesis was false."""
+    seconds) nor estimates it adapted while its hypothesis was false.
+
+    Row j is x_j, minus zoh[j, k] x_{k-1, k} for k = 0..11, then minus zoh[j, 12 + k] vm_i,k for
+    k = 0..3, in that order. The first part is the same for every model, so it is done once
+    (in vector lanes, from the bank's padded ``zoh_t`` and its ``xnew`` scratch ``lanes``); each
+    model then goes on from it: the same operations in the same order as row by row per model."""
+    for j in range(12):
+        lanes[j] = x[j]
+    for j in range(12, LANES):
+        lanes[j] = 0.0
+    for j in range(LANES):
+        s = lanes[j]
+        for k in range(12):
+            s -= zoh_t[LANES * k + j] * xprev[k]
+        lanes[j] = s
     for i in range(vm.shape[0]):
         for j in range(12):
-            s = x[j]
-            for k in range(12):
-                s -= zoh[j, k] * xprev[k]
+            s = lanes[j]
             for k in range(4):
-                s -= zoh[j, 12 + k] * vm[i, k]
+                s -= zoh_t[LANES * (12 + k) + j] * vm[i, k]
             resid[i, j] = s
 
 
@@ -151,7 +164,7 @@ def motor_adaptive_command(t, x, r, b, c):
 
     prediction_error(x, xhat, xtilde)
     if m > 1 and mot[MT_DETECT] != 0.0:
-        one_step_residuals(x, xprev, vm, zoh, resid)  # before adapt: vm is still last step's
+        one_step_residuals(x, xprev, vm, field_vec(b, B_ZOH_T), xnew, resid)  # before adapt: vm is still last step's
     adapt(x, vm, b)  # vm drove the predictors
     if m > 1:
         errors = resid if mot[MT_DETECT] != 0.0 else xtilde

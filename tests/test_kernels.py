@@ -355,6 +355,36 @@ def test_vectorised_adaptation_is_bounded_update_estimate_by_estimate(design):
     assert layer > 50
 
 
+def test_one_step_residuals_are_the_row_by_row_differences(design):
+    """The motor controller's switching residuals r_i = x - Phi x_prev - Gamma_d B vm_i share the
+    Phi part between models and run it in vector lanes; each row must still be x_j minus the
+    terms zoh[j, k] x_prev,k (k = 0..11) and then zoh[j, 12 + k] vm_i,k (k = 0..3), subtracted
+    one by one in that order, bit for bit (inf and NaN included)."""
+    from quadsim.controllers import motor_kernels
+
+    rng = np.random.default_rng(32)
+    m = 5
+    bank = PredictorBank(design, m, 1000.0, AdaptationBounds())
+    zoh, zoh_t = bank.packed.views["zoh"], bank.packed.views["zoh_t"]
+    for trial in range(3):
+        x, xprev = rng.normal(size=12) * 0.3, rng.normal(size=12) * 0.3
+        vm = rng.normal(size=(m, 4)) * 20.0
+        if trial == 2:
+            xprev[5], vm[3, 1], x[2] = np.inf, np.nan, -np.inf
+        resid = np.empty((m, 12))
+        motor_kernels.one_step_residuals(x, xprev, vm, zoh_t.ravel(), np.empty(kernels.LANES), resid)
+        for i in range(m):
+            expected = []
+            for j in range(12):
+                r = float(x[j])
+                for k in range(12):
+                    r -= float(zoh[j, k]) * float(xprev[k])
+                for k in range(4):
+                    r -= float(zoh[j, 12 + k]) * float(vm[i, k])
+                expected.append(r)
+            assert _same_bits(resid[i], expected), (trial, i)
+
+
 def test_zero_prediction_error_does_not_adapt(design):
     """x = xhat gives xtilde = 0 and B^T P xtilde = 0: every estimate keeps its value exactly."""
     rng = np.random.default_rng(24)
