@@ -6,6 +6,7 @@
 # tree's back after each; do not edit them (or run tests) while it runs.
 cd "$(dirname "$0")/.." || exit 1
 base=$1; shift
+git rev-parse --verify --quiet "$base^{commit}" > /dev/null || { echo "ab.sh: $base is not a commit" >&2; exit 2; }
 files="controllers/kernels.py controllers/motor_kernels.py controllers/predictor.py"
 mkdir -p /tmp/kern_ab && cp $files /tmp/kern_ab/
 for round in $(seq ${ROUNDS:-4}); do
