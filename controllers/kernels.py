@@ -189,7 +189,7 @@ def bounded_select(theta, rate, dt, lo, hi, c, hh, thr, inner, omi):
 def project(est, rate, dt, lo, hi, eps):
     """``est[p] = bounded_update(est[p], rate[p], dt, lo, hi, eps)`` for every p of the flat
     arrays ``est`` and ``rate``, as one branch-free loop (:func:`bounded_select`) that LLVM
-    vectorises (8 estimates a step with AVX-512) without fastmath: the same bits."""
+    vectorises (8 estimates at a time with AVX-512, 4 with AVX2) without fastmath: the same bits."""
     c, hh, thr, inner, omi = projection_box(lo, hi, eps)
     for p in range(est.shape[0]):
         est[p] = bounded_select(est[p], rate[p], dt, lo, hi, c, hh, thr, inner, omi)
