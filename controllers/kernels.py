@@ -27,9 +27,18 @@ with named arrays. Write into those attributes (``bank.xhat[i] = x``); never reb
 
 Products by the constant matrices of the predictor and the adaptation (``zoh``, ``gradient``) read
 their transposed copies (``zoh_t``, ``gradient_t``, exact copies filled at design time), so the 12
-row sums of a product run side by side as independent chains (:func:`columns12`). Each sum still
-starts at 0.0 and adds its terms in the order k = 0, 1, ..., so the bits are those of the plain
-row-by-row loop.
+row sums of a product run side by side in vector lanes (:func:`hold_lanes`,
+:func:`gradient_lanes`; the copies padded to 16 columns with zeros). Each sum still starts at 0.0
+and adds its terms in the order k = 0, 1, ..., so the bits are those of the plain row-by-row loop.
+
+Vectorising without fastmath. numba runs LLVM's loop vectoriser but not its SLP (straight-line)
+vectoriser, and LLVM fully unrolls short constant loops before the loop vectoriser sees them, so
+hand-unrolled or 12-long loops stay scalar. The kernels that vectorise are written as loops LLVM
+keeps: the projected updates as one branch-free loop per estimate field (:func:`project`), the
+predictor's rows as a 16-lane loop around its sums (:func:`hold_lanes`). Vector lanes do the same
+IEEE operations in the same order as the scalar code, so the results are the same to the bit; only
+a NaN's sign or payload, which follows the order the compiler puts an operation's operands in, may
+differ (no result depends on it: a non-finite state ends a flight).
 
 Compilation: ``cache=True`` keeps the machine code under ``__pycache__``; the first call in a fresh
 checkout compiles (see the README for how long), later processes load it. A cached kernel calls
@@ -145,6 +154,47 @@ def bounded_update(theta, rate, dt, lo, hi, eps):
     return clip(theta + dt * rate, lo, hi)
 
 
+@njit(inline="always", **JIT)
+def projection_box(lo, hi, eps):
+    """The constants of :func:`bounded_update` for the box [lo, hi], computed by the same
+    expressions: c, h^2, the near-boundary threshold 0.999 (1-eps)^2 h^2, (1-eps)^2 and
+    1 - (1-eps)^2 (so they round as there)."""
+    c = 0.5 * (hi + lo)
+    h = 0.5 * (hi - lo)
+    inner = (1.0 - eps) * (1.0 - eps)
+    hh = h * h
+    return c, hh, 0.999 * inner * hh, inner, 1.0 - inner
+
+
+@njit(inline="always", **JIT)
+def bounded_select(theta, rate, dt, lo, hi, c, hh, thr, inner, omi):
+    """:func:`bounded_update` without branches, bit for bit (the constants from
+    :func:`projection_box`): every candidate is computed and the one the branches would take is
+    selected (``a if cond else b`` of values already computed compiles to a select), so a loop of
+    these vectorises. f is computed even where it is not used; with NaN or inf the conditions are
+    false exactly where the branches' are, and min(f, 1) is only used where f > 0."""
+    d = theta - c
+    dd = d * d
+    f = (dd / hh - inner) / omi
+    take = (rate * d > 0.0) & (dd > thr) & (f > 0.0)
+    f1 = 1.0 if 1.0 < f else f  # min(f, 1.0) as Python's min (the first unless the second is smaller)
+    scaled = rate * (1.0 - f1)
+    r = scaled if take else rate
+    v = theta + dt * r
+    w = hi if v > hi else v
+    return lo if v < lo else w  # clip: NaN passes through
+
+
+@njit(inline="always", **JIT)
+def project(est, rate, dt, lo, hi, eps):
+    """``est[p] = bounded_update(est[p], rate[p], dt, lo, hi, eps)`` for every p of the flat
+    arrays ``est`` and ``rate``, as one branch-free loop (:func:`bounded_select`) that LLVM
+    vectorises (8 estimates at a time with AVX-512, 4 with AVX2) without fastmath: the same bits."""
+    c, hh, thr, inner, omi = projection_box(lo, hi, eps)
+    for p in range(est.shape[0]):
+        est[p] = bounded_select(est[p], rate[p], dt, lo, hi, c, hh, thr, inner, omi)
+
+
 # --------------------------------------------------------------------------------------------
 # Baseline LQR
 # --------------------------------------------------------------------------------------------
@@ -205,11 +255,15 @@ def lqr_step(t, x, r, lq, unused):
 # Predictor bank: Eqs. (14)-(15) / (23)-(24) for M models at once
 # --------------------------------------------------------------------------------------------
 
+#: Width of the predictor's padded rows (``zoh_t``, ``xnew``): 12 states and 4 zeros, so its
+#: loop over the rows has a trip count that is a whole number of vectors (2 x 8 doubles).
+LANES = 16
+
 #: Fields of a PredictorBank's packed buffer: state, constants, scratch.
 BANK_FIELDS = ("xhat", "omega", "theta", "sigma", "sigma_u", "xtilde",
-               "zoh", "gradient", "params", "g", "xnew", "zoh_t", "gradient_t")
+               "zoh", "gradient", "params", "g", "xnew", "zoh_t", "gradient_t", "rate")
 (B_XHAT, B_OMEGA, B_THETA, B_SIGMA, B_SIGMA_U, B_XTILDE,
- B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T, B_GRADIENT_T) = range(len(BANK_FIELDS))
+ B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T, B_GRADIENT_T, B_RATE) = range(len(BANK_FIELDS))
 #: Entries of the bank's ``params`` field.
 #: ``gamma_matched`` is the gain of theta and sigma (command per state unit, command): Gamma u_ref^2
 #: in ctrl units (u_ref = Design.command_unit), so the loop is the same in any command unit.
@@ -224,13 +278,16 @@ def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
 
     zoh (12, 24) = [Phi | Gamma_d B | Gamma_d B_u], the predictor's zero-order hold over dt;
     gradient (12, 12) = [B^T P; B_u^T P], the rows that turn xtilde into the adaptation gradients;
-    g (M, 4), xnew (12,): scratch;
-    zoh_t (24, 12) = zoh transposed (exact copies of its entries), read as one contiguous vector
-    by :func:`advance`: column k of zoh is 12 adjacent numbers, so the 12 rows' sums run side by side;
-    gradient_t (12, 12) = gradient transposed, the same for :func:`adapt`.
+    g (M, 4): scratch; xnew (LANES,): scratch, the new predictor state of one model;
+    zoh_t (24, LANES) = zoh transposed (exact copies of its entries) in its first 12 columns and
+    zeros in the rest, read as one contiguous vector by :func:`advance`: column k of zoh is 12
+    adjacent numbers (padded to LANES), so the 12 rows' sums run side by side, in vector lanes;
+    gradient_t (12, LANES) = gradient transposed and padded, the same for :func:`adapt`;
+    rate (64 m,): scratch, the adaptation rates of omega, theta, sigma and sigma_u (in that order,
+    each as its field is laid out) for :func:`adapt`'s projection loops.
     """
     shapes = [(m, 12), (m, 4), (m, 4, 12), (m, 4), (m, 8), (m, 12),
-              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (12,), (24, 12), (12, 12)]
+              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (LANES,), (24, LANES), (12, LANES), (64 * m,)]
     return dict(zip(BANK_FIELDS, shapes))
 
 
@@ -251,46 +308,73 @@ def prediction_error(x, xhat, xtilde):
             xtilde[i, j] = xhat[i, j] - x[j]
 
 
+@njit(inline="always", **JIT)
+def gradient_lanes(gt, xt, out):
+    """out[j] = sum_k gradient[j, k] xt[k] for the LANES rows j of the padded ``gradient_t`` (flat,
+    (12, LANES)): [B^T P; B_u^T P] xt in rows 0..11, each sum from 0.0 in the order k = 0, 1, ...
+    (as :func:`hold_lanes`, vectorised over j; rows 12.. are padding)."""
+    for j in range(LANES):
+        a = 0.0
+        for k in range(12):
+            a += gt[LANES * k + j] * xt[k]
+        out[j] = a
+
+
 @njit(**JIT)
-def adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, gradient_t, params, g):
-    """One Euler step of the adaptation laws, Eq. (15)/(24), projected and clipped:
+def adapt(x, v_prev, b):
+    """One Euler step of the adaptation laws of the bank ``b``, Eq. (15)/(24), projected and clipped:
 
         omega_i   += dt Gamma Proj(omega_i,   -(B^T P xtilde_i) * v_i)     (diagonal omega)
         theta_i   += dt Gamma_m Proj(theta_i, -(B^T P xtilde_i) x^T)
         sigma_i   += dt Gamma_m Proj(sigma_i, -(B^T P xtilde_i))
         sigma_u_i += dt Gamma Proj(sigma_u_i, -(B_u^T P xtilde_i))
 
-    from the current xtilde and the inputs v_prev (M, 4) that drove the predictors to it; ``g``
-    receives B^T P xtilde_i. ``gradient_t`` is the bank's ``gradient_t`` field as one flat vector
-    (12*12,): [B^T P; B_u^T P] transposed. Gamma_m = Gamma u_ref^2 (``gamma_matched``; Gamma itself when the
-    commands are in design units, u_ref = 1).
+    from the bank's current xtilde and the inputs v_prev (M, 4) that drove the predictors to it;
+    the bank's ``g`` receives B^T P xtilde_i. Gamma_m = Gamma u_ref^2 (``gamma_matched``; Gamma
+    itself when the commands are in design units, u_ref = 1).
+
+    First every rate, into the bank's ``rate`` scratch (laid out as the four estimate fields),
+    then each field's projected updates as one flat loop (:func:`project`), which LLVM
+    vectorises: every estimate gets exactly :func:`bounded_update` of its own rate, so the bits
+    are those of the update done estimate by estimate (a test checks that, with inf and NaN).
     """
+    xtilde, g, params = field_mat(b, B_XTILDE, 12), field_mat(b, B_G, 4), field_vec(b, B_PARAMS)
+    gradient_t, rate, lanes = field_vec(b, B_GRADIENT_T), field_vec(b, B_RATE), field_vec(b, B_XNEW)
     gam, dt, eps = params[BP_GAMMA], params[BP_DT], params[BP_EPS]
     gam_m = params[BP_GAMMA_MATCHED]
-    w_lo, w_hi = params[BP_OMEGA_LO], params[BP_OMEGA_HI]
-    th, sg, su = params[BP_THETA], params[BP_SIGMA], params[BP_SIGMA_U]
-    for i in range(xtilde.shape[0]):
-        # The 12 gradient rows side by side (columns12: each sum in its own order, as before).
-        g0, g1, g2, g3, s0, s1, s2, s3, s4, s5, s6, s7 = columns12(gradient_t, 0, xtilde, i, 12)
-        g[i, 0] = g0
-        g[i, 1] = g1
-        g[i, 2] = g2
-        g[i, 3] = g3
+    m = xtilde.shape[0]
+    rw, rt, rs, ru = rate[: 4 * m], rate[4 * m : 52 * m], rate[52 * m : 56 * m], rate[56 * m : 64 * m]
+    for i in range(m):
+        # The 12 gradient rows in vector lanes (gradient_lanes: each sum in its own order, as before).
+        gradient_lanes(gradient_t, xtilde[i], lanes)
+        g[i, 0] = lanes[0]
+        g[i, 1] = lanes[1]
+        g[i, 2] = lanes[2]
+        g[i, 3] = lanes[3]
+        s0, s1, s2, s3, s4, s5, s6, s7 = (lanes[4], lanes[5], lanes[6], lanes[7], lanes[8], lanes[9],
+                                          lanes[10], lanes[11])
         for j in range(4):
             ng = -gam * g[i, j]
             ngm = -gam_m * g[i, j]
-            omega[i, j] = bounded_update(omega[i, j], ng * v_prev[i, j], dt, w_lo, w_hi, eps)
+            rw[4 * i + j] = ng * v_prev[i, j]
+            o = 12 * (4 * i + j)
             for k in range(12):
-                theta[i, j, k] = bounded_update(theta[i, j, k], ngm * x[k], dt, -th, th, eps)
-            sigma[i, j] = bounded_update(sigma[i, j], ngm, dt, -sg, sg, eps)
-        sigma_u[i, 0] = bounded_update(sigma_u[i, 0], -gam * s0, dt, -su, su, eps)
-        sigma_u[i, 1] = bounded_update(sigma_u[i, 1], -gam * s1, dt, -su, su, eps)
-        sigma_u[i, 2] = bounded_update(sigma_u[i, 2], -gam * s2, dt, -su, su, eps)
-        sigma_u[i, 3] = bounded_update(sigma_u[i, 3], -gam * s3, dt, -su, su, eps)
-        sigma_u[i, 4] = bounded_update(sigma_u[i, 4], -gam * s4, dt, -su, su, eps)
-        sigma_u[i, 5] = bounded_update(sigma_u[i, 5], -gam * s5, dt, -su, su, eps)
-        sigma_u[i, 6] = bounded_update(sigma_u[i, 6], -gam * s6, dt, -su, su, eps)
-        sigma_u[i, 7] = bounded_update(sigma_u[i, 7], -gam * s7, dt, -su, su, eps)
+                rt[o + k] = ngm * x[k]
+            rs[4 * i + j] = ngm
+        o = 8 * i
+        ru[o] = -gam * s0
+        ru[o + 1] = -gam * s1
+        ru[o + 2] = -gam * s2
+        ru[o + 3] = -gam * s3
+        ru[o + 4] = -gam * s4
+        ru[o + 5] = -gam * s5
+        ru[o + 6] = -gam * s6
+        ru[o + 7] = -gam * s7
+    th, sg, su = params[BP_THETA], params[BP_SIGMA], params[BP_SIGMA_U]
+    project(field_vec(b, B_OMEGA), rw, dt, params[BP_OMEGA_LO], params[BP_OMEGA_HI], eps)
+    project(field_vec(b, B_THETA), rt, dt, -th, th, eps)
+    project(field_vec(b, B_SIGMA), rs, dt, -sg, sg, eps)
+    project(field_vec(b, B_SIGMA_U), ru, dt, -su, su, eps)
 
 
 @njit(**JIT)
@@ -305,68 +389,53 @@ def matched(x, theta, sigma, out):
 
 
 @njit(**JIT)
-def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh_t, drive):
+def predict(x, v, xhat, omega, theta, sigma, sigma_u, zoh_t, drive, xnew):
     """Advance every predictor by dt, Eq. (14)/(23) under a zero-order hold (exact for A_m):
 
         xhat_i <- Phi xhat_i + Gamma_d B (omega_i v_i + theta_i x + sigma_i) + Gamma_d B_u sigma_u_i
 
     with Phi = exp(A_m dt), Gamma_d = int_0^dt exp(A_m s) ds (``zoh`` = [Phi | Gamma_d B |
-    Gamma_d B_u], passed as its transpose ``zoh_t``, flat), using the estimates just adapted;
-    ``drive`` (M, 4) is scratch.
+    Gamma_d B_u], passed as its padded transpose ``zoh_t``, flat), using the estimates just
+    adapted; ``drive`` (M, 4) and ``xnew`` (LANES,) are scratch.
     """
     matched(x, theta, sigma, drive)
-    advance(v, xhat, omega, sigma_u, zoh_t, drive)
+    advance(v, xhat, omega, sigma_u, zoh_t, drive, xnew)
 
 
 @njit(inline="always", **JIT)
-def columns12(t, row0, vec, i, n):
-    """The 12 sums sum_k t[row0 + k, j] * vec[i, k] over k = 0 .. n-1 (j = 0 .. 11), for the
-    flat (rows, 12) matrix t (the transpose of a 12-row matrix). Each sum starts at 0.0 and adds
-    its terms in the order k = 0, 1, ..., as a row-by-row product does, so the bits are the same;
-    the 12 sums are independent chains side by side (one chain at a time waits ~4 cycles an add)."""
-    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = a10 = a11 = 0.0
-    for k in range(n):
-        xk = vec[i, k]
-        o = 12 * (row0 + k)
-        a0 += t[o] * xk
-        a1 += t[o + 1] * xk
-        a2 += t[o + 2] * xk
-        a3 += t[o + 3] * xk
-        a4 += t[o + 4] * xk
-        a5 += t[o + 5] * xk
-        a6 += t[o + 6] * xk
-        a7 += t[o + 7] * xk
-        a8 += t[o + 8] * xk
-        a9 += t[o + 9] * xk
-        a10 += t[o + 10] * xk
-        a11 += t[o + 11] * xk
-    return a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11
+def hold_lanes(zt, xh, dr, su, out):
+    """out[j] = (Phi xh)_j + (Gamma_d B dr)_j + (Gamma_d B_u su)_j for the LANES rows j of the
+    padded ``zoh_t`` (flat, (24, LANES)): each of the three sums starts at 0.0 and adds its terms
+    in the order k = 0, 1, ..., then they are added left to right, as a row-by-row product does.
+    The loop over j is the inner one (the sums over k are unrolled into it), with a constant trip
+    count too long for LLVM to unroll: its loop vectoriser then runs the rows in vector lanes
+    (numba leaves the straight-line SLP vectoriser off). Rows 12.. are padding (zeros times the
+    state: not used)."""
+    for j in range(LANES):
+        a = 0.0
+        for k in range(12):
+            a += zt[LANES * k + j] * xh[k]
+        bb = 0.0
+        for k in range(4):
+            bb += zt[LANES * (12 + k) + j] * dr[k]
+        c = 0.0
+        for k in range(8):
+            c += zt[LANES * (16 + k) + j] * su[k]
+        out[j] = a + bb + c
 
 
 @njit(**JIT)
-def advance(v, xhat, omega, sigma_u, zoh_t, drive):
+def advance(v, xhat, omega, sigma_u, zoh_t, drive, xnew):
     """:func:`predict` with ``drive`` (M, 4) already holding theta_i x + sigma_i (:func:`matched`);
-    ``drive`` is overwritten. ``zoh_t`` is the bank's ``zoh_t`` field as one flat vector (24*12,)."""
+    ``drive`` is overwritten. ``zoh_t`` is the bank's ``zoh_t`` field as one flat vector
+    (24*LANES,), ``xnew`` its scratch (LANES,): each model's new state is summed there
+    (:func:`hold_lanes`), then copied into xhat."""
     for i in range(xhat.shape[0]):
         for j in range(4):
             drive[i, j] = omega[i, j] * v[i, j] + drive[i, j]
-        # Row j of xhat_new is (Phi xhat)_j + (Gamma_d B drive)_j + (Gamma_d B_u sigma_u)_j, each
-        # of the three summed over its own k in order from 0.0, then added left to right.
-        a = columns12(zoh_t, 0, xhat, i, 12)
-        b = columns12(zoh_t, 12, drive, i, 4)
-        c = columns12(zoh_t, 16, sigma_u, i, 8)
-        xhat[i, 0] = a[0] + b[0] + c[0]
-        xhat[i, 1] = a[1] + b[1] + c[1]
-        xhat[i, 2] = a[2] + b[2] + c[2]
-        xhat[i, 3] = a[3] + b[3] + c[3]
-        xhat[i, 4] = a[4] + b[4] + c[4]
-        xhat[i, 5] = a[5] + b[5] + c[5]
-        xhat[i, 6] = a[6] + b[6] + c[6]
-        xhat[i, 7] = a[7] + b[7] + c[7]
-        xhat[i, 8] = a[8] + b[8] + c[8]
-        xhat[i, 9] = a[9] + b[9] + c[9]
-        xhat[i, 10] = a[10] + b[10] + c[10]
-        xhat[i, 11] = a[11] + b[11] + c[11]
+        hold_lanes(zoh_t, xhat[i], drive[i], sigma_u[i], xnew)
+        for j in range(12):
+            xhat[i, j] = xnew[j]
 
 
 @njit(**JIT)
@@ -389,8 +458,7 @@ def bank_error(x, b):
 
 @njit(**JIT)
 def bank_adapt(x, v_prev, b):
-    _, omega, theta, sigma, sigma_u, xtilde, _, _, params, g, _ = bank_views(b)
-    adapt(x, v_prev, xtilde, omega, theta, sigma, sigma_u, field_vec(b, B_GRADIENT_T), params, g)
+    adapt(x, v_prev, b)
 
 
 @njit(**JIT)
@@ -402,8 +470,8 @@ def bank_matched(x, b, out):
 
 @njit(**JIT)
 def bank_predict(x, v, b):
-    xhat, omega, theta, sigma, sigma_u, _, _, _, _, g, _ = bank_views(b)
-    predict(x, v, xhat, omega, theta, sigma, sigma_u, field_vec(b, B_ZOH_T), g)
+    xhat, omega, theta, sigma, sigma_u, _, _, _, _, g, xnew = bank_views(b)
+    predict(x, v, xhat, omega, theta, sigma, sigma_u, field_vec(b, B_ZOH_T), g, xnew)
 
 
 @njit(**JIT)
@@ -547,7 +615,7 @@ def adaptive_command(t, x, r, b, c):
     m = u.shape[0]
 
     prediction_error(x, xhat, xtilde)
-    adapt(x, v, xtilde, omega, theta, sigma, sigma_u, field_vec(b, B_GRADIENT_T), bparams, g)
+    adapt(x, v, b)
     if m > 1:
         switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u)
     a = int(mode[M_ACTIVE])
@@ -564,7 +632,7 @@ def adaptive_command(t, x, r, b, c):
             v[i, j] = s - base[j]
             if i != a:
                 u[i, j] = v[i, j]  # inactive filters follow their applied input
-    advance(v, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g)
+    advance(v, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g, xnew)
     return cmd
 
 
