@@ -392,11 +392,13 @@ def test_bench_reports_every_entry_as_a_ratio():
     fig = measure(steps=200, rounds=1, rerun=False, campaign=False, batched=False, vector_env=False,
                   controller_names=every)
     names = {*every, *(c + "+fault" for c in every), "mm-l1-11models", "l1-generic-loop", "mm-l1+realistic", "mm-l1+mocap+air",
-             "mm-l1-motor+realistic+mocap", "mm-l1+per-step-loop"}
+             "mm-l1+realistic+mocap", "mm-l1-motor+realistic+mocap", "mm-l1+per-step-loop"}
     assert set(fig["ratios"]) == names
     assert fig["loops"]["mm-l1"] == "fused" and fig["loops"]["mm-l1+per-step-loop"] == "per-step"
     assert fig["loops"]["l1-generic-loop"] == "generic"
-    assert {"mm-l1 <= 1.15x floor (fused loop)", "mm-l1-motor+realistic+mocap <= 1.25x floor (fused loop)"} <= set(fig["targets"])
+    assert {"mm-l1 <= 1.15x floor (fused loop)", "mm-l1+realistic+mocap <= 1.25x floor (fused loop)",
+            "mm-l1-motor+realistic+mocap <= 1.25x floor (fused loop)"} <= set(fig["targets"])
+    assert fig["loops"]["mm-l1+realistic+mocap"] == "fused"
     for key in ("ratios", "us_per_step", "steps_per_second", "real_time_factor"):
         assert all(np.isfinite(v) and v > 0 for v in fig[key].values()), key
     assert fig["floor_us_per_step"] > 0 and fig["machine"]["cpus"] >= 1

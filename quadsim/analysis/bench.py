@@ -18,6 +18,9 @@ entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim 
                        with rotor inertia, compiled kernels at the command and actuator hooks; the
                        same MjModel as the others (the motor is loop components, not a model
                        edit), so its ratio is to the same bare-step floor
+``mm-l1+realistic+mocap``
+                       mm-l1 at the ``realistic`` preset with ``mocap`` sensing (issue 25's
+                       1.25x target)
 ``mm-l1-motor+realistic+mocap``
                        mm-l1-motor (which models the motor) at the ``realistic`` preset with
                        ``mocap`` sensing: every plant and sensing kernel of a realistic flight
@@ -78,7 +81,8 @@ from quadsim.errors import ConfigError
 #: The issue's targets: entry -> largest acceptable ratio to the floor.
 TARGETS = {"lqr": 1.5, "l1": 1.5, "mm-l1": 2.0, "mm-l1+realistic": 2.0, "mm-l1+mocap+air": 2.0}
 #: Issue 25's targets for one flight on the fused loop (reported beside :data:`TARGETS`).
-FUSED_TARGETS = {"mm-l1": 1.15, "mm-l1+realistic": 1.25, "mm-l1-motor+realistic+mocap": 1.25}
+FUSED_TARGETS = {"mm-l1": 1.15, "mm-l1+realistic": 1.25, "mm-l1+realistic+mocap": 1.25,
+                 "mm-l1-motor+realistic+mocap": 1.25}
 #: Air for the ``mm-l1+mocap+air`` entry: a 3 m/s wind from the north with moderate Dryden gusts,
 #: MuJoCo's fluid model at sea-level density and rotor drag (its floor is the same model, fluid on).
 AIR_FAULTS = ("wind:vx=-3,vy=0,vz=0@0", "gust:intensity=15.4@0")
@@ -522,11 +526,14 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     windy = Rollout(Scenario(controller="mm-l1", duration=duration, sensors="mocap", faults=AIR_FAULTS,
                              plant_params=AIR_PLANT))
     entries["mm-l1+mocap+air"] = (windy, {})
+    # The issue's "<= 1.25x with the realistic motor and mocap", for the paper's mm-l1 itself.
+    measured = Rollout(Scenario(controller="mm-l1", duration=duration, plant="realistic", sensors="mocap"))
+    entries["mm-l1+realistic+mocap"] = (measured, {})
     sensed = Rollout(Scenario(controller="mm-l1-motor", duration=duration, plant="realistic", sensors="mocap"))
     entries["mm-l1-motor+realistic+mocap"] = (sensed, {})
     notes = []
     for name, ro in (("mm-l1+realistic", realistic), ("mm-l1+mocap+air", windy),
-                     ("mm-l1-motor+realistic+mocap", sensed)):
+                     ("mm-l1+realistic+mocap", measured), ("mm-l1-motor+realistic+mocap", sensed)):
         if ro.loop_path()[0] != "compiled":
             notes.append(f"{name} is not on the compiled path: {ro.loop_path()[1]}")
     #: Which loop each entry flies: "fused", "per-step" or "generic" (Rollout.loop_path).
