@@ -133,8 +133,8 @@ def test_campaign_progress_lines_quiet_and_the_same_database(tmp_path, capsys):
 
 
 def test_paper_shows_its_stages_and_quiet_prints_nothing(tmp_path, monkeypatch, capsys):
-    """``quadsim paper`` with its flights stubbed: three runs, two sweep flights and four envelope
-    flights land; stderr has a line per run and the stages' lines, and nothing with --quiet."""
+    """``quadsim paper`` with its flights stubbed: three runs, two sweep flights, four envelope
+    flights and two robustness flights for each of three designs land; stderr has a line per run and the stages' lines, and nothing with --quiet."""
     from types import SimpleNamespace
 
     from quadsim.report import envelope, paper
@@ -167,6 +167,15 @@ def test_paper_shows_its_stages_and_quiet_prints_nothing(tmp_path, monkeypatch, 
 
     monkeypatch.setattr(manoeuvre, "fly",
                         lambda pool, fly_one=None, on_progress=None: manoeuvre.Outcome({}, 0.0))
+    import quadsim.robustness as R
+
+    def score(name, grid, out, on_progress=None, **kw):  # two flights a design, three designs
+        for done in (1, 2):
+            on_progress(done, 2)
+        return {"score": 1.0, "passed": 2, "failed": 0, "infeasible": 0, "feasible": 2, "grid_size": 2,
+                "wall_time_s": 0.0, "cells": []}
+
+    monkeypatch.setattr(R, "score", score)
 
     assert cli.main(["paper", "--out", str(tmp_path / "shown"), "--workers", "1"]) == 0
     lines = [re.sub(r", [\d.]+/s, .*", "", s) for s in capsys.readouterr().err.splitlines()]
@@ -176,7 +185,9 @@ def test_paper_shows_its_stages_and_quiet_prints_nothing(tmp_path, monkeypatch, 
     assert stages == [f"paper runs: {k}/3 flights ({round(100 * k / 3)}%)" for k in (1, 2, 3)] + [
         "paper runs: 3/3 flights (100%)", "paper sweep: 1/2 flights (50%)", "paper sweep: 2/2 flights (100%)",
         "paper sweep: 2/2 flights (100%)"] + [f"paper envelope: {k}/4 flights ({25 * k}%)" for k in (1, 2, 3, 4)] + [
-        "paper envelope: 4/4 flights (100%)"], lines
+        "paper envelope: 4/4 flights (100%)"] + [
+        f"paper robustness: {k}/6 flights ({round(100 * k / 6)}%)" for k in range(1, 7)] + [
+        "paper robustness: 6/6 flights (100%)"], lines
     assert cli.main(["paper", "--out", str(tmp_path / "quiet"), "--workers", "1", "--quiet"]) == 0
     captured = capsys.readouterr()
     assert captured.err == "" and "claims reproduced" in captured.out
