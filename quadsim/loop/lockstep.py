@@ -177,11 +177,7 @@ def _build(sensing, filters, environment, actuators):
     this = sys.modules[__name__]
     digest = stepgen.dependency_digest([this, frames, native, *objects, *modules],
                                        salt=_TEMPLATE + str(TEMPLATE_VERSION) + repr(stages))
-    imports, aliases = [], {}
-    for i, path in enumerate(kernels):
-        module_name, _, name = path.partition(":")
-        aliases[path] = f"_k{i}"
-        imports.append(f"from {module_name} import {name} as _k{i}")
+    imports, aliases = stepgen.kernel_imports(kernels)
     view_names = [v for v, (_, ps) in zip(("wind", "sd", None, "qfrc"), stages) if v and ps]
     names = [*view_names, *(f"p{i}" for i in range(len(kernels)))]
     args = "".join(f", {v}" for v in names)
@@ -189,15 +185,8 @@ def _build(sensing, filters, environment, actuators):
                        for j, v in enumerate(names))
     calls = {"environment": "    {k}(k, t, wind, {p})", "sensing": "    xm = {k}(k, xm, sd, {p})",
              "command": "            {k}(k, t, cmd, {p})", "actuator": "            {k}(k, t, ctrl, qvel, qfrc, {p})"}
-    body, i = {}, 0
-    for stage, paths in stages:
-        lines = []
-        for path in paths:
-            lines.append(calls[stage].format(k=aliases[path], p=f"p{i}"))
-            i += 1
-        if stage == "actuator" and paths:  # they add to the free joint's applied forces, zeroed first
-            lines.insert(0, "            for q in range(6):\n                qfrc[q] = 0.0")
-        body[stage] = "\n".join(lines)
+    body = stepgen.stage_bodies(stages, aliases, calls,
+                                zero="            for q in range(6):\n                qfrc[q] = 0.0\n")
     source = _TEMPLATE.format(digest=digest, imports="\n".join(sorted(set(imports))), args=args, unpack=unpack,
                               environment=body["environment"], sense=body["sensing"], filters=body["command"],
                               actuators=body["actuator"])

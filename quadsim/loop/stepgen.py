@@ -262,9 +262,30 @@ def dependency_digest(functions: Sequence, salt: str = "") -> str:
     return h.hexdigest()
 
 
-def _alias(i: int, path: str) -> tuple[str, str]:
-    module, _, name = path.partition(":")
-    return f"_k{i}", f"from {module} import {name} as _k{i}"
+def kernel_imports(kernels: Sequence[str]) -> tuple[list[str], dict[str, str]]:
+    """The import line and the alias (``_k0``, ``_k1``, ...) of each kernel path
+    ``"module:function"`` of a generated module, in order."""
+    imports, aliases = [], {}
+    for i, path in enumerate(kernels):
+        module, _, name = path.partition(":")
+        aliases[path] = f"_k{i}"
+        imports.append(f"from {module} import {name} as _k{i}")
+    return imports, aliases
+
+
+def stage_bodies(stages, aliases: dict[str, str], calls: dict[str, str], zero: str) -> dict[str, str]:
+    """The source of each stage's kernel calls, one line a kernel: ``calls[stage]`` formatted with
+    the kernel's alias ``k`` and its parameter buffer ``p`` (``p0``, ``p1``, ... across the
+    stages in order). Actuator kernels add to the free joint's applied forces, so their calls
+    follow ``zero``, the lines that clear them (only when there are any)."""
+    body, i = {}, 0
+    for stage, paths in stages:
+        lines = []
+        for path in paths:
+            lines.append(calls[stage].format(k=aliases[path], p=f"p{i}"))
+            i += 1
+        body[stage] = (zero if stage == "actuator" and paths else "") + "\n".join(lines)
+    return body
 
 
 _BUILT: dict[tuple, types.ModuleType] = {}
@@ -300,24 +321,13 @@ def _build_step(command: str, record: str = "", sensing: Sequence[str] = (), fil
             raise ConfigError(f"compiled kernel {path!r} is not a numba @njit function")
     modules = [sys.modules[p.partition(":")[0]] for p in kernels]
     digest = dependency_digest([loop_kernels, native, *objects, *modules], salt=repr((command, record, stages)))
-    imports, aliases = [], {}
-    for i, path in enumerate(kernels):
-        aliases[path], line = _alias(i, path)
-        imports.append(line)
+    imports, aliases = kernel_imports(kernels)
     views = "".join(f", {v}" for v, (_, ps) in zip(("wind", "sd", None, "qfrc"), stages) if v and ps)
     n_params = sum(len(ps) for _, ps in stages)
     params = "".join(f", p{i}" for i in range(n_params))
     calls = {"environment": "    {k}(k, t[k], wind, {p})", "sensing": "    xm = {k}(k, xm, sd, {p})",
              "command": "    {k}(k, t[k], cmd, {p})", "actuator": "    {k}(k, t[k], ctrl, qvel, qfrc, {p})"}
-    # Actuator kernels add to the free joint's applied forces, which start each step at zero.
-    zero = "    for j in range(6):\n        qfrc[j] = 0.0\n" if actuators else ""
-    body, i = {}, 0
-    for stage, paths in stages:
-        lines = []
-        for path in paths:
-            lines.append(calls[stage].format(k=aliases[path], p=f"p{i}"))
-            i += 1
-        body[stage] = ("" if stage != "actuator" else zero) + "\n".join(lines)
+    body = stage_bodies(stages, aliases, calls, zero="    for j in range(6):\n        qfrc[j] = 0.0\n")
     rec = f"    {aliases[record]}(rec[k], b, c)" if record else ""
     source = _TEMPLATE.format(digest=digest, imports="\n".join(sorted(set(imports))), views=views, params=params,
                               environment=body["environment"], sense=body["sensing"], command=aliases[command],
