@@ -210,21 +210,28 @@ def _row_sums(mat, vec):
     return out
 
 
-def test_predictor_and_gradient_sums_round_as_the_row_by_row_products(design):
-    """The kernels sum the 12 rows side by side from transposed copies of zoh and gradient; every
-    bit must be the plain row-by-row product's, non-finite inputs included (one model carries an
-    inf and a NaN: 0 * inf is NaN there as in the plain loop)."""
-    rng = np.random.default_rng(23)
-    m = 3
+def _bank_with_estimates(design, m: int, seed: int):
+    """A bank of m models at a random state x (12,) with predictions near it and random
+    estimates; returns (rng, bank, x), the generator to draw the rest of a test's inputs from."""
+    rng = np.random.default_rng(seed)
     bank = PredictorBank(design, m, 1000.0, AdaptationBounds())
     x = rng.normal(size=12) * 0.2
     bank.reset(x)
     bank.xhat[:] = x + rng.normal(size=(m, 12)) * 0.05
-    bank.xhat[2, 3], bank.xhat[2, 7] = np.inf, np.nan
     bank.omega[:] = rng.uniform(0.25, 1.25, size=(m, 4))
     bank.theta[:] = rng.uniform(-2.0, 2.0, size=(m, 4, 12))
     bank.sigma[:] = rng.uniform(-5.0, 5.0, size=(m, 4))
     bank.sigma_u[:] = rng.uniform(-5.0, 5.0, size=(m, 8))
+    return rng, bank, x
+
+
+def test_predictor_and_gradient_sums_round_as_the_row_by_row_products(design):
+    """The kernels sum the 12 rows side by side from transposed copies of zoh and gradient; every
+    bit must be the plain row-by-row product's, non-finite inputs included (one model carries an
+    inf and a NaN: 0 * inf is NaN there as in the plain loop)."""
+    m = 3
+    rng, bank, x = _bank_with_estimates(design, m, 23)
+    bank.xhat[2, 3], bank.xhat[2, 7] = np.inf, np.nan
     zoh = bank.packed.views["zoh"]
     gradient = bank.packed.views["gradient"]
     xhat0, omega, theta, sigma, sigma_u = (a.copy() for a in (bank.xhat, bank.omega, bank.theta,
@@ -249,16 +256,8 @@ def test_predictor_and_gradient_sums_round_as_the_row_by_row_products(design):
 def test_predictor_step_with_estimates_is_the_exact_hold_of_the_driven_predictor(design):
     """With any estimates the drive of Eq. (14) is omega v + theta x + sigma on B and sigma_u on
     B_u, held over dt; xhat need not equal x (theta multiplies the measured x)."""
-    rng = np.random.default_rng(22)
     m = 2
-    bank = PredictorBank(design, m, 1000.0, AdaptationBounds())
-    x = rng.normal(size=12) * 0.2
-    bank.reset(x)
-    bank.xhat[:] = x + rng.normal(size=(m, 12)) * 0.05
-    bank.omega[:] = rng.uniform(0.25, 1.25, size=(m, 4))
-    bank.theta[:] = rng.uniform(-2.0, 2.0, size=(m, 4, 12))
-    bank.sigma[:] = rng.uniform(-5.0, 5.0, size=(m, 4))
-    bank.sigma_u[:] = rng.uniform(-5.0, 5.0, size=(m, 8))
+    rng, bank, x = _bank_with_estimates(design, m, 22)
     xhat0 = bank.xhat.copy()
     omega, theta = bank.omega.copy(), bank.theta.copy()
     sigma, sigma_u = bank.sigma.copy(), bank.sigma_u.copy()
