@@ -256,39 +256,12 @@ class _Fused:
         self.stop: tuple[int, int] | None = None  # (k, code) once the flight has ended
 
     def after(self, k: int, code: int) -> None:
-        """What :meth:`Rollout._fly_fused` does when ``fly`` returns (k, code) (the same steps,
-        in the same order): a step that starts with a contact taken here, a loss or the end
-        recorded, an event step taken."""
-        import mujoco
-
-        from quadsim.loop.kernels import BOTH, CONTACTS, OBSERVE
-
-        r, cf, n = self.r, self.cf, self.f.n
-        step, args, plant = cf.module.step, cf.args, r.plant
-        self.k = k
-        if code == CONTACTS:  # step k starts with a contact somewhere: counted here
-            code = step(k, BOTH, plant.vehicle_contacts(), *args)
-            if code:
-                self.stop = (k, code)
-                return
-            mujoco.mj_step(plant.model, plant.data, r.substeps)
-            self.k = k + 1
-            return
-        if code:
-            self.stop = (k, code)
-            return
-        if k == n:
-            self.stop = (n, step(n, OBSERVE, plant.vehicle_contacts(), *args))
-            return
-        if k < self.next_event:
-            return  # the end of a chunk, not an event
-        code = r._event_step(cf, k, self.f.t_arr)  # noqa: SLF001
-        if code:
-            self.stop = (k, code)
-            return
-        self.next_event = r._next_event(k, self.f.t_arr)  # noqa: SLF001
-        mujoco.mj_step(plant.model, plant.data, r.substeps)
-        self.k = k + 1
+        """What :meth:`Rollout._fly_fused` does when ``fly`` returns (k, code)
+        (:meth:`Rollout._after_fly`, the same method): the flight's next step, or its stop."""
+        self.k, ended, self.next_event = self.r._after_fly(  # noqa: SLF001
+            self.cf, k, code, self.f.n, self.f.t_arr, self.next_event)
+        if ended is not None:
+            self.stop = (self.k, ended)
 
 
 def _fly_compiled(rollouts: list) -> list[RolloutResult]:

@@ -487,37 +487,48 @@ class Rollout:
         takes the event steps, a step that starts with a contact in the scene (the vehicle's
         contacts counted as on the per-step loop) and the last observation. Returns (k, code):
         the step the flight stopped at and its divergence code."""
-        plant = self.plant
-        step, fly, args = cf.module.step, cf.module.fly, cf.args
-        model, data, substeps = plant.model, plant.data, self.substeps
-        m, d = model._address, data._address
-        mj_step, contacts = mujoco.mj_step, plant.vehicle_contacts
+        fly, args, substeps = cf.module.fly, cf.args, self.substeps
+        m, d = self.plant.model._address, self.plant.data._address
         next_event = self._next_event(-1, t_arr)
         k = 0
         while True:
             # At most FUSED_CHUNK steps a call: Python sees Ctrl-C (and other signals) between calls.
             stop = min(next_event, n, k + FUSED_CHUNK)
+            code = 0
             if k < stop:
                 k, code = fly(k, stop, substeps, m, d, ncon_now, *args)
-                if code == CONTACTS:  # step k starts with a contact somewhere: counted here
-                    code = step(k, BOTH, contacts(), *args)
-                    if code:
-                        return k, code
-                    mj_step(model, data, substeps)
-                    k += 1
-                    continue
-                if code:
-                    return k, code
-            if k == n:
-                return n, step(n, OBSERVE, contacts(), *args)
-            if k < next_event:
-                continue  # the end of a chunk, not an event
-            code = self._event_step(cf, k, t_arr)
+            k, ended, next_event = self._after_fly(cf, k, code, n, t_arr, next_event)
+            if ended is not None:
+                return k, ended
+
+    def _after_fly(self, cf: CompiledFlight, k: int, code: int, n: int, t_arr: np.ndarray,
+                   next_event: int) -> tuple[int, int | None, int]:
+        """What follows a return of the fused ``fly`` at step k with ``code`` (0 if it was not
+        called), for this loop and :mod:`quadsim.batch`'s compiled group: a step that starts with
+        a contact somewhere (the vehicle's contacts counted as on the per-step loop), a loss, the
+        last observation, the end of a chunk or an event step. Returns (k, ended, next_event): the
+        step to go on from (or where the flight ended), the divergence code if it ended there
+        (None while it flies on) and the next event step."""
+        plant = self.plant
+        step, args = cf.module.step, cf.args
+        if code == CONTACTS:  # step k starts with a contact somewhere: counted here
+            code = step(k, BOTH, plant.vehicle_contacts(), *args)
             if code:
-                return k, code
-            next_event = self._next_event(k, t_arr)
-            mj_step(model, data, substeps)
-            k += 1
+                return k, code, next_event
+            mujoco.mj_step(plant.model, plant.data, self.substeps)
+            return k + 1, None, next_event
+        if code:
+            return k, code, next_event
+        if k == n:
+            return n, step(n, OBSERVE, plant.vehicle_contacts(), *args), next_event
+        if k < next_event:
+            return k, None, next_event  # the end of a chunk, not an event
+        code = self._event_step(cf, k, t_arr)
+        if code:
+            return k, code, next_event
+        next_event = self._next_event(k, t_arr)
+        mujoco.mj_step(plant.model, plant.data, self.substeps)
+        return k + 1, None, next_event
 
     def _event_step(self, cf: CompiledFlight, k: int, t_arr: np.ndarray) -> int:
         """Step k of a compiled flight when a component's event is due at it (both loops): observe,
