@@ -473,3 +473,20 @@ def test_a_rollout_flown_twice_is_the_same_flight():
     a, b = ro.run(), ro.run()
     for name in ("x", "u", "thrust", "measured"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_bench_times_no_crash_for_a_target():
+    """The ``mm-l1+realistic+mocap`` entry flies the switching warm-up: with the paper's rule that
+    flight (seed 0) switches on gyro noise at take-off and is lost at 0.56 s (docs/sensing.md), and
+    the bench would time a crash. ``lost_entries`` finds such a flight; the bench counts its target
+    as not met."""
+    from quadsim.analysis.bench import MOCAP_SWITCHING, lost_entries
+    from quadsim.loop.rollout import Rollout
+    from quadsim.scenario import Scenario
+
+    kw = dict(controller="mm-l1", duration=1.0, plant="realistic", sensors="mocap")
+    paper_rule = Rollout(Scenario(**kw)).run()
+    warmed = Rollout(Scenario(**kw, controller_params=MOCAP_SWITCHING)).run()
+    lost = lost_entries({"paper rule": paper_rule, "warm-up": warmed}, 1.0)
+    assert set(lost) == {"paper rule"} and lost["paper rule"] == paper_rule.t[-1] < 0.6
+    assert warmed.t[-1] == pytest.approx(1.0) and not warmed.diverged

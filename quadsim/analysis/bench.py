@@ -20,7 +20,8 @@ entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim 
                        edit), so its ratio is to the same bare-step floor
 ``mm-l1+realistic+mocap``
                        mm-l1 at the ``realistic`` preset with ``mocap`` sensing (issue 25's
-                       1.25x target)
+                       1.25x target), with the switching warm-up of docs/sensing.md
+                       (:data:`MOCAP_SWITCHING`): the paper's rule loses this flight at take-off
 ``mm-l1-motor+realistic+mocap``
                        mm-l1-motor (which models the motor) at the ``realistic`` preset with
                        ``mocap`` sensing: every plant and sensing kernel of a realistic flight
@@ -50,6 +51,10 @@ entry                  what is flown (recorder on: ``Rollout.run`` as ``quadsim 
 timed in three subprocesses one after another on a temporary, empty cache: *cold* (every kernel
 and the fused step compiled), *second* (another ``PYTHONHASHSEED``: the cache must be hit), and
 *warm* (the second's seed again: certainly hit), as seconds and as ratios to the warm one.
+
+``lost`` names the entries (``+fault`` ones aside: lqr, l1 and mrac lose the vehicle there by
+design) whose first flight ended before its duration, with the time it ended: such an entry times
+a crash, and its target counts as not met.
 
 Also the campaign's parallel efficiency (``quadsim.analysis.bench.parallel_efficiency``), steps per
 second and the real-time factor (simulated seconds per wall second) of every entry, and the
@@ -87,6 +92,9 @@ FUSED_TARGETS = {"mm-l1": 1.15, "mm-l1+realistic": 1.25, "mm-l1+realistic+mocap"
 #: MuJoCo's fluid model at sea-level density and rotor drag (its floor is the same model, fluid on).
 AIR_FAULTS = ("wind:vx=-3,vy=0,vz=0@0", "gust:intensity=15.4@0")
 AIR_PLANT = (("density", 1.204), ("rotor_drag", 0.138))
+#: Controller parameters of the ``mm-l1+realistic+mocap`` entry: the switching warm-up of
+#: docs/sensing.md, without which the paper's rule switches on sensor noise at take-off.
+MOCAP_SWITCHING = (("switching", {"warmup": 0.5}),)
 #: Growing mm-l1 from 5 to 11 models may cost at most this much more per step.
 MODELS_GROWTH_TARGET = 1.5
 #: Saving a flight to an .rrd file may add at most this fraction to the flight's wall time.
@@ -241,6 +249,12 @@ def _floor_us(model: mujoco.MjModel, steps: int) -> float:
     for _ in range(steps):
         step(model, data)
     return (time.perf_counter() - started) / steps * 1e6
+
+
+def lost_entries(results: dict[str, Any], duration: float) -> dict[str, float]:
+    """Entry name -> the time [s] its flight ended, for the flights (RolloutResult) that ended
+    before ``duration`` [s]: lost vehicles, whose cost per step is no figure for a target."""
+    return {name: float(r.t[-1]) for name, r in results.items() if r.t[-1] < duration - 0.5 * (r.t[1] - r.t[0])}
 
 
 def _flight_us(rollout, compiled: bool | None = None, fused: bool | None = None) -> float:
@@ -526,8 +540,12 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     windy = Rollout(Scenario(controller="mm-l1", duration=duration, sensors="mocap", faults=AIR_FAULTS,
                              plant_params=AIR_PLANT))
     entries["mm-l1+mocap+air"] = (windy, {})
-    # The issue's "<= 1.25x with the realistic motor and mocap", for the paper's mm-l1 itself.
-    measured = Rollout(Scenario(controller="mm-l1", duration=duration, plant="realistic", sensors="mocap"))
+    # The issue's "<= 1.25x with the realistic motor and mocap", for the paper's mm-l1 itself. With
+    # the paper's switching rule this flight (seed 0) switches on gyro noise at take-off and is lost
+    # at 0.56 s (docs/sensing.md), which would time a crash; the warm-up that docs/sensing.md gives
+    # as the fix holds it, and costs nothing in the kernels (one comparison a step either way).
+    measured = Rollout(Scenario(controller="mm-l1", duration=duration, plant="realistic", sensors="mocap",
+                                controller_params=MOCAP_SWITCHING))
     entries["mm-l1+realistic+mocap"] = (measured, {})
     sensed = Rollout(Scenario(controller="mm-l1-motor", duration=duration, plant="realistic", sensors="mocap"))
     entries["mm-l1-motor+realistic+mocap"] = (sensed, {})
@@ -548,9 +566,14 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     dt = entries["lqr"][0].dt
     # First flights load (or, in a fresh checkout, compile) the numba kernels; not timed below.
     warm = time.perf_counter()
-    for rollout, kw in entries.values():
-        rollout.run(**kw)
+    first = {name: rollout.run(**kw) for name, (rollout, kw) in entries.items()}
     first_flights_s = time.perf_counter() - warm
+    # An entry meant to fly its whole duration that loses the vehicle times a crash (its ground
+    # contacts take Python's per-step path, and the flight's fixed cost is spread over few steps):
+    # its ratio is no figure for a target. "+fault" entries of lqr/l1/mrac are lost by design.
+    lost = lost_entries({name: r for name, r in first.items() if not name.endswith("+fault")}, duration)
+    notes += [f"{name} lost the vehicle at {t:.3f} s of {duration:g} s: its ratio times a crash, so its "
+              f"target counts as not met" for name, t in lost.items()]
     floor_model = entries["lqr"][0].plant.model  # never edited by a fault
     #: Entries whose floor is their own model (one the plain X-pro's floor would flatter).
     own_floor = {"mm-l1+mocap+air": windy.plant.model}
@@ -638,8 +661,10 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
         except (RuntimeError, OSError, ValueError, subprocess.TimeoutExpired) as exc:
             out["notes"].append(f"first_flight left out: a fresh process failed ({exc})")
     rat = out["ratios"]
-    out["targets"] = {f"{name} <= {limit:g}x floor": rat[name] <= limit for name, limit in TARGETS.items()}
-    out["targets"].update({f"{name} <= {limit:g}x floor (fused loop)": rat[name] <= limit
+    out["lost"] = lost
+    out["targets"] = {f"{name} <= {limit:g}x floor": rat[name] <= limit and name not in lost
+                      for name, limit in TARGETS.items()}
+    out["targets"].update({f"{name} <= {limit:g}x floor (fused loop)": rat[name] <= limit and name not in lost
                            for name, limit in FUSED_TARGETS.items() if name in rat})
     if "rerun" in out:
         out["targets"][f"saving a flight to .rrd <= +{SAVE_OVERHEAD_TARGET:.0%} wall time"] = (
