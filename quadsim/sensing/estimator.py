@@ -409,8 +409,10 @@ def estimate(k, imu, pos, head, baro, new_pos, new_head, new_baro, e):
             _quat_right(q, math.cos(half), wx * s, wy * s, wz * s)
     # 2. Corrections by the samples that arrived at step k.
     c = e[E_C]
-    ring_psi[k % (lh + 1)] = _yaw(q) - c  # the yaw at t_k without the corrections so far
-    if new_head and e[E_HAS_HEAD] > 0.0:
+    yaw = _yaw(q)
+    ring_psi[k % (lh + 1)] = yaw - c  # the yaw at t_k without the corrections so far
+    headed = new_head and e[E_HAS_HEAD] > 0.0
+    if headed:
         j = k - lh
         psi_then = ring_psi[j % (lh + 1)] + c if j >= 0 else ring_psi[0] + c
         err = _wrap(head[0] - psi_then)
@@ -466,5 +468,7 @@ def estimate(k, imu, pos, head, baro, new_pos, new_head, new_baro, e):
     out[8] = e[E_SNOW + 6]
     out[9] = math.atan2(r21, r22)
     out[10] = math.asin(max(-1.0, min(1.0, -r20)))
-    out[11] = math.atan2(r10, r00)
+    # _yaw(q) is this same atan2 of the same two expressions: without a heading correction q has
+    # not changed since, so the value is the one already computed.
+    out[11] = math.atan2(r10, r00) if headed else yaw
     return out

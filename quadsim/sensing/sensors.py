@@ -153,16 +153,19 @@ def sense(k, x, sd, p):
         t[3 + i] = p[P_RA + 3 * i] * sd[aa] + p[P_RA + 3 * i + 1] * sd[aa + 1] + p[P_RA + 3 * i + 2] * sd[aa + 2]
     g, imu = _out(p, IMU)
     sample(k, t, g)
-    # Position (NED) and velocity (NED, from the body velocity and the ZYX Euler angles).
-    cf, sf = math.cos(x[9]), math.sin(x[9])
-    ct, st = math.cos(x[10]), math.sin(x[10])
-    cp, sp = math.cos(x[11]), math.sin(x[11])
-    u, v, w = x[0], x[1], x[2]
-    t[0], t[1], t[2] = x[6], x[7], x[8]
-    t[3] = ct * cp * u + (sf * st * cp - cf * sp) * v + (cf * st * cp + sf * sp) * w
-    t[4] = ct * sp * u + (sf * st * sp + cf * cp) * v + (cf * st * sp - sf * cp) * w
-    t[5] = -st * u + sf * ct * v + cf * ct * w
+    # Position (NED) and velocity (NED, from the body velocity and the ZYX Euler angles). The
+    # velocity is a truth only a sensor that measures one samples, and only at its sample steps:
+    # the six sines and cosines are computed then alone (sample reads nothing else of t).
     g, pos = _out(p, POSITION)
+    t[0], t[1], t[2] = x[6], x[7], x[8]
+    if g[G_ON] != 0.0 and int(g[G_DIM]) > 3 and k % int(g[G_N]) == 0:
+        cf, sf = math.cos(x[9]), math.sin(x[9])
+        ct, st = math.cos(x[10]), math.sin(x[10])
+        cp, sp = math.cos(x[11]), math.sin(x[11])
+        u, v, w = x[0], x[1], x[2]
+        t[3] = ct * cp * u + (sf * st * cp - cf * sp) * v + (cf * st * cp + sf * sp) * w
+        t[4] = ct * sp * u + (sf * st * sp + cf * cp) * v + (cf * st * sp - sf * cp) * w
+        t[5] = -st * u + sf * ct * v + cf * ct * w
     new_pos = sample(k, t, g)
     if new_pos:
         log_sample(k - int(g[G_L]), pos, p)
@@ -313,7 +316,9 @@ class Sensing(Component):
                 if self.enabled[i]:
                     d, lat = self.dims[i], self.latencies[i]
                     start = G_DATA + 4 * d + (lat + 1) * d
-                    self._group(i)[start:start + NOISE_BLOCK * 2 * d] = self._rng.standard_normal(NOISE_BLOCK * 2 * d)
+                    # Drawn straight into the block (``out=``): the same numbers as a new array
+                    # of them, without allocating and copying 20 k floats at every refill.
+                    self._rng.standard_normal(out=self._group(i)[start:start + NOISE_BLOCK * 2 * d])
         self._next = (k // NOISE_BLOCK + 1) * NOISE_BLOCK
 
     def kernel(self) -> Kernel:
