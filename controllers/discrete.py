@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from quadsim.controllers.design import Design
+from quadsim.controllers.design import Design, _design_key
 
 
 def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -135,5 +135,22 @@ def discrete_loop(design: Design, law: str | None, gamma: float = 0.0, k_filter:
 
 def spectral_radius(design: Design, law: str | None, gamma: float = 0.0, k_filter: float = 0.0,
                     unmatched: str = "none", x0: np.ndarray | None = None) -> float:
-    """Largest |eigenvalue| of :func:`discrete_loop`: the sampled loop is stable iff < 1."""
-    return float(np.max(np.abs(np.linalg.eigvals(discrete_loop(design, law, gamma, k_filter, unmatched, x0)))))
+    """Largest |eigenvalue| of :func:`discrete_loop`: the sampled loop is stable iff < 1.
+
+    Remembered in the process by the bytes of everything it is computed from (every field of the
+    design, the law and its gains, x0): a campaign worker builds a controller for every row, and
+    its design warnings would solve the same 40 x 40 eigenproblems each time (about 2 ms a row)."""
+    fields = [v for v in vars(design).values() if isinstance(v, np.ndarray)]
+    key = _design_key(np.array([design.dt, design.command_unit, gamma, k_filter]), np.zeros(12) if x0 is None else x0,
+                      *fields) + repr((law, unmatched, [f for f, v in vars(design).items()])).encode()
+    radius = _RADII.get(key)
+    if radius is None:
+        radius = float(np.max(np.abs(np.linalg.eigvals(discrete_loop(design, law, gamma, k_filter, unmatched, x0)))))
+        if len(_RADII) >= 256:
+            _RADII.pop(next(iter(_RADII)))
+        _RADII[key] = radius
+    return radius
+
+
+#: Spectral radii computed in this process (:func:`spectral_radius`), by the bytes of their inputs.
+_RADII: dict[bytes, float] = {}

@@ -320,3 +320,25 @@ def test_the_policy_and_the_margins_name_no_controller_class():
         text = (root / module).read_text()
         for name in ("AdaptiveController", "quadsim.controllers.adaptive", "quadsim.controllers.lqr", "import LQR"):
             assert name not in text, (module, name)
+
+
+def test_spectral_radius_remembered_by_its_inputs_is_the_computed_one():
+    """The remembered spectral radius (a campaign's rows share designs) is the eigenvalue
+    computation's own float, and any input that changes the loop gives its own radius: a design
+    with another K_l, another gain, the other law."""
+    from quadsim.controllers import discrete
+
+    design = _design(None, 1e-3)
+
+    def direct(d, law, gamma):
+        return float(np.max(np.abs(np.linalg.eigvals(discrete_loop(d, law, gamma, 50.0)))))
+
+    discrete._RADII.clear()
+    first = spectral_radius(design, "l1", 1e4, 50.0)
+    assert first == direct(design, "l1", 1e4) and len(discrete._RADII) == 1
+    assert spectral_radius(design, "l1", 1e4, 50.0) == first and len(discrete._RADII) == 1
+    stiffer = _design(None, 1e-3)
+    stiffer.k_l[:] = 3.0 * stiffer.k_l  # the copy make_design hands out (its arrays are its own)
+    for d, law, gamma in ((stiffer, "l1", 1e4), (design, "l1", 1e6), (design, "ce", 1e4)):
+        assert spectral_radius(d, law, gamma, 50.0) == direct(d, law, gamma) != first
+    assert len(discrete._RADII) == 4
