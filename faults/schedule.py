@@ -102,7 +102,9 @@ class FaultSchedule(Component):
         self._air = any(f.hook == "environment" for f in self.faults)
         self._levels = np.zeros(len(self.faults))
         self._body_edited = False
-        self._scratch = mujoco.MjData(model)
+        # mj_setConst's workspace, made at the first body edit: most flights edit no body, and an
+        # MjData (its arena) costs about a millisecond to make.
+        self._scratch: mujoco.MjData | None = None
         self._edits: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._next_change = self._first_change_time()
 
@@ -189,6 +191,8 @@ class FaultSchedule(Component):
             m.body_inertia[self._body] = self._inertia0 * edit.mass_factor
             # Derived constants (subtree masses and CoMs, ...) follow only after mj_setConst.
             # A scratch MjData keeps the flight's own data untouched.
+            if self._scratch is None:
+                self._scratch = mujoco.MjData(m)
             mujoco.mj_setConst(m, self._scratch)
             self._body_edited = body_edited
 
