@@ -191,3 +191,58 @@ def test_paper_shows_its_stages_and_quiet_prints_nothing(tmp_path, monkeypatch, 
     assert cli.main(["paper", "--out", str(tmp_path / "quiet"), "--workers", "1", "--quiet"]) == 0
     captured = capsys.readouterr()
     assert captured.err == "" and "claims reproduced" in captured.out
+
+
+class _FailingStream(io.StringIO):
+    """A stderr that breaks after its first ``ok`` writes (a pipe whose reader went away)."""
+
+    def __init__(self, ok: int, tty: bool = False):
+        super().__init__()
+        self.ok, self.tty = ok, tty
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, text):
+        if self.ok <= 0:
+            raise BrokenPipeError(32, "Broken pipe")
+        self.ok -= 1
+        return super().write(text)
+
+
+def test_a_stderr_that_breaks_silences_the_progress_and_never_ends_the_command():
+    """Progress is a courtesy: a stderr that fails mid-stage (a closed pipe: `2>&1 >out | head`)
+    used to raise BrokenPipeError out of the campaign and end it with rows unflown."""
+    for tty in (False, True):
+        out, clock = _FailingStream(ok=1, tty=tty), Clock()
+        display = ProgressDisplay(stream=out, clock=clock)
+        assert display.mode == ("bar" if tty else "lines")
+        stage = display.start("campaign", 10)
+        for done in range(1, 11):
+            clock.t += 1.0
+            stage.update(done, "diverged 0")  # raised BrokenPipeError at the second line
+            stage.write("  a run")
+        display.close()
+        assert stage.mode == "off" and stage.done == 10
+
+
+def test_no_stderr_means_no_progress_and_nothing_on_stdout(monkeypatch, capsys):
+    """A process started with stderr closed (`2>&-`) has sys.stderr None, and print(file=None)
+    writes to stdout: the progress lines used to land in the command's result."""
+    monkeypatch.setattr("sys.stderr", None)
+    display = ProgressDisplay()
+    assert display.mode == "off"
+    stage = display.start("campaign", 2)
+    stage.update(1)
+    stage.update(2)
+    display.close()
+    assert capsys.readouterr().out == ""
+
+
+def test_a_campaign_whose_stderr_breaks_flies_every_row(tmp_path, monkeypatch, capsys):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    out = tmp_path / "r.sqlite"
+    monkeypatch.setattr("sys.stderr", _FailingStream(ok=0))
+    assert cli.main(["campaign", str(spec), "--out", str(out), "--workers", "1"]) == 0
+    assert len(rows_by_key(out)) == 4 and "4 ok" in capsys.readouterr().out

@@ -10,6 +10,10 @@ command line's; library code only calls back (:func:`quadsim.campaign.run_campai
   message says that), e.g. ``campaign: 40/128 rows (31%), 2.5/s, ETA 35 s``. A log gets
   a few dozen lines, not a bar's carriage returns.
 - ``--quiet``: nothing.
+- No stderr to write to (the process started with it closed, so ``sys.stderr`` is None) or one
+  that fails (a closed pipe, a full disk): nothing from then on. Progress is a courtesy; it never
+  ends the command, and never goes to stdout instead (``print(file=None)`` would), where the
+  command's result is.
 
 tqdm (a well-kept library, already installed with the stack) draws the bar; the plain lines are
 ours because tqdm's own non-terminal output is the bar's text with carriage returns.
@@ -97,9 +101,19 @@ class Stage:
             # A terminal that reports no width (a pty without a size, e.g. under `script`) gets
             # 80 x 24: tqdm draws nothing at width 0, and hides a bar below the last of 0 rows.
             sized = _columns(stream) > 0
-            self._bar = tqdm(total=self.total, desc=name, unit=unit, file=stream, dynamic_ncols=sized,
-                             ncols=None if sized else 80, nrows=None if sized else 24, mininterval=0.1,
-                             leave=True)
+            self._guarded(lambda: setattr(self, "_bar", tqdm(
+                total=self.total, desc=name, unit=unit, file=stream, dynamic_ncols=sized,
+                ncols=None if sized else 80, nrows=None if sized else 24, mininterval=0.1, leave=True)))
+
+    def _guarded(self, write: Callable[[], Any]) -> None:
+        """Run ``write`` (anything that writes to the stream); if the stream fails (a closed pipe,
+        a closed file, a full disk), the stage falls silent instead of ending the command."""
+        try:
+            write()
+        except (OSError, ValueError):
+            self.mode = "off"
+            if self._bar is not None:
+                self._bar.disable = True  # tqdm's close (and its __del__) would write again
 
     def update(self, done: int, postfix: str | None = None) -> None:
         """``done`` items of the stage are finished (a count, not an increment)."""
@@ -109,7 +123,7 @@ class Stage:
         if self.mode == "bar":
             if postfix is not None:
                 self._bar.set_postfix_str(postfix, refresh=False)
-            self._bar.update(done - self.done)
+            self._guarded(lambda: self._bar.update(done - self.done))
             self.done = done
             return
         self.done = done
@@ -132,8 +146,8 @@ class Stage:
         shown_rate = f"{rate:.2f}/s" if math.isfinite(rate) else "-/s"
         postfix = postfix if postfix is not None else self._postfix
         extra = f", {postfix}" if postfix else ""
-        print(f"{self.name}: {self.done}/{self.total} {self.unit}s{pct}, {shown_rate}, {timing}{extra}",
-              file=self.stream, flush=True)
+        text = f"{self.name}: {self.done}/{self.total} {self.unit}s{pct}, {shown_rate}, {timing}{extra}"
+        self._guarded(lambda: print(text, file=self.stream, flush=True))
         self._last_line_time, self._last_line_done = now, self.done
 
     def write(self, text: str) -> None:
@@ -141,9 +155,9 @@ class Stage:
         if self.mode == "off":
             return
         if self.mode == "bar":
-            self._bar.write(text, file=self.stream)
+            self._guarded(lambda: self._bar.write(text, file=self.stream))
         else:
-            print(text, file=self.stream, flush=True)
+            self._guarded(lambda: print(text, file=self.stream, flush=True))
 
     def close(self, postfix: str | None = None, stopped: bool = False) -> None:
         """The stage ended: the bar's last state, or the final line (``... done in 12 s``).
@@ -155,7 +169,7 @@ class Stage:
         if self.mode == "bar":
             if postfix is not None:
                 self._bar.set_postfix_str(postfix, refresh=False)
-            self._bar.close()
+            self._guarded(self._bar.close)
         elif self.mode == "lines" and not stopped and self.total > 0:  # nothing to do, nothing said
             self._line(self._clock(), postfix, final="done in")
 
@@ -167,7 +181,7 @@ class ProgressDisplay:
     def __init__(self, quiet: bool = False, stream: TextIO | None = None,
                  clock: Callable[[], float] = time.monotonic):
         self.stream = stream if stream is not None else sys.stderr
-        if quiet:
+        if quiet or self.stream is None:  # None: the process has no stderr (started with it closed)
             self.mode = "off"
         else:
             isatty = getattr(self.stream, "isatty", None)
