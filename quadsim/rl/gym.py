@@ -108,6 +108,8 @@ def _time(t: float) -> str:
 def _onset(onset: Any, time_limit: float) -> tuple[float, float] | None:
     if onset is None:
         return None
+    if isinstance(onset, np.ndarray) and onset.ndim == 1:
+        onset = onset.tolist()
     if isinstance(onset, str) or not isinstance(onset, Sequence) or len(onset) != 2:
         raise ConfigError(f"onset must be a pair (lo, hi) of seconds or None, got {onset!r}")
     lo, hi = (_number("onset", v) for v in onset)
@@ -188,6 +190,11 @@ class QuadsimEnv(gymnasium.Env):
 
     # -- the episode -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if options:  # None and {} are no options; anything else was meant to do something
+            keys = sorted(map(str, options)) if isinstance(options, Mapping) else None
+            raise ConfigError(f"reset takes no options (got {keys if keys is not None else repr(options)}): "
+                              "faults, onset, plant and the distributions are the environment's arguments, "
+                              "e.g. gymnasium.make(ID, faults=[...])")
         super().reset(seed=seed)
         rng = self.np_random
         faults = self.faults
@@ -252,7 +259,7 @@ class QuadsimEnv(gymnasium.Env):
 
     def step(self, action):
         if self._needs_reset:
-            raise RuntimeError("call reset() before step(), and after an episode ends")
+            raise RuntimeError("call reset() before step(), after an episode ends and after close()")
         self._on_action(action)
         physics, task = self._physics, self._task
         task.before_step(action, physics)  # ValueError for a bad action, before anything moves
@@ -345,6 +352,16 @@ class QuadsimEnv(gymnasium.Env):
 
     def close(self) -> None:
         self._task.schedule.reset()  # the vehicle's model as it was loaded
+        self._needs_reset = True  # the episode is over: step() asks for a reset, which reopens it
+
+    def __reduce_ex__(self, protocol):
+        # pickle, copy.copy and copy.deepcopy all come here. Copied attribute by attribute, the
+        # copy lost the physics' vehicle (dm_control's Physics copies itself without it) and
+        # the compiled steps' buffers would still point into this environment's MuJoCo data.
+        raise TypeError(f"a {type(self).__name__} cannot be pickled or copied (its MuJoCo model and data, "
+                        "and the compiled steps that point into them, are this environment's): make "
+                        "another with the same arguments (gymnasium.make(ID, ...)); the same reset seed "
+                        "gives the same episode")
 
 
 #: The methods :meth:`QuadsimEnv._stepped_lean` stands for (none may be overridden).
@@ -374,7 +391,14 @@ def make_fault_recovery(**kwargs: Any) -> QuadsimEnv:
     episode from :data:`FAULT_RECOVERY_ONSET` (both can be given instead)."""
     if kwargs.get("fault_distribution") is None:  # a fault distribution replaces the fixed fault
         kwargs.setdefault("faults", FAULT_RECOVERY_FAULTS)
-        kwargs.setdefault("onset", FAULT_RECOVERY_ONSET)
+        if "onset" not in kwargs:
+            limit = kwargs.get("time_limit", 10.0)
+            if isinstance(limit, (int, float)) and not isinstance(limit, bool) and 0 < limit < FAULT_RECOVERY_ONSET[1]:
+                # the default onset would be refused as an onset the user never gave
+                raise ConfigError(f"quadsim/FaultRecovery-v0 draws its fault's onset from {FAULT_RECOVERY_ONSET} s by "
+                                  f"default, beyond time_limit = {limit:g} s: give onset=(lo, hi) within the "
+                                  f"episode, or time_limit >= {FAULT_RECOVERY_ONSET[1]:g} s")
+            kwargs["onset"] = FAULT_RECOVERY_ONSET
     return QuadsimEnv(**kwargs)
 
 

@@ -66,7 +66,9 @@ def _fmt(x: float) -> str:
 
 
 def _range(name: str, value: Any, lo_bound: float = -math.inf, hi_bound: float = math.inf) -> tuple[float, float]:
-    """A (lo, hi) pair of finite numbers with lo_bound <= lo <= hi <= hi_bound."""
+    """A (lo, hi) pair of finite numbers with lo_bound <= lo <= hi <= hi_bound (a numpy array of
+    two numbers too)."""
+    value = _listed(value)
     ok = (isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2
           and all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in value))
     if ok:
@@ -76,6 +78,11 @@ def _range(name: str, value: Any, lo_bound: float = -math.inf, hi_bound: float =
         raise ConfigError(f"{name} must be a range (lo, hi) of numbers with {lo_bound:g} <= lo <= hi <= "
                           f"{hi_bound:g}, got {value!r}")
     return lo, hi
+
+
+def _listed(value: Any) -> Any:
+    """A 1-D numpy array as a list (of Python numbers), anything else as it is."""
+    return value.tolist() if isinstance(value, np.ndarray) and value.ndim == 1 else value
 
 
 def _table(name: str, value: Any, defaults: Mapping[str, Any]) -> dict[str, Any]:
@@ -113,7 +120,7 @@ class FaultDistribution:
             raise ConfigError(f"fault_distribution kinds must be a mapping of fault kinds to factor ranges "
                               f"(None for a kind without a factor), got {kinds!r}")
         checked = tuple((kind, _kind(kind, factors)) for kind, factors in kinds.items())
-        rotors = table["rotors"]
+        rotors = _listed(table["rotors"])
         if (isinstance(rotors, str) or not isinstance(rotors, Sequence) or not rotors
                 or not all(isinstance(r, (int, np.integer)) and not isinstance(r, bool) and 1 <= r <= n_rotors
                            for r in rotors)):
@@ -235,7 +242,10 @@ class VehicleDistribution:
         mass = table.get("mass")
         if mass is not None:
             mass = _range("vehicle_distribution mass (a factor)", mass, MIN_MASS_FACTOR, MAX_MASS_FACTOR)
-        com = table.get("com")
+        com = _listed(table.get("com"))
+        if mass is None and com is None:
+            raise ConfigError("vehicle_distribution draws nothing (mass and com both None): give mass and/or com, "
+                              "True for the defaults, or None")
         if com is not None:
             ok = (isinstance(com, Sequence) and not isinstance(com, str) and len(com) == 3
                   and all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= MAX_SHIFT

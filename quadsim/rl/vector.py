@@ -23,7 +23,12 @@ the reference ``[X Y Z psi]``; rotor commands [V^2]); ``observation_space`` (N, 
 **Autoreset** is Gymnasium 1.x's default, next-step (``metadata["autoreset_mode"]`` is
 ``AutoresetMode.NEXT_STEP``): the step after vehicle i's episode ended resets it instead of
 stepping it (its action is ignored, its reward 0, terminated and truncated False), as
-``SyncVectorEnv`` does. ``reset(seed=s)`` seeds vehicle i with ``s + i`` (a list gives one seed
+``SyncVectorEnv`` does. ``autoreset_mode=`` (an ``AutoresetMode`` or its value, e.g.
+``gymnasium.make_vec(ID, num_envs=N, vectorization_mode="vector_entry_point",
+autoreset_mode=AutoresetMode.SAME_STEP)``) takes Gymnasium's other two as ``SyncVectorEnv``
+takes them: ``SAME_STEP`` resets an ended vehicle in the step it ended, its last observation and
+info in ``infos["final_obs"]`` and ``infos["final_info"]``; ``DISABLED`` never resets one (a step
+with an ended vehicle is a RuntimeError before anything moves: reset it with ``reset_mask``). ``reset(seed=s)`` seeds vehicle i with ``s + i`` (a list gives one seed
 each); a later automatic reset draws from the vehicle's own generator, as the single
 environment's ``reset()`` does. ``reset(options={"reset_mask": mask})`` resets only the vehicles
 of the boolean mask (N,). Infos are Gymnasium's vector infos: each key an array over the
@@ -71,14 +76,25 @@ class QuadsimVectorEnv(VectorEnv):
         num_envs: N, a whole number >= 1.
         make: the single environment's factory (``quadsim.rl.gym.make_hover``, ...): a
             :class:`quadsim.rl.gym.QuadsimEnv` or a subclass.
+        autoreset_mode: Gymnasium's ``AutoresetMode`` (or its value): ``NEXT_STEP`` (the
+            default), ``SAME_STEP`` or ``DISABLED`` (module docstring).
         **kwargs: its keyword arguments.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int, make: Callable[..., Any], **kwargs: Any):
+    def __init__(self, num_envs: int, make: Callable[..., Any], autoreset_mode: Any = AutoresetMode.NEXT_STEP,
+                 **kwargs: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ConfigError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ConfigError(f"autoreset_mode must be one of gymnasium.vector.AutoresetMode "
+                              f"({', '.join(repr(m.value) for m in AutoresetMode)}), got {autoreset_mode!r}") from None
+        #: Gymnasium's autoreset mode of this instance (also ``metadata["autoreset_mode"]``).
+        self.autoreset_mode = mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.envs: list = [make(**kwargs) for _ in range(int(num_envs))]
         #: Per vehicle: whether the compiled lockstep may take its steps (its ``step`` is
         #: QuadsimEnv's), and whether they end with QuadsimEnv._stepped_lean (nothing it stands
@@ -109,10 +125,16 @@ class QuadsimVectorEnv(VectorEnv):
             seeds: list[int | None] = [None] * n
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
+        elif isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
+            # numpy's integers as Python's (Gymnasium's seeding takes only Python ints)
+            seeds = [int(s) if isinstance(s, np.integer) else s for s in seed]
             if len(seeds) != n:
                 raise ValueError(f"reset(seed=...) takes one seed per vehicle: {len(seeds)} for num_envs={n}")
+        else:
+            raise ValueError(f"reset(seed=...) takes None, a whole number s (vehicle i gets s + i) or one seed "
+                             f"per vehicle, got {seed!r}")
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset(options=...) takes a dict (or None), got {options!r}")
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if mask is None:
@@ -133,12 +155,15 @@ class QuadsimVectorEnv(VectorEnv):
 
     def step(self, actions):
         if not self._reset_once:
-            raise RuntimeError("call reset() before step()")
+            raise RuntimeError("call reset() before step(), and after close()")
         a = np.asarray(actions)
         n = self.num_envs
         if a.shape != (n, 4):
             raise ValueError(f"actions must be the rotor commands of each vehicle, shape ({n}, 4) [V^2]; "
                              f"got shape {a.shape}")
+        if self.autoreset_mode is AutoresetMode.DISABLED and self._autoreset.any():
+            raise RuntimeError(f"vehicle {int(np.flatnonzero(self._autoreset)[0])}'s episode has ended and "
+                               "autoreset_mode is DISABLED: reset it first (reset(options={'reset_mask': mask}))")
         stepped = ~self._autoreset
         # Every action checked before any vehicle moves (all at once when all are numbers, each
         # vehicle's own check, which names what is wrong, otherwise).
@@ -164,8 +189,20 @@ class QuadsimVectorEnv(VectorEnv):
                 groups.setdefault(id(slot.module), []).append(i)
         for members in groups.values():
             self._step_lockstep(members, a, n_phys, info_of)
-        infos = self._vector_infos(info_of)
-        self._autoreset = self._terminations | self._truncations
+        ended = self._terminations | self._truncations
+        if self.autoreset_mode is AutoresetMode.SAME_STEP and ended.any():
+            # As SyncVectorEnv: the ended episode's last observation and info as final_obs and
+            # final_info, then the vehicle reset in this step (its observation and info the reset's).
+            infos: dict[str, Any] = {}
+            for i in range(n):
+                if ended[i]:
+                    infos = self._add_info(infos, {"final_obs": self._obs[i].copy(), "final_info": info_of[i]}, i)
+                    self._obs[i], info_of[i] = self.envs[i].reset()
+                infos = self._add_info(infos, info_of[i], i)
+            ended[:] = False
+        else:
+            infos = self._vector_infos(info_of)
+        self._autoreset = ended
         return self._obs.copy(), self._rewards.copy(), self._terminations.copy(), self._truncations.copy(), infos
 
     def _vector_infos(self, info_of: list[dict]) -> dict[str, Any]:
@@ -241,3 +278,10 @@ class QuadsimVectorEnv(VectorEnv):
     def close_extras(self, **kwargs: Any) -> None:
         for env in self.envs:
             env.close()
+        self._reset_once = False  # step() asks for a reset, which reopens the vehicles
+
+    def __reduce_ex__(self, protocol):
+        # pickle, copy.copy and copy.deepcopy come here (as QuadsimEnv.__reduce_ex__)
+        raise TypeError(f"a {type(self).__name__} cannot be pickled or copied (each vehicle's MuJoCo model and "
+                        "data, and the compiled steps that point into them, are its own): make another with "
+                        "gymnasium.make_vec(ID, num_envs=N, ...); the same reset seed gives the same episodes")
