@@ -107,6 +107,20 @@ def test_one_rollout_twice_and_mismatched_observers_are_refused():
     assert len(fly_scenarios([Scenario(controller="lqr", duration=0.1)] * 3, batch=2)) == 3
 
 
+def test_what_is_not_a_rollout_or_an_observer_is_refused_before_anything_flies():
+    """A Scenario handed to fly (fly_scenarios takes those), a string to fly_scenarios, an
+    observer that is not a function: each was an AttributeError or TypeError from inside the
+    loop (the observer's only once its flight had flown its first step)."""
+    r = Rollout(Scenario(controller="lqr", duration=0.1))
+    with pytest.raises(ConfigError, match="rollout 1 is a Scenario .fly_scenarios builds them"):
+        fly([r, Scenario(controller="lqr", duration=0.1)])
+    with pytest.raises(ConfigError, match="scenario 0 is a str"):
+        fly_scenarios(["lqr"])
+    with pytest.raises(ConfigError, match=r"on_steps\[0\] must be a function"):
+        fly([r], [3])
+    assert r.plant.data.time == 0.0  # nothing flew
+
+
 #: A small mixed batch for the compiled group (path="compiled"): lqr flights in two fused-step
 #: modules (plain, and with a stuck rotor's command kernel), faults starting mid-flight at
 #: different steps, one flight lost to the ground, durations that differ.

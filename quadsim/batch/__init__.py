@@ -133,13 +133,23 @@ def fly(rollouts: Sequence, on_steps: Sequence | None = None, path: str | None =
     path = DEFAULT_PATH if path is None else path
     if path not in PATHS:
         raise ConfigError(f"path must be one of {', '.join(PATHS)}, got {path!r}")
+    from quadsim.loop.rollout import Rollout
+
     rollouts = list(rollouts)
+    for i, r in enumerate(rollouts):
+        if not isinstance(r, Rollout):
+            hint = " (fly_scenarios builds them from scenarios)" if type(r).__name__ == "Scenario" else ""
+            raise ConfigError(f"fly takes quadsim.loop.rollout.Rollout objects; rollout {i} is a "
+                              f"{type(r).__name__}{hint}")
     if len({id(r) for r in rollouts}) != len(rollouts):
         raise ConfigError("a batch holds each rollout once (one Rollout is one vehicle)")
     observers = list(on_steps) if on_steps is not None else [None] * len(rollouts)
     if len(observers) != len(rollouts):
         raise ConfigError(f"on_steps must give one observer (or None) per rollout: {len(observers)} for "
                           f"{len(rollouts)}")
+    for i, o in enumerate(observers):
+        if o is not None and not callable(o):
+            raise ConfigError(f"on_steps[{i}] must be a function (or None), got {o!r}")
     results: list[RolloutResult | None] = [None] * len(rollouts)
     by_step, alone = groups(rollouts)
     for i in alone:
@@ -170,8 +180,14 @@ def fly_scenarios(scenarios: Iterable, batch: int = DEFAULT_BATCH) -> list[Rollo
     a time (:func:`fly`); results in the scenarios' order."""
     from quadsim.loop.rollout import Rollout
 
+    from quadsim.scenario import Scenario
+
     batch = check_batch(batch)
     scenarios = list(scenarios)
+    for i, sc in enumerate(scenarios):
+        if not isinstance(sc, Scenario):
+            raise ConfigError(f"fly_scenarios takes quadsim.scenario.Scenario objects; scenario {i} is a "
+                              f"{type(sc).__name__}")
     out: list[RolloutResult] = []
     for start in range(0, len(scenarios), batch):
         out.extend(fly([Rollout(sc) for sc in scenarios[start : start + batch]]))
