@@ -50,6 +50,8 @@ REFUSED: dict[str, tuple[dict[str, str], list[str], str]] = {
                                                  "--duration must be <= 86400 s"),
     "compare --timestep 1e-7": ({}, ["compare", "--timestep", "1e-7"], "--timestep must be in [1e-06, 0.1] s"),
     "bench --steps 10**130": ({}, ["bench", "--steps", str(10**130)], "--steps <= 1e+06"),
+    "bench --steps 1000001 (was shown as 1e+06, the bound itself)": ({}, ["bench", "--steps", "1000001"],
+                                                                     "got --steps 1000001 --rounds 5"),
     "vehicle with timestep 0 (ZeroDivisionError)": ({"m.xml": model_text("0")}, ["vehicle", "m.xml"],
                                                     "physics timestep 0 s is not a positive number"),
     "vehicle with timestep -1": ({"m.xml": model_text("-1")}, ["vehicle", "m.xml"],

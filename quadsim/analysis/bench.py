@@ -520,7 +520,7 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     if steps > MAX_STEPS or rounds > MAX_ROUNDS:
         raise ConfigError(f"bench takes --steps <= {MAX_STEPS:.0e} and --rounds <= {MAX_ROUNDS} (each entry is "
                           f"flown steps x rounds times: the default 10^4 x 5 already gives steady figures, and "
-                          f"more is hours), got --steps {steps:.6g} --rounds {rounds:.6g}")
+                          f"more is hours), got --steps {steps} --rounds {rounds}")
     duration = steps / 1000.0
     onset = min(13.0, duration / 2)
     fault = (f"invert:rotor=1,factor=0.5@{onset:g}",)
