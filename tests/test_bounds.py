@@ -49,6 +49,8 @@ REFUSED: dict[str, tuple[dict[str, str], list[str], str]] = {
     "compare --duration 1e308 (OverflowError)": ({}, ["compare", "--duration", "1e308"],
                                                  "--duration must be <= 86400 s"),
     "compare --timestep 1e-7": ({}, ["compare", "--timestep", "1e-7"], "--timestep must be in [1e-06, 0.1] s"),
+    "compare --plant light (flew RK4 as if it were the light plant)": ({}, ["compare", "--plant", "light"],
+                                                                       "--light compares the light plant"),
     "bench --steps 10**130": ({}, ["bench", "--steps", str(10**130)], "--steps <= 1e+06"),
     "bench --steps 1000001 (was shown as 1e+06, the bound itself)": ({}, ["bench", "--steps", "1000001"],
                                                                      "got --steps 1000001 --rounds 5"),
