@@ -137,3 +137,23 @@ def test_disabled_autoreset_refuses_a_step_with_an_ended_vehicle_before_anything
     assert not envs.step(hover)[3].any()
     with pytest.raises(ConfigError, match="autoreset_mode must be one of"):
         _vec(2, autoreset_mode="sometimes")
+
+
+def test_a_long_track_episode_is_checked_in_bounded_memory_and_everywhere():
+    """Track-v0 checks that its reference can be flown at every physics step of an episode: all
+    at once, time_limit=86400 (allowed) needed ~30 GB and the kernel killed the process, and
+    300 s took ~130 MB. In stretches the peak stays a few tens of MB, and a peak late in the
+    episode (past the first stretch) is still refused."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        gymnasium.make("quadsim/Track-v0", reference="circle:radius=1,speed=0.5", time_limit=300.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 60e6, peak
+    late = "circle:radius=1,speed=20,start=80"  # 400 m/s^2 from 80 s on
+    # the message the single check gave: the first step of the worst need, in the second stretch
+    with pytest.raises(ConfigError, match=r"reference 'circle' cannot be flown .* at t = 81.999 s"):
+        gymnasium.make("quadsim/Track-v0", reference=late, time_limit=100.0)

@@ -400,9 +400,19 @@ def check_track(reference: references.Reference, physics: QuadrotorPhysics, time
 
     h = float(physics.vehicle.model.opt.timestep)
     x0 = start_state(physics)
-    times = np.arange(int(round(time_limit / h)) + 1) * h
-    check_reachable(reference, physics.vehicle.params, times, x0[frames.POSITION], float(x0[frames.PSI]),
-                    vehicle_label(physics.vehicle))
+    n = int(round(time_limit / h)) + 1
+    # In stretches of CHECK_CHUNK steps: all at once, a day-long episode (8.6e7 steps) needed
+    # some 30 GB and the kernel killed the process. Each stretch ends on the next one's first
+    # step, so the reference's own check times (peaks between two steps) in [t_0, t_end] are
+    # each in one stretch or on a boundary of two; an episode within one stretch is checked as before.
+    for start in range(0, n, CHECK_CHUNK):
+        times = np.arange(start, min(n, start + CHECK_CHUNK + 1)) * h
+        check_reachable(reference, physics.vehicle.params, times, x0[frames.POSITION], float(x0[frames.PSI]),
+                        vehicle_label(physics.vehicle))
+
+
+#: Physics steps per stretch of :func:`check_track` (65.5 s at 1 kHz; a few tens of MB).
+CHECK_CHUNK = 1 << 16
 
 
 class FaultyHover(control.Task):
