@@ -157,3 +157,12 @@ def test_a_long_track_episode_is_checked_in_bounded_memory_and_everywhere():
     # the message the single check gave: the first step of the worst need, in the second stretch
     with pytest.raises(ConfigError, match=r"reference 'circle' cannot be flown .* at t = 81.999 s"):
         gymnasium.make("quadsim/Track-v0", reference=late, time_limit=100.0)
+
+
+def test_no_plant_or_sensor_settings_may_be_given_as_none():
+    """plant_params=None and sensor_params=None were TypeError ('NoneType' object is not
+    iterable) from inside the environment's constructor; a number is still a ConfigError."""
+    env = QuadsimEnv(plant_params=None, sensor_params=None, time_limit=0.05)
+    assert np.array_equal(env.reset(seed=0)[0], QuadsimEnv(time_limit=0.05).reset(seed=0)[0])
+    with pytest.raises(ConfigError, match="plant_params must be a mapping"):
+        QuadsimEnv(plant_params=3)

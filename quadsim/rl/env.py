@@ -57,7 +57,7 @@ from __future__ import annotations
 import collections
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import mujoco
@@ -327,13 +327,15 @@ def checked_action(action: Any, ctrlrange: np.ndarray) -> np.ndarray:
 
 def _pairs(key: str, params: Mapping[str, Any] | Sequence[tuple[str, Any]]) -> tuple[tuple[str, Any], ...]:
     """A settings table as the Scenario's sorted (key, value) pairs; ConfigError unless it is a
-    mapping or a sequence of (name, value) pairs."""
+    mapping, a sequence of (name, value) pairs or None (no settings)."""
+    if params is None:  # as the argument's default, (): nothing set (was a TypeError)
+        return ()
     items = params.items() if isinstance(params, Mapping) else params
 
     def pair(p: Any) -> bool:
         return isinstance(p, (tuple, list)) and len(p) == 2 and isinstance(p[0], str)
 
-    if isinstance(items, str) or not all(pair(p) for p in items):
+    if isinstance(items, str) or not isinstance(items, Iterable) or not all(pair(p) for p in items):
         raise ConfigError(f"{key} must be a mapping of setting names to values, got {params!r}")
     names = [p[0] for p in items]
     twice = next((n for n in names if names.count(n) > 1), None)
