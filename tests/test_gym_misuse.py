@@ -166,3 +166,13 @@ def test_no_plant_or_sensor_settings_may_be_given_as_none():
     assert np.array_equal(env.reset(seed=0)[0], QuadsimEnv(time_limit=0.05).reset(seed=0)[0])
     with pytest.raises(ConfigError, match="plant_params must be a mapping"):
         QuadsimEnv(plant_params=3)
+
+
+def test_set_attr_sets_each_vehicles_attribute_as_sync_vector_env_does():
+    envs = _vec(2, time_limit=0.05)
+    envs.set_attr("note", ["a", "b"])
+    assert envs.get_attr("note") == ("a", "b")
+    envs.set_attr("note", "c")
+    assert envs.get_attr("note") == ("c", "c")
+    with pytest.raises(ValueError, match="one value per vehicle: 3 for num_envs=2"):
+        envs.set_attr("note", [1, 2, 3])

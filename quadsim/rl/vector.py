@@ -275,6 +275,17 @@ class QuadsimVectorEnv(VectorEnv):
         """Each vehicle's environment's attribute ``name``."""
         return tuple(getattr(env, name) for env in self.envs)
 
+    def set_attr(self, name: str, values: Any) -> None:
+        """Set each vehicle's environment's attribute ``name``: ``values`` a list or tuple, one
+        per vehicle, or one value for all (as ``SyncVectorEnv.set_attr``; it was missing, so the
+        call was an AttributeError)."""
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"set_attr takes one value per vehicle: {len(values)} for num_envs={self.num_envs}")
+        for env, value in zip(self.envs, values, strict=True):
+            setattr(env, name, value)
+
     def close_extras(self, **kwargs: Any) -> None:
         for env in self.envs:
             env.close()
