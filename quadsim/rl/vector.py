@@ -28,8 +28,9 @@ stepping it (its action is ignored, its reward 0, terminated and truncated False
 autoreset_mode=AutoresetMode.SAME_STEP)``) takes Gymnasium's other two as ``SyncVectorEnv``
 takes them: ``SAME_STEP`` resets an ended vehicle in the step it ended, its last observation and
 info in ``infos["final_obs"]`` and ``infos["final_info"]``; ``DISABLED`` never resets one (a step
-with an ended vehicle is a RuntimeError before anything moves: reset it with ``reset_mask``). ``reset(seed=s)`` seeds vehicle i with ``s + i`` (a list gives one seed
-each); a later automatic reset draws from the vehicle's own generator, as the single
+with an ended vehicle is a RuntimeError before anything moves: reset it with ``reset_mask``).
+``reset(seed=s)`` seeds vehicle i with ``s + i`` (a list or array gives one seed each; anything
+else is a ValueError); a later automatic reset draws from the vehicle's own generator, as the single
 environment's ``reset()`` does. ``reset(options={"reset_mask": mask})`` resets only the vehicles
 of the boolean mask (N,). Infos are Gymnasium's vector infos: each key an array over the
 vehicles with a boolean ``_key`` mask.
