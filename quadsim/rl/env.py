@@ -57,7 +57,7 @@ from __future__ import annotations
 import collections
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import mujoco
@@ -327,13 +327,15 @@ def checked_action(action: Any, ctrlrange: np.ndarray) -> np.ndarray:
 
 def _pairs(key: str, params: Mapping[str, Any] | Sequence[tuple[str, Any]]) -> tuple[tuple[str, Any], ...]:
     """A settings table as the Scenario's sorted (key, value) pairs; ConfigError unless it is a
-    mapping or a sequence of (name, value) pairs."""
+    mapping, a sequence of (name, value) pairs or None (no settings)."""
+    if params is None:  # as the argument's default, (): nothing set (was a TypeError)
+        return ()
     items = params.items() if isinstance(params, Mapping) else params
 
     def pair(p: Any) -> bool:
         return isinstance(p, (tuple, list)) and len(p) == 2 and isinstance(p[0], str)
 
-    if isinstance(items, str) or not all(pair(p) for p in items):
+    if isinstance(items, str) or not isinstance(items, Iterable) or not all(pair(p) for p in items):
         raise ConfigError(f"{key} must be a mapping of setting names to values, got {params!r}")
     names = [p[0] for p in items]
     twice = next((n for n in names if names.count(n) > 1), None)
@@ -400,9 +402,19 @@ def check_track(reference: references.Reference, physics: QuadrotorPhysics, time
 
     h = float(physics.vehicle.model.opt.timestep)
     x0 = start_state(physics)
-    times = np.arange(int(round(time_limit / h)) + 1) * h
-    check_reachable(reference, physics.vehicle.params, times, x0[frames.POSITION], float(x0[frames.PSI]),
-                    vehicle_label(physics.vehicle))
+    n = int(round(time_limit / h)) + 1
+    # In stretches of CHECK_CHUNK steps: all at once, a day-long episode (8.6e7 steps) needed
+    # some 30 GB and the kernel killed the process. Each stretch ends on the next one's first
+    # step, so the reference's own check times (peaks between two steps) in [t_0, t_end] are
+    # each in one stretch or on a boundary of two; an episode within one stretch is checked as before.
+    for start in range(0, n, CHECK_CHUNK):
+        times = np.arange(start, min(n, start + CHECK_CHUNK + 1)) * h
+        check_reachable(reference, physics.vehicle.params, times, x0[frames.POSITION], float(x0[frames.PSI]),
+                        vehicle_label(physics.vehicle))
+
+
+#: Physics steps per stretch of :func:`check_track` (65.5 s at 1 kHz; a few tens of MB).
+CHECK_CHUNK = 1 << 16
 
 
 class FaultyHover(control.Task):
