@@ -302,7 +302,10 @@ class QuadsimEnv(gymnasium.Env):
         data = physics.data.ptr
         t = data.time
         ref = task._reference(t).copy()  # noqa: SLF001 - the task's reference function (task.reference)
-        err = float(np.linalg.norm(x[frames.POSITION] - ref[0:3]))
+        # np.linalg.norm of a 1-d float array is sqrt(d.dot(d)): the same dot and a correctly
+        # rounded square root, without norm's argument handling (3 of its 4 us here).
+        d = x[frames.POSITION] - ref[0:3]
+        err = math.sqrt(d.dot(d))
         reward = -err if math.isfinite(err) else -POSITION_LIMIT
         # divergence_code's compiled test on the same arrays (physics._warnings: dm_control's
         # view of data.warning.number)
