@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from quadsim.controllers.kernels import PackedArrays, clip, field_mat, field_rows, field_vec
 from quadsim import frames
@@ -53,6 +55,28 @@ def flight_shapes(n: int, width: int, n_warnings: int, ref_width: int = 4) -> di
 def flight_buffer(n: int, width: int, n_warnings: int, ref_width: int = 4) -> PackedArrays:
     """The packed buffer of one flight (:func:`flight_shapes`), zeroed."""
     return PackedArrays(flight_shapes(n, width, n_warnings, ref_width))
+
+
+@intrinsic
+def borrowed(typingctx, arr):
+    """The array ``arr`` itself (same data, shape, strides and type) without its reference to
+    the memory's owner: a *borrowed* view, for compiled code that runs while its caller holds
+    ``arr``. numba counts references to every array view it makes (each view of a packed buffer
+    and each row of it), with an atomic add on the owner's counter: a locked instruction, which
+    on x86 also waits for every pending store. A step of the fused loop made about 130 of them
+    (``mm-l1``); every view made from a borrowed array is borrowed too, and numba's counting
+    skips an array without an owner (a null test). Never return a borrowed array to Python nor
+    keep it past the call that borrowed it: it does not keep its memory alive."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        view = context.make_array(arr)(context, builder, value=args[0])
+        view.meminfo = cgutils.get_null_value(view.meminfo.type)
+        view.parent = cgutils.get_null_value(view.parent.type)
+        return view._getvalue()
+
+    return arr(arr), codegen
 
 
 @njit(inline="always", nogil=True)
