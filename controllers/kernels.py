@@ -261,9 +261,9 @@ LANES = 16
 
 #: Fields of a PredictorBank's packed buffer: state, constants, scratch.
 BANK_FIELDS = ("xhat", "omega", "theta", "sigma", "sigma_u", "xtilde",
-               "zoh", "gradient", "params", "g", "xnew", "zoh_t", "gradient_t", "rate")
+               "zoh", "gradient", "params", "g", "xnew", "zoh_t", "gradient_t", "rate", "drive")
 (B_XHAT, B_OMEGA, B_THETA, B_SIGMA, B_SIGMA_U, B_XTILDE,
- B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T, B_GRADIENT_T, B_RATE) = range(len(BANK_FIELDS))
+ B_ZOH, B_GRADIENT, B_PARAMS, B_G, B_XNEW, B_ZOH_T, B_GRADIENT_T, B_RATE, B_DRIVE) = range(len(BANK_FIELDS))
 #: Entries of the bank's ``params`` field.
 #: ``gamma_matched`` is the gain of theta and sigma (command per state unit, command): Gamma u_ref^2
 #: in ctrl units (u_ref = Design.command_unit), so the loop is the same in any command unit.
@@ -273,9 +273,23 @@ BANK_PARAMS = ("gamma", "dt", "omega_lo", "omega_hi", "theta_max", "sigma_max", 
  BP_GAMMA_MATCHED) = range(len(BANK_PARAMS))
 
 
-def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
-    """Shapes of the bank's packed fields for m models, in :data:`BANK_FIELDS` order:
+def model_lanes(m: int) -> int:
+    """How many numbers the bank's per-estimate-row fields (omega, sigma, a column of theta,
+    drive) take for m models: 4 m rounded up to a whole number of 8-double vectors, so their
+    vectorised loops (:func:`adapt`) have no scalar remainder. The numbers past 4 m are padding:
+    no result reads them."""
+    return 8 * ((4 * m + 7) // 8)
 
+
+def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
+    """Shapes of the bank's packed fields for m models, in :data:`BANK_FIELDS` order, with
+    W = :func:`model_lanes` (m) (the first 4 m entries of a W-field are models i, j = 4 i + j):
+
+    omega (W,), sigma (W,): the (M, 4) estimates (:func:`bank_views`), then padding;
+    theta (12, W): theta stored column by column, theta_i[j, k] at [k, 4 i + j], so that one
+    column k of every model's theta is adjacent numbers: :func:`adapt` projects and sums it in
+    vector lanes (:func:`theta_view` and :func:`field_theta` are the (M, 4, 12) view everyone else
+    uses);
     zoh (12, 24) = [Phi | Gamma_d B | Gamma_d B_u], the predictor's zero-order hold over dt;
     gradient (12, 12) = [B^T P; B_u^T P], the rows that turn xtilde into the adaptation gradients;
     g (M, 4): scratch; xnew (LANES,): scratch, the new predictor state of one model;
@@ -283,19 +297,65 @@ def bank_shapes(m: int) -> dict[str, tuple[int, ...]]:
     zeros in the rest, read as one contiguous vector by :func:`advance`: column k of zoh is 12
     adjacent numbers (padded to LANES), so the 12 rows' sums run side by side, in vector lanes;
     gradient_t (12, LANES) = gradient transposed and padded, the same for :func:`adapt`;
-    rate (64 m,): scratch, the adaptation rates of omega, theta, sigma and sigma_u (in that order,
-    each as its field is laid out) for :func:`adapt`'s projection loops.
+    rate (2 W + 8 M,): scratch, the adaptation rates of omega (W), sigma (W: -Gamma_m B^T P
+    xtilde_i, also theta's rate per unit of x) and sigma_u (8 M), each as its field is laid out,
+    for :func:`adapt`'s projection loops (the padding's rates stay 0);
+    drive (W,): scratch, theta_i x + sigma_i after :func:`adapt` (:func:`matched`), then the
+    predictors' drive (:func:`advance`).
     """
-    shapes = [(m, 12), (m, 4), (m, 4, 12), (m, 4), (m, 8), (m, 12),
-              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (LANES,), (24, LANES), (12, LANES), (64 * m,)]
+    w = model_lanes(m)
+    shapes = [(m, 12), (w,), (12, w), (w,), (m, 8), (m, 12),
+              (12, 24), (12, 12), (len(BANK_PARAMS),), (m, 4), (LANES,), (24, LANES), (12, LANES), (2 * w + 8 * m,),
+              (w,)]
     return dict(zip(BANK_FIELDS, shapes))
+
+
+def bank_arrays(views: dict[str, np.ndarray], m: int) -> dict[str, np.ndarray]:
+    """The bank's packed views (:class:`PackedArrays`) with the padded fields as the arrays they
+    hold: omega, sigma and drive (M, 4), theta (M, 4, 12) (numpy views: writes go to the buffer)."""
+    out = dict(views)
+    for name in ("omega", "sigma", "drive"):
+        out[name] = views[name][: 4 * m].reshape(m, 4)
+    out["theta"] = theta_view(views["theta"], m)
+    return out
+
+
+def theta_view(theta_t: np.ndarray, m: int) -> np.ndarray:
+    """The bank's theta field (12, W), stored column by column, as the (M, 4, 12) array
+    theta_i[j, k] (a numpy view: writes go to the field)."""
+    w = theta_t.shape[1]
+    return as_strided(theta_t, shape=(m, 4, 12), strides=(32, 8, 8 * w))
+
+
+@njit(inline="always", **JIT)
+def bank_models(b):
+    """M, the number of models of the bank b (from its xhat field, (M, 12))."""
+    return (int(b[B_XHAT + 1]) - int(b[B_XHAT])) // 12
+
+
+@njit(inline="always", **JIT)
+def field_models(b, i, m, cols):
+    """The first m * cols numbers of field i as an (m, cols) matrix (a padded field)."""
+    a = int(b[i])
+    return as_strided(b[a : a + m * cols], shape=(m, cols), strides=(8 * cols, 8))
+
+
+@njit(inline="always", **JIT)
+def field_theta(b, i, m):
+    """The theta field i of the bank b (stored (12, W), column by column) as the (M, 4, 12)
+    view theta_i[j, k] (:func:`theta_view`)."""
+    a, e = int(b[i]), int(b[i + 1])
+    w = (e - a) // 12
+    return as_strided(b[a:e], shape=(m, 4, 12), strides=(32, 8, 8 * w))
 
 
 @njit(inline="always", **JIT)
 def bank_views(b):
-    """The bank buffer's fields as arrays, in :data:`BANK_FIELDS` order."""
-    return (field_mat(b, B_XHAT, 12), field_mat(b, B_OMEGA, 4), field_cube(b, B_THETA, 4, 12),
-            field_mat(b, B_SIGMA, 4), field_mat(b, B_SIGMA_U, 8), field_mat(b, B_XTILDE, 12),
+    """The bank buffer's fields as arrays, in :data:`BANK_FIELDS` order (omega and sigma (M, 4),
+    theta (M, 4, 12): without their padding)."""
+    m = bank_models(b)
+    return (field_mat(b, B_XHAT, 12), field_models(b, B_OMEGA, m, 4), field_theta(b, B_THETA, m),
+            field_models(b, B_SIGMA, m, 4), field_mat(b, B_SIGMA_U, 8), field_mat(b, B_XTILDE, 12),
             field_mat(b, B_ZOH, 24), field_mat(b, B_GRADIENT, 12), field_vec(b, B_PARAMS),
             field_mat(b, B_G, 4), field_vec(b, B_XNEW))
 
@@ -320,6 +380,33 @@ def gradient_lanes(gt, xt, out):
         out[j] = a
 
 
+@njit(inline="always", **JIT)
+def project_theta(theta_t, rate_unit, x, dt, lo, hi, eps, out):
+    """The projected update of every theta_i (Eq. 15/24) and then theta_i x, in one pass:
+
+        theta_i[j, k] <- bounded_update(theta_i[j, k], rate_unit[l] x[k], dt, lo, hi, eps)
+        out[l] = sum_k theta_i[j, k] x[k]        (the new theta; l = 4 i + j)
+
+    ``theta_t`` is the bank's theta field, flat (12 x W, column k of every model's theta
+    adjacent), ``rate_unit`` (W,) is -Gamma_m (B^T P xtilde_i)_j, ``out`` (W,) (W =
+    :func:`model_lanes` (M): the padding's rates are 0 and its sums not used). For each
+    column k the loop over l runs in vector lanes: each estimate gets :func:`bounded_select`
+    (exactly :func:`bounded_update`) of its own rate, the product rate_unit[l] * x[k] that the
+    rate was before, and each out[l] sums from 0.0 in the order k = 0, 1, ..., as
+    :func:`matched` does: the same bits as the update estimate by estimate followed by matched."""
+    c, hh, thr, inner, omi = projection_box(lo, hi, eps)
+    n = out.shape[0]
+    for p in range(n):
+        out[p] = 0.0
+    for k in range(12):
+        xk = x[k]
+        o = n * k
+        for p in range(n):
+            t = bounded_select(theta_t[o + p], rate_unit[p] * xk, dt, lo, hi, c, hh, thr, inner, omi)
+            theta_t[o + p] = t
+            out[p] += t * xk
+
+
 @njit(**JIT)
 def adapt(x, v_prev, b):
     """One Euler step of the adaptation laws of the bank ``b``, Eq. (15)/(24), projected and clipped:
@@ -330,20 +417,26 @@ def adapt(x, v_prev, b):
         sigma_u_i += dt Gamma Proj(sigma_u_i, -(B_u^T P xtilde_i))
 
     from the bank's current xtilde and the inputs v_prev (M, 4) that drove the predictors to it;
-    the bank's ``g`` receives B^T P xtilde_i. Gamma_m = Gamma u_ref^2 (``gamma_matched``; Gamma
-    itself when the commands are in design units, u_ref = 1).
+    the bank's ``g`` receives B^T P xtilde_i and its ``drive`` the matched terms theta_i x +
+    sigma_i of the new estimates (:func:`matched`, bit for bit). Gamma_m = Gamma u_ref^2
+    (``gamma_matched``; Gamma itself when the commands are in design units, u_ref = 1).
 
-    First every rate, into the bank's ``rate`` scratch (laid out as the four estimate fields),
-    then each field's projected updates as one flat loop (:func:`project`), which LLVM
-    vectorises: every estimate gets exactly :func:`bounded_update` of its own rate, so the bits
-    are those of the update done estimate by estimate (a test checks that, with inf and NaN).
+    First the rates of omega, sigma and sigma_u, into the bank's ``rate`` scratch (laid out as
+    those fields), then each field's projected updates as one flat loop (:func:`project`), and
+    theta's, with theta_i x, column by column (:func:`project_theta`: its rate is sigma's
+    times x[k], computed in the loop). LLVM vectorises those loops; every estimate gets exactly
+    :func:`bounded_update` of its own rate, so the bits are those of the update done estimate by
+    estimate (a test checks that, with inf and NaN).
     """
     xtilde, g, params = field_mat(b, B_XTILDE, 12), field_mat(b, B_G, 4), field_vec(b, B_PARAMS)
     gradient_t, rate, lanes = field_vec(b, B_GRADIENT_T), field_vec(b, B_RATE), field_vec(b, B_XNEW)
     gam, dt, eps = params[BP_GAMMA], params[BP_DT], params[BP_EPS]
     gam_m = params[BP_GAMMA_MATCHED]
     m = xtilde.shape[0]
-    rw, rt, rs, ru = rate[: 4 * m], rate[4 * m : 52 * m], rate[52 * m : 56 * m], rate[56 * m : 64 * m]
+    omega, theta, sigma, drive = (field_vec(b, B_OMEGA), field_vec(b, B_THETA), field_vec(b, B_SIGMA),
+                                  field_vec(b, B_DRIVE))
+    w = drive.shape[0]  # model_lanes(m): 4 m and padding
+    rw, rs, ru = rate[:w], rate[w : 2 * w], rate[2 * w : 2 * w + 8 * m]
     for i in range(m):
         # The 12 gradient rows in vector lanes (gradient_lanes: each sum in its own order, as before).
         gradient_lanes(gradient_t, xtilde[i], lanes)
@@ -355,12 +448,8 @@ def adapt(x, v_prev, b):
                                           lanes[10], lanes[11])
         for j in range(4):
             ng = -gam * g[i, j]
-            ngm = -gam_m * g[i, j]
             rw[4 * i + j] = ng * v_prev[i, j]
-            o = 12 * (4 * i + j)
-            for k in range(12):
-                rt[o + k] = ngm * x[k]
-            rs[4 * i + j] = ngm
+            rs[4 * i + j] = -gam_m * g[i, j]
         o = 8 * i
         ru[o] = -gam * s0
         ru[o + 1] = -gam * s1
@@ -371,10 +460,12 @@ def adapt(x, v_prev, b):
         ru[o + 6] = -gam * s6
         ru[o + 7] = -gam * s7
     th, sg, su = params[BP_THETA], params[BP_SIGMA], params[BP_SIGMA_U]
-    project(field_vec(b, B_OMEGA), rw, dt, params[BP_OMEGA_LO], params[BP_OMEGA_HI], eps)
-    project(field_vec(b, B_THETA), rt, dt, -th, th, eps)
-    project(field_vec(b, B_SIGMA), rs, dt, -sg, sg, eps)
+    project(omega, rw, dt, params[BP_OMEGA_LO], params[BP_OMEGA_HI], eps)
+    project_theta(theta, rs, x, dt, -th, th, eps, drive)
+    project(sigma, rs, dt, -sg, sg, eps)
     project(field_vec(b, B_SIGMA_U), ru, dt, -su, su, eps)
+    for p in range(w):
+        drive[p] = drive[p] + sigma[p]
 
 
 @njit(**JIT)
@@ -522,7 +613,8 @@ def switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma
     the active model's by the hysteresis factor; the new model's predictor restarts at the plant
     state (xhat = x) and, by default, its estimates at their priors. With ``settle`` (and the
     estimates reset), the model switched to settles for the dwell time: its integral only decays
-    then, its own error from the priors is not added (SwitchingRule)."""
+    then, its own error from the priors is not added (SwitchingRule). Returns True when it reset
+    a model's estimates (so theta_i x + sigma_i computed before is stale for that model)."""
     m = xtilde.shape[0]
     active = int(mode[M_ACTIVE])
     settling = (params[CP_SETTLE] != 0.0 and params[CP_RESET_ESTIMATES] != 0.0
@@ -540,7 +632,7 @@ def switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma
         if cost[i] < cost[best] or (math.isnan(cost[i]) and not math.isnan(cost[best])):
             best = i
     if best == active or t - mode[M_LAST_SWITCH] < params[CP_DWELL] or t < params[CP_WARMUP]:
-        return
+        return False
     # Only when the active model's cost exceeds the floor: below it every model explains the
     # data and the ratio of two costs is numerical noise (SwitchingRule.floor).
     if cost[best] < params[CP_HYSTERESIS] * cost[active] and cost[active] > params[CP_FLOOR]:
@@ -550,7 +642,9 @@ def switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma
             xhat[best, :] = x
         if params[CP_RESET_ESTIMATES] != 0.0:
             reset_estimates(best, omega, theta, sigma, sigma_u)
+            return True
         # The new model's filter state is already its applied input v_best: bumpless.
+    return False
 
 
 @njit(inline="always", **JIT)
@@ -614,15 +708,18 @@ def adaptive_command(t, x, r, b, c):
     base, target = work[0], work[1]
     m = u.shape[0]
 
+    drive = field_models(b, B_DRIVE, m, 4)
+
     prediction_error(x, xhat, xtilde)
+    # theta_i x + sigma_i of every model, once, into drive: the active one's law and every
+    # predictor use it (adapt computes it with the update; again if the switch reset a model).
     adapt(x, v, b)
     if m > 1:
-        switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u)
+        if switch(t, x, xtilde, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u):
+            matched(x, theta, sigma, drive)
     a = int(mode[M_ACTIVE])
-    # theta_i x + sigma_i of every model, once: the active one's law and every predictor use it.
-    matched(x, theta, sigma, g)
 
-    active_law(a, x, r, g, sigma_u, omega, u, k_g, ug, k_l, beta, limits, params, base, target, cmd)
+    active_law(a, x, r, drive, sigma_u, omega, u, k_g, ug, k_l, beta, limits, params, base, target, cmd)
     # The applied input in every model's coordinates.
     for i in range(m):
         for j in range(4):
@@ -632,7 +729,7 @@ def adaptive_command(t, x, r, b, c):
             v[i, j] = s - base[j]
             if i != a:
                 u[i, j] = v[i, j]  # inactive filters follow their applied input
-    advance(v, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g, xnew)
+    advance(v, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), drive, xnew)
     return cmd
 
 

@@ -54,6 +54,7 @@ from __future__ import annotations
 from numba import njit
 
 from quadsim.controllers.kernels import (
+    B_DRIVE,
     B_ZOH_T,
     CP_DT,
     LANES,
@@ -64,6 +65,7 @@ from quadsim.controllers.kernels import (
     bank_views,
     controller_views,
     field_mat,
+    field_models,
     field_vec,
     matched,
     prediction_error,
@@ -165,14 +167,15 @@ def motor_adaptive_command(t, x, r, b, c):
     prediction_error(x, xhat, xtilde)
     if m > 1 and mot[MT_DETECT] != 0.0:
         one_step_residuals(x, xprev, vm, field_vec(b, B_ZOH_T), xnew, resid)  # before adapt: vm is still last step's
-    adapt(x, vm, b)  # vm drove the predictors
+    drive = field_models(b, B_DRIVE, m, 4)
+    adapt(x, vm, b)  # vm drove the predictors; drive = theta_i x + sigma_i of the new estimates
     if m > 1:
         errors = resid if mot[MT_DETECT] != 0.0 else xtilde
-        switch(t, x, errors, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u)
+        if switch(t, x, errors, cost_int, cost, mode, params, xhat, omega, theta, sigma, sigma_u):
+            matched(x, theta, sigma, drive)  # a model's estimates were reset
     a = int(mode[M_ACTIVE])
-    matched(x, theta, sigma, g)
 
-    active_law(a, x, r, g, sigma_u, omega, u, k_g, ug, k_l, beta, limits, params, base, target, cmd)
+    active_law(a, x, r, drive, sigma_u, omega, u, k_g, ug, k_l, beta, limits, params, base, target, cmd)
     dt = params[CP_DT]
     internal_motor(cmd, mot, dt)
     # Rotor inertia: the yaw reaction of changing rotor speeds, rho sum_i b_R,i ds_i/dt [rad/s^2],
@@ -192,7 +195,7 @@ def motor_adaptive_command(t, x, r, b, c):
             vm[i, j] = sm + mot[MT_Y + j] * yaw - base[j]
             if i != a:
                 u[i, j] = v[i, j]  # inactive filters follow their commanded input
-    advance(vm, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), g, xnew)
+    advance(vm, xhat, omega, sigma_u, field_vec(b, B_ZOH_T), drive, xnew)
     for j in range(12):
         xprev[j] = x[j]
     return cmd

@@ -74,7 +74,9 @@ class PredictorBank:
         self.bounds = bounds
         d = design
         self.packed = kernels.PackedArrays(kernels.bank_shapes(n_models))
-        f = self.packed.views
+        # omega, sigma and drive padded, theta stored column by column (kernels.bank_shapes): the
+        # arrays they hold, as everyone else sees them.
+        f = self.packed.views = kernels.bank_arrays(self.packed.views, n_models)
         f["zoh"][:] = np.hstack([d.phi, d.gam @ d.b, d.gam @ d.b_u])  # [Phi | Gamma_d B | Gamma_d B_u]
         f["gradient"][:] = np.vstack([(d.p @ d.b).T, (d.p @ d.b_u).T])  # [B^T P; B_u^T P]
         f["zoh_t"][:, :12] = f["zoh"].T  # the same numbers, column k of zoh contiguous (kernels.advance);
