@@ -303,54 +303,61 @@ def _same_bits(a, b):
 
 
 def test_vectorised_adaptation_is_bounded_update_estimate_by_estimate(design):
-    """kernels.adapt computes every rate, then projects each estimate field in one branch-free
-    loop (vectorised): each estimate must get exactly the scalar ``bounded_update`` of its own
-    rate, Eq. (15)/(24), bit for bit -- estimates inside the box, in the boundary layer pushed
-    outward and inward, on and beyond the bounds, and inf and NaN among estimates, state and
-    error."""
+    """kernels.adapt computes the rates, then projects each estimate field in one branch-free
+    loop (vectorised; theta, stored column by column and padded to whole vectors, together with
+    theta_i x): each estimate must get exactly the scalar ``bounded_update`` of its own rate,
+    Eq. (15)/(24), bit for bit -- estimates inside the box, in the boundary layer pushed outward
+    and inward, on and beyond the bounds, and inf and NaN among estimates, state and error -- and
+    the bank's ``drive`` must then hold theta_i x + sigma_i of the new estimates as the plain
+    row-by-row sum (from 0.0, k = 0, 1, ...) plus sigma_i, for banks whose rows need padding
+    (M = 5, 3, 1) or not (M = 2)."""
     rng = np.random.default_rng(31)
-    m, gam = 5, 1000.0
+    gam = 1000.0
     bounds = AdaptationBounds()
     boxes = {"omega": bounds.omega, "theta": (-bounds.theta, bounds.theta),
              "sigma": (-bounds.sigma, bounds.sigma), "sigma_u": (-bounds.sigma_u, bounds.sigma_u)}
-    bank = PredictorBank(design, m, gam, bounds)
-    gradient = bank.packed.views["gradient"]
     layer = 0
-    for trial in range(12):
-        x = rng.normal(size=12) * rng.choice([1e-3, 0.3, 30.0], size=12)
-        bank.reset(x)
-        for name, (lo, hi) in boxes.items():
-            est = getattr(bank, name)
-            c, h = 0.5 * (hi + lo), 0.5 * (hi - lo)
-            # Anywhere from 10 % inside to 5 % beyond the box edges, some exactly on a bound.
-            u = rng.uniform(0.9, 1.05, size=est.shape) * rng.choice([-1.0, 1.0], size=est.shape)
-            u[rng.random(est.shape) < 0.3] = rng.uniform(-0.8, 0.8)
-            u[rng.random(est.shape) < 0.05] = rng.choice([-1.0, 1.0])
-            est[...] = c + h * u
-        bank.xhat[:] = x + rng.normal(size=(m, 12)) * rng.choice([1e-4, 1e-2, 1.0], size=(m, 12))
-        v = rng.normal(size=(m, 4)) * 20.0
-        if trial % 3 == 2:  # non-finite numbers where a flight that is being lost has them
-            bank.theta[1, 2, 3], bank.omega[2, 1], bank.sigma_u[3, 5] = np.nan, np.inf, -np.inf
-            x[4], v[0, 2] = np.inf, np.nan
-            bank.xhat[4, 7] = np.nan
-        xt = bank.error(x).copy()
-        before = {name: getattr(bank, name).copy() for name in boxes}
-        bank.adapt(x, v)
-        for i in range(m):
-            g = _row_sums(gradient[:4], xt[i])
-            s = _row_sums(gradient[4:], xt[i])
-            rates = {"omega": [(-gam * g[j]) * v[i, j] for j in range(4)],
-                     "theta": [[(-gam * g[j]) * x[k] for k in range(12)] for j in range(4)],
-                     "sigma": [-gam * g[j] for j in range(4)],
-                     "sigma_u": [-gam * s[k] for k in range(8)]}
+    for m, trials in ((5, 12), (3, 3), (2, 3), (1, 3)):
+        bank = PredictorBank(design, m, gam, bounds)
+        gradient = bank.packed.views["gradient"]
+        for trial in range(trials):
+            x = rng.normal(size=12) * rng.choice([1e-3, 0.3, 30.0], size=12)
+            bank.reset(x)
             for name, (lo, hi) in boxes.items():
-                old, rate = before[name][i].ravel(), np.ravel(rates[name])
-                expected = [kernels.bounded_update(o, r, DT, lo, hi, EPS) for o, r in zip(old, rate)]
-                assert _same_bits(getattr(bank, name)[i], expected), (trial, name, i)
-                # Count estimates whose outward rate the boundary layer scaled (neither the
-                # Euler step nor the clip): the test must reach that case.
-                for o, r, e in zip(old, rate, expected):
-                    layer += bool(lo < e < hi and e != o + DT * r)
+                est = getattr(bank, name)
+                c, h = 0.5 * (hi + lo), 0.5 * (hi - lo)
+                # Anywhere from 10 % inside to 5 % beyond the box edges, some exactly on a bound.
+                u = rng.uniform(0.9, 1.05, size=est.shape) * rng.choice([-1.0, 1.0], size=est.shape)
+                u[rng.random(est.shape) < 0.3] = rng.uniform(-0.8, 0.8)
+                u[rng.random(est.shape) < 0.05] = rng.choice([-1.0, 1.0])
+                est[...] = c + h * u
+            bank.xhat[:] = x + rng.normal(size=(m, 12)) * rng.choice([1e-4, 1e-2, 1.0], size=(m, 12))
+            v = rng.normal(size=(m, 4)) * 20.0
+            if trial % 3 == 2:  # non-finite numbers where a flight that is being lost has them
+                i1, i2, i3 = 1 % m, 2 % m, 3 % m
+                bank.theta[i1, 2, 3], bank.omega[i2, 1], bank.sigma_u[i3, 5] = np.nan, np.inf, -np.inf
+                x[4], v[0, 2] = np.inf, np.nan
+                bank.xhat[m - 1, 7] = np.nan
+            xt = bank.error(x).copy()
+            before = {name: getattr(bank, name).copy() for name in boxes}
+            bank.adapt(x, v)
+            for i in range(m):
+                g = _row_sums(gradient[:4], xt[i])
+                s = _row_sums(gradient[4:], xt[i])
+                rates = {"omega": [(-gam * g[j]) * v[i, j] for j in range(4)],
+                         "theta": [[(-gam * g[j]) * x[k] for k in range(12)] for j in range(4)],
+                         "sigma": [-gam * g[j] for j in range(4)],
+                         "sigma_u": [-gam * s[k] for k in range(8)]}
+                for name, (lo, hi) in boxes.items():
+                    old, rate = before[name][i].ravel(), np.ravel(rates[name])
+                    expected = [kernels.bounded_update(o, r, DT, lo, hi, EPS) for o, r in zip(old, rate)]
+                    assert _same_bits(getattr(bank, name)[i], expected), (m, trial, name, i)
+                    # Count estimates whose outward rate the boundary layer scaled (neither the
+                    # Euler step nor the clip): the test must reach that case.
+                    for o, r, e in zip(old, rate, expected):
+                        layer += bool(lo < e < hi and e != o + DT * r)
+                matched = [row + bank.sigma[i, j] for j, row in enumerate(_row_sums(bank.theta[i], x))]
+                assert _same_bits(bank.packed.views["drive"][i], matched), (m, trial, i)
     assert layer > 50
 
 
