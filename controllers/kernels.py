@@ -34,7 +34,8 @@ and adds its terms in the order k = 0, 1, ..., so the bits are those of the plai
 Vectorising without fastmath. numba runs LLVM's loop vectoriser but not its SLP (straight-line)
 vectoriser, and LLVM fully unrolls short constant loops before the loop vectoriser sees them, so
 hand-unrolled or 12-long loops stay scalar. The kernels that vectorise are written as loops LLVM
-keeps: the projected updates as one branch-free loop per estimate field (:func:`project`), the
+keeps: the projected updates as one branch-free loop per estimate field (:func:`project`; theta's,
+stored column by column, with theta_i x in the same pass, :func:`project_theta`), the
 predictor's rows as a 16-lane loop around its sums (:func:`hold_lanes`). Vector lanes do the same
 IEEE operations in the same order as the scalar code, so the results are the same to the bit; only
 a NaN's sign or payload, which follows the order the compiler puts an operation's operands in, may
