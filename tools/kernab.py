@@ -49,21 +49,19 @@ mujoco.mj_resetDataKeyframe(model, data, mujoco.mj_name2id(model, mujoco.mjtObj.
 ma, da = model._address, data._address
 kb, kn = KB.adaptive_command, K.adaptive_command
 
-@njit(cache=False)
-def run_old(n, phys, t, x, r, b, c, ma, da):
-    x_, r_, b_, c_ = borrowed(x), borrowed(r), borrowed(b), borrowed(c)
-    for i in range(n):
-        if phys:
-            mj_step(ma, da)
-        kb(t, x_, r_, b_, c_)
+def runner(kernel):
+    """n calls of ``kernel`` on borrowed buffers, each after an mj_step if ``phys`` (compiled)."""
+    @njit(cache=False)
+    def run(n, phys, t, x, r, b, c, ma, da):
+        x_, r_, b_, c_ = borrowed(x), borrowed(r), borrowed(b), borrowed(c)
+        for i in range(n):
+            if phys:
+                mj_step(ma, da)
+            kernel(t, x_, r_, b_, c_)
+    return run
 
-@njit(cache=False)
-def run_new(n, phys, t, x, r, b, c, ma, da):
-    x_, r_, b_, c_ = borrowed(x), borrowed(r), borrowed(b), borrowed(c)
-    for i in range(n):
-        if phys:
-            mj_step(ma, da)
-        kn(t, x_, r_, b_, c_)
+
+run_old, run_new = runner(kb), runner(kn)
 
 @njit(cache=False)
 def run_floor(n, phys, t, x, r, b, c, ma, da):
