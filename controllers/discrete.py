@@ -139,7 +139,7 @@ def spectral_radius(design: Design, law: str | None, gamma: float = 0.0, k_filte
 
     Remembered in the process by the bytes of everything it is computed from (every field of the
     design, the law and its gains, x0): a campaign worker builds a controller for every row, and
-    its design warnings would solve the same 40 x 40 eigenproblems each time (about 2 ms a row)."""
+    its design warnings would solve the same 40 x 40 eigenproblems each time (about 1.2 ms a row)."""
     fields = [v for v in vars(design).values() if isinstance(v, np.ndarray)]
     key = _design_key(np.array([design.dt, design.command_unit, gamma, k_filter]), np.zeros(12) if x0 is None else x0,
                       *fields) + repr((law, unmatched, [f for f, v in vars(design).items()])).encode()

@@ -75,7 +75,10 @@ class PackedArrays:
 
     Attributes:
         buf: (size,) the buffer.
-        views: name -> numpy view of its field, with its shape.
+        views: name -> numpy view of its field, with its shape (a user of the buffer may replace
+            a view by a strided one over the same field: the predictor bank's theta is (M, 4, 12)
+            over its column-by-column (12, W) field, and omega, sigma and drive are (M, 4)
+            slices of their padded (M, W/M)-wide rows; see ``bank_arrays``).
     """
 
     def __init__(self, fields: dict[str, tuple[int, ...]]):

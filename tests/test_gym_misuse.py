@@ -55,6 +55,9 @@ def test_step_after_close_asks_for_a_reset_and_a_reset_reopens():
         envs.step(np.tile(env.hover_command, (2, 1)))
     envs.reset(seed=0)
     assert envs.step(np.tile(env.hover_command, (2, 1)))[0].shape == (2, 16)
+    envs.close()  # a reset reopened them: this close closes again (Gymnasium's close runs once)
+    with pytest.raises(RuntimeError, match="after close"):
+        envs.step(np.tile(env.hover_command, (2, 1)))
 
 
 def test_reset_options_and_seeds_it_does_not_take_are_refused():
@@ -67,6 +70,13 @@ def test_reset_options_and_seeds_it_does_not_take_are_refused():
         envs.reset(seed=1.5)  # was TypeError: 'float' object is not iterable
     with pytest.raises(ValueError, match="takes None, a whole number s"):
         envs.reset(seed="abc")  # was read as three seeds 'a', 'b', 'c'
+    envs.reset(seed=[5, 6, 7])
+    envs.step(np.tile(env.hover_command, (3, 1)))
+    stepped = [e._physics.data.time for e in envs.envs]  # noqa: SLF001 - a reset sets it to 0
+    for bad in ([0, 1, -1], [0, 1, 1.5], [0, True, 2]):  # refused before vehicle 0 is touched
+        with pytest.raises(ValueError, match="vehicle [12]'s seed must be None or a whole number >= 0"):
+            envs.reset(seed=bad)
+        assert [e._physics.data.time for e in envs.envs] == stepped > [0.0] * 3  # noqa: SLF001
     with pytest.raises(ValueError, match="takes a dict"):
         envs.reset(seed=0, options=3)
     with pytest.raises(ConfigError, match="reset takes no options"):

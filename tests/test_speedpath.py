@@ -476,17 +476,18 @@ def test_a_rollout_flown_twice_is_the_same_flight():
 
 
 def test_bench_times_no_crash_for_a_target():
-    """The ``mm-l1+realistic+mocap`` entry flies the switching warm-up: with the paper's rule that
-    flight (seed 0) switches on gyro noise at take-off and is lost at 0.56 s (docs/sensing.md), and
-    the bench would time a crash. ``lost_entries`` finds such a flight; the bench counts its target
-    as not met."""
+    """``lost_entries`` names the flights that ended before their duration (the bench then counts
+    their targets as not met), and the ``mm-l1+realistic+mocap`` entry's settings (the switching
+    warm-up) fly the whole flight."""
+    from types import SimpleNamespace
+
     from quadsim.analysis.bench import MOCAP_SWITCHING, lost_entries
     from quadsim.loop.rollout import Rollout
     from quadsim.scenario import Scenario
 
-    kw = dict(controller="mm-l1", duration=1.0, plant="realistic", sensors="mocap")
-    paper_rule = Rollout(Scenario(**kw)).run()
-    warmed = Rollout(Scenario(**kw, controller_params=MOCAP_SWITCHING)).run()
-    lost = lost_entries({"paper rule": paper_rule, "warm-up": warmed}, 1.0)
-    assert set(lost) == {"paper rule"} and lost["paper rule"] == paper_rule.t[-1] < 0.6
-    assert warmed.t[-1] == pytest.approx(1.0) and not warmed.diverged
+    dt = 1e-3
+    whole, short, single = (SimpleNamespace(t=np.arange(n + 1) * dt) for n in (1000, 560, 0))
+    assert lost_entries({"whole": whole, "short": short, "single": single}, 1.0, dt) == {"short": 0.56, "single": 0.0}
+    warmed = Rollout(Scenario(controller="mm-l1", duration=1.0, plant="realistic", sensors="mocap",
+                              controller_params=MOCAP_SWITCHING)).run()
+    assert lost_entries({"warm-up": warmed}, 1.0, dt) == {} and not warmed.diverged

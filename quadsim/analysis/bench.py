@@ -251,10 +251,11 @@ def _floor_us(model: mujoco.MjModel, steps: int) -> float:
     return (time.perf_counter() - started) / steps * 1e6
 
 
-def lost_entries(results: dict[str, Any], duration: float) -> dict[str, float]:
-    """Entry name -> the time [s] its flight ended, for the flights (RolloutResult) that ended
-    before ``duration`` [s]: lost vehicles, whose cost per step is no figure for a target."""
-    return {name: float(r.t[-1]) for name, r in results.items() if r.t[-1] < duration - 0.5 * (r.t[1] - r.t[0])}
+def lost_entries(results: dict[str, Any], duration: float, dt: float) -> dict[str, float]:
+    """Entry name -> the time [s] its flight ended, for the flights (RolloutResult: ``t`` [s])
+    that ended more than half a control period ``dt`` [s] before ``duration`` [s]: lost
+    vehicles, whose cost per step is no figure for a target."""
+    return {name: float(r.t[-1]) for name, r in results.items() if r.t[-1] < duration - 0.5 * dt}
 
 
 def _flight_us(rollout, compiled: bool | None = None, fused: bool | None = None) -> float:
@@ -571,7 +572,8 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     # An entry meant to fly its whole duration that loses the vehicle times a crash (its ground
     # contacts take Python's per-step path, and the flight's fixed cost is spread over few steps):
     # its ratio is no figure for a target. "+fault" entries of lqr/l1/mrac are lost by design.
-    lost = lost_entries({name: r for name, r in first.items() if not name.endswith("+fault")}, duration)
+    lost = lost_entries({name: r for name, r in first.items() if not name.endswith("+fault")}, duration,
+                        entries["lqr"][0].dt)
     notes += [f"{name} lost the vehicle at {t:.3f} s of {duration:g} s: its ratio times a crash, so its "
               f"target counts as not met" for name, t in lost.items()]
     floor_model = entries["lqr"][0].plant.model  # never edited by a fault

@@ -134,11 +134,12 @@ def fly(rollouts: Sequence, on_steps: Sequence | None = None, path: str | None =
     if path not in PATHS:
         raise ConfigError(f"path must be one of {', '.join(PATHS)}, got {path!r}")
     from quadsim.loop.rollout import Rollout
+    from quadsim.scenario import Scenario
 
     rollouts = list(rollouts)
     for i, r in enumerate(rollouts):
         if not isinstance(r, Rollout):
-            hint = " (fly_scenarios builds them from scenarios)" if type(r).__name__ == "Scenario" else ""
+            hint = " (fly_scenarios builds them from scenarios)" if isinstance(r, Scenario) else ""
             raise ConfigError(f"fly takes quadsim.loop.rollout.Rollout objects; rollout {i} is a "
                               f"{type(r).__name__}{hint}")
     if len({id(r) for r in rollouts}) != len(rollouts):

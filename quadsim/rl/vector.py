@@ -134,6 +134,11 @@ class QuadsimVectorEnv(VectorEnv):
         else:
             raise ValueError(f"reset(seed=...) takes None, a whole number s (vehicle i gets s + i) or one seed "
                              f"per vehicle, got {seed!r}")
+        # Every seed checked before any vehicle is reset (Gymnasium's seeding takes None or an
+        # int >= 0), so a bad one leaves every vehicle as it was.
+        for i, s in enumerate(seeds):
+            if s is not None and (isinstance(s, bool) or not isinstance(s, int) or s < 0):
+                raise ValueError(f"reset(seed=...): vehicle {i}'s seed must be None or a whole number >= 0, got {s!r}")
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"reset(options=...) takes a dict (or None), got {options!r}")
         options = dict(options or {})
@@ -152,6 +157,9 @@ class QuadsimVectorEnv(VectorEnv):
         self._truncations[mask] = False
         self._autoreset[mask] = False
         self._reset_once = True
+        # Gymnasium's VectorEnv.close does nothing once `closed` is set: a reset reopens the
+        # vehicles, so the next close must close them again.
+        self.closed = False
         return self._obs.copy(), infos
 
     def step(self, actions):
