@@ -569,11 +569,10 @@ def measure(steps: int = 10000, rounds: int = 5, rerun: bool = True, campaign: b
     warm = time.perf_counter()
     first = {name: rollout.run(**kw) for name, (rollout, kw) in entries.items()}
     first_flights_s = time.perf_counter() - warm
-    # An entry meant to fly its whole duration that loses the vehicle times a crash (its ground
-    # contacts take Python's per-step path, and the flight's fixed cost is spread over few steps):
-    # its ratio is no figure for a target. "+fault" entries of lqr/l1/mrac are lost by design.
-    lost = lost_entries({name: r for name, r in first.items() if not name.endswith("+fault")}, duration,
-                        entries["lqr"][0].dt)
+    # An entry meant to fly its whole duration that loses the vehicle times a crash (the flight's
+    # fixed cost spread over few steps, and the loss's own): its ratio is no figure for a target.
+    # "+fault" entries of lqr/l1/mrac are lost by design.
+    lost = lost_entries({name: r for name, r in first.items() if not name.endswith("+fault")}, duration, dt)
     notes += [f"{name} lost the vehicle at {t:.3f} s of {duration:g} s: its ratio times a crash, so its "
               f"target counts as not met" for name, t in lost.items()]
     floor_model = entries["lqr"][0].plant.model  # never edited by a fault
