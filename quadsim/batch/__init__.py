@@ -180,7 +180,6 @@ def fly_scenarios(scenarios: Iterable, batch: int = DEFAULT_BATCH) -> list[Rollo
     """Build a :class:`~quadsim.loop.rollout.Rollout` for each scenario and fly them ``batch`` at
     a time (:func:`fly`); results in the scenarios' order."""
     from quadsim.loop.rollout import Rollout
-
     from quadsim.scenario import Scenario
 
     batch = check_batch(batch)

@@ -328,16 +328,16 @@ def _build_step(command: str, record: str = "", sensing: Sequence[str] = (), fil
     modules = [sys.modules[p.partition(":")[0]] for p in kernels]
     digest = dependency_digest([loop_kernels, native, *objects, *modules], salt=repr((command, record, stages)))
     imports, aliases = kernel_imports(kernels)
-    views = "".join(f", {v}" for v, (_, ps) in zip(("wind", "sd", None, "qfrc"), stages) if v and ps)
-    n_params = sum(len(ps) for _, ps in stages)
-    params = "".join(f", p{i}" for i in range(n_params))
+    view_names = [v for v, (_, ps) in zip(("wind", "sd", None, "qfrc"), stages) if v and ps]
+    param_names = [f"p{i}" for i in range(sum(len(ps) for _, ps in stages))]
+    views, params = ("".join(f", {a}" for a in names) for names in (view_names, param_names))
     calls = {"environment": "    {k}(k, t[k], wind, {p})", "sensing": "    xm = {k}(k, xm, sd, {p})",
              "command": "    {k}(k, t[k], cmd, {p})", "actuator": "    {k}(k, t[k], ctrl, qvel, qfrc, {p})"}
     body = stage_bodies(stages, aliases, calls, zero="    for j in range(6):\n        qfrc[j] = 0.0\n")
     rec = f"    {aliases[record]}(rec[k], b, c)" if record else ""
-    arrays = ["qpos", "qvel", "warn", "ctrl", "f", "b", "c", "force", *views[2:].split(", "), *params[2:].split(", ")]
-    borrow = "\n".join(f"    {a}_ = borrowed({a})" for a in arrays if a)
-    views_, params_ = ("".join(f", {a}_" for a in part[2:].split(", ") if a) for part in (views, params))
+    arrays = ["qpos", "qvel", "warn", "ctrl", "f", "b", "c", "force", *view_names, *param_names]
+    borrow = "\n".join(f"    {a}_ = borrowed({a})" for a in arrays)
+    views_, params_ = ("".join(f", {a}_" for a in names) for names in (view_names, param_names))
     source = _TEMPLATE.format(digest=digest, imports="\n".join(sorted(set(imports))), views=views, params=params,
                               borrow=borrow, views_=views_, params_=params_,
                               environment=body["environment"], sense=body["sensing"], command=aliases[command],
