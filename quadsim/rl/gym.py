@@ -60,6 +60,7 @@ with Gymnasium's next-step autoreset). Keyword arguments of ``gymnasium.make`` g
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -101,6 +102,10 @@ def shifted_faults(specs: Sequence[str], onset: float) -> tuple[str, ...]:
     return tuple(out)
 
 
+#: An episode's default length [s] (``time_limit``).
+TIME_LIMIT = 10.0
+
+
 def _time(t: float) -> str:
     return format(round(t, 9), ".12g")
 
@@ -137,7 +142,7 @@ class QuadsimEnv(gymnasium.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, faults: Sequence[str] = (), onset: Sequence[float] | None = None,
-                 rotor_direction: str = "bidirectional", time_limit: float = 10.0,
+                 rotor_direction: str = "bidirectional", time_limit: float = TIME_LIMIT,
                  control_timestep: float = 0.01, climb: float = 0.0, initial_offset: float = 0.1,
                  model: str | None = None, *, plant: str | None = None,
                  plant_params: Mapping[str, Any] | Sequence[tuple[str, Any]] = (), sensors: str = "ideal",
@@ -371,17 +376,12 @@ class QuadsimEnv(gymnasium.Env):
 _LEAN_METHODS = ("step", "_stepped", "_reward", "_observation", "_info")
 
 
+@functools.cache
 def _divergence():
     """The compiled divergence test (:func:`quadsim.loop.stepgen.divergence_code`), looked up once."""
-    fn = _DIVERGENCE.get("fn")
-    if fn is None:
-        from quadsim.loop.stepgen import divergence_code as compiled
+    from quadsim.loop.stepgen import divergence_code as compiled
 
-        fn = _DIVERGENCE["fn"] = compiled()
-    return fn
-
-
-_DIVERGENCE: dict = {}
+    return compiled()
 
 
 def make_hover(**kwargs: Any) -> QuadsimEnv:
@@ -395,7 +395,7 @@ def make_fault_recovery(**kwargs: Any) -> QuadsimEnv:
     if kwargs.get("fault_distribution") is None:  # a fault distribution replaces the fixed fault
         kwargs.setdefault("faults", FAULT_RECOVERY_FAULTS)
         if "onset" not in kwargs:
-            limit = kwargs.get("time_limit", 10.0)
+            limit = kwargs.get("time_limit", TIME_LIMIT)
             if isinstance(limit, (int, float)) and not isinstance(limit, bool) and 0 < limit < FAULT_RECOVERY_ONSET[1]:
                 # the default onset would be refused as an onset the user never gave
                 raise ConfigError(f"quadsim/FaultRecovery-v0 draws its fault's onset from {FAULT_RECOVERY_ONSET} s by "
