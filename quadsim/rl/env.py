@@ -328,7 +328,7 @@ def checked_action(action: Any, ctrlrange: np.ndarray) -> np.ndarray:
 def _pairs(key: str, params: Mapping[str, Any] | Sequence[tuple[str, Any]]) -> tuple[tuple[str, Any], ...]:
     """A settings table as the Scenario's sorted (key, value) pairs; ConfigError unless it is a
     mapping, a sequence of (name, value) pairs or None (no settings)."""
-    if params is None:  # as the argument's default, (): nothing set (was a TypeError)
+    if params is None:  # as the argument's default, (): nothing set
         return ()
     items = params.items() if isinstance(params, Mapping) else params
 
@@ -403,8 +403,8 @@ def check_track(reference: references.Reference, physics: QuadrotorPhysics, time
     h = float(physics.vehicle.model.opt.timestep)
     x0 = start_state(physics)
     n = int(round(time_limit / h)) + 1
-    # In stretches of CHECK_CHUNK steps: all at once, a day-long episode (8.6e7 steps) needed
-    # some 30 GB and the kernel killed the process. Each stretch ends on the next one's first
+    # In stretches of CHECK_CHUNK steps, so the memory is bounded (all at once, a day-long
+    # episode, 8.6e7 steps, would need some 30 GB). Each stretch ends on the next one's first
     # step, so the reference's own check times (peaks between two steps) in [t_0, t_end] are
     # each in one stretch or on a boundary of two; an episode within one stretch is checked as before.
     for start in range(0, n, CHECK_CHUNK):
