@@ -196,8 +196,8 @@ def main(args: argparse.Namespace) -> int:
 
         preset(args.plant)  # an unknown preset is refused before the model is loaded
         if args.plant == "light":
-            # compare's --plant sets the motor: "light" was taken as the paper's actuator and the
-            # comparison flew the RK4 plant, reporting integrator rk4 for a "light" plant
+            # compare's --plant sets the motor only: with "light" the comparison would fly the RK4
+            # plant under the light plant's name
             raise ConfigError("--plant light is the light plant's physics, which compare's --plant (the motor) "
                               "does not set: --light compares the light plant with the RK4 one")
     case = air_case(args)
